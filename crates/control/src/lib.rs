@@ -1,0 +1,31 @@
+//! Visual servoing controllers, the "controller" block of the paper's Fig. 2.
+//!
+//! A controller receives what a real controller receives ([`ControlInput`]: time, encoders,
+//! measured pixels or "not visible", the desired image trajectory) and returns joint torques. It
+//! knows the robot's kinematic model ([`vs_robot::RobotModel`]) and which camera mounting the rig
+//! uses (Table 1), never the camera, board or dynamic parameters themselves: this crate does not
+//! depend on the plant or vision crates.
+//!
+//! - [`regressor`]: the unified kinematic regressors Y_k1, Y_k2 (26)-(27), Y_z (28), Y_k (40)-(41)
+//!   and Y_z of (42)-(43), for any number of features and both mountings.
+//! - [`Ibuvs`]: the paper's finite-time adaptive controller IBUVS-F (31)-(46); with α1 = 1 it is
+//!   IBUVS-A (ref. [31]); with the adaptive gain (66) it is IBUVS-AAG (ref. [32]).
+//! - [`baselines`]: classic calibrated IBVS and a Broyden-Jacobian scheme, not from the paper.
+//!
+//! To add a scheme, implement [`Controller`] in one file and register it in the testbed's
+//! controller factory.
+#![warn(missing_docs)]
+
+pub mod baselines;
+mod error;
+mod ibuvs;
+mod linalg;
+pub mod regressor;
+mod sig;
+mod types;
+
+pub use error::ControlError;
+pub use ibuvs::{GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LyapunovTruth};
+pub use linalg::{DampedPseudoInverse, damped_pseudo_inverse};
+pub use sig::{sig, sig_scalar};
+pub use types::{ControlInput, ControlOutput, Controller, DesiredSample, Telemetry, Warning, WarningKind};

@@ -1,0 +1,109 @@
+//! What flows in and out of a controller.
+
+use crate::ControlError;
+
+/// The desired image trajectory at one instant, per feature (pixels, px/s, px/s²).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DesiredSample {
+    /// y_d per feature.
+    pub y: Vec<[f64; 2]>,
+    /// ẏ_d per feature.
+    pub dy: Vec<[f64; 2]>,
+    /// ÿ_d per feature.
+    pub ddy: Vec<[f64; 2]>,
+}
+
+/// Everything a real controller receives at one control instant.
+#[derive(Clone, Copy, Debug)]
+pub struct ControlInput<'a> {
+    /// Time (s).
+    pub t: f64,
+    /// Time since the previous update (s); the first update receives the control period.
+    pub dt: f64,
+    /// Joint positions from the encoders (rad).
+    pub q: &'a [f64],
+    /// Joint velocities from the encoders (rad/s).
+    pub dq: &'a [f64],
+    /// The last measured pixel of each feature, `None` while it is not visible.
+    pub pixels: &'a [Option<[f64; 2]>],
+    /// Time since those pixels' image was captured (s): zero-order hold between frames.
+    pub pixel_age: f64,
+    /// Whether `pixels` come from a frame delivered since the previous update.
+    pub new_frame: bool,
+    /// Desired trajectory at `t`.
+    pub desired: &'a DesiredSample,
+}
+
+/// What went wrong but left the run alive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum WarningKind {
+    /// Q̂ is near singular: the damped pseudo-inverse is damping.
+    NearSingularJacobian,
+    /// A feature is not visible: its rows are left out of the law.
+    FeatureLost,
+    /// An estimated depth hit its lower bound: θ̂_z was projected.
+    DepthAtBound,
+    /// The least-squares residual of q̇_r is large (tall Q̂: Q̂q̇_r ≠ Ẑẏ_r).
+    LargeResidual,
+    /// Too few features are visible to control: torque is gravity/dynamics compensation only.
+    NoFeatures,
+}
+
+/// A warning with its context.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Warning {
+    /// Kind.
+    pub kind: WarningKind,
+    /// Feature index where it applies.
+    pub feature: Option<usize>,
+    /// Human-readable detail.
+    pub detail: String,
+}
+
+/// What a controller returns.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ControlOutput {
+    /// Joint torques (N·m), finite.
+    pub tau: Vec<f64>,
+    /// Warnings raised by this update.
+    pub warnings: Vec<Warning>,
+}
+
+/// The controller's internal signals, for plots and the Lyapunov function.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Telemetry {
+    /// Estimated depth per feature (m), if the scheme estimates depth.
+    pub depth_estimates: Vec<f64>,
+    /// ‖θ̂_d‖, if estimated.
+    pub theta_d_norm: Option<f64>,
+    /// ‖θ̂_k‖, if estimated.
+    pub theta_k_norm: Option<f64>,
+    /// ‖θ̂_z‖, if estimated.
+    pub theta_z_norm: Option<f64>,
+    /// Image error Δy = y − y_d, stacked (px); empty entries for hidden features are 0.
+    pub image_error: Vec<f64>,
+    /// Sliding vector s_q = q̇ − q̇_r (35).
+    pub s_q: Vec<f64>,
+    /// Reference joint velocity q̇_r (33).
+    pub dq_r: Vec<f64>,
+    /// Smallest singular value of Q̂ over the largest.
+    pub jacobian_inverse_condition: f64,
+    /// ‖Q̂q̇_r − Ẑẏ_r‖ (px·m/s), the least-squares residual of (33).
+    pub residual: f64,
+    /// Image gain λ in use (after (66) for IBUVS-AAG).
+    pub lambda: f64,
+}
+
+/// A visual servoing controller: one update per control period.
+pub trait Controller: Send {
+    /// Short name used in traces and tables (e.g. "IBUVS-F").
+    fn name(&self) -> &str;
+    /// Computes the torque for this instant and advances internal estimates by `input.dt`.
+    fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError>;
+    /// Internal signals after the last update.
+    fn telemetry(&self) -> Telemetry;
+    /// Current estimates, flattened, for the Lyapunov function: (θ̂_d, θ̂_k, θ̂_z); empty if none.
+    fn estimates(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        (Vec::new(), Vec::new(), Vec::new())
+    }
+}

@@ -1,0 +1,431 @@
+//! The rapier multibody, its configuration and its sensors (encoders).
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rapier3d_f64::math::{Pose, Rotation, Vector};
+use rapier3d_f64::prelude::{
+    BroadPhaseBvh, CCDSolver, ColliderSet, GenericJointBuilder, ImpulseJointSet, IntegrationParameters, IslandManager,
+    JointAxesMask, MassProperties, MultibodyJointHandle, MultibodyJointSet, NarrowPhase, PhysicsPipeline,
+    RigidBodyBuilder, RigidBodyHandle, RigidBodySet,
+};
+use rapier3d_f64::prelude::SoftBodySet;
+use vs_robot::RobotModel;
+
+use crate::PlantError;
+
+/// Physical parameters of the simulation that the URDF does not hold.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlantConfig {
+    /// Physics time step (s).
+    pub dt: f64,
+    /// rapier substeps per step (`num_solver_iterations`): each is one symplectic-Euler step of
+    /// dt / substeps with a linearly implicit Coriolis term (NOTES §7).
+    pub substeps: usize,
+    /// Viscous joint damping per joint (N·m·s/rad); `None` takes the URDF's `dynamics/damping`.
+    pub damping: Option<Vec<f64>>,
+    /// Dry joint friction per joint (N·m); `None` takes the URDF's `dynamics/friction`.
+    pub friction: Option<Vec<f64>>,
+    /// Armature (reflected rotor inertia) per joint (kg·m²), added to the mass matrix diagonal.
+    pub armature: Vec<f64>,
+    /// Whether torques above the URDF effort limits are clamped.
+    pub clamp_to_effort_limits: bool,
+}
+
+impl PlantConfig {
+    /// Ideal plant: no damping, friction or armature, 1 ms step, 4 substeps (rapier's default).
+    pub fn ideal(dof: usize) -> Self {
+        Self {
+            dt: 1e-3,
+            substeps: 4,
+            damping: Some(vec![0.0; dof]),
+            friction: Some(vec![0.0; dof]),
+            armature: vec![0.0; dof],
+            clamp_to_effort_limits: true,
+        }
+    }
+}
+
+/// What [`Plant::apply_torque`] did to the requested torque.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ClampReport {
+    /// Torque actually applied (N·m), after clamping.
+    pub applied: Vec<f64>,
+    /// Joints whose request exceeded the effort limit.
+    pub clamped_joints: Vec<usize>,
+}
+
+impl ClampReport {
+    /// Whether any joint was clamped.
+    pub fn any(&self) -> bool {
+        !self.clamped_joints.is_empty()
+    }
+}
+
+/// The torque-driven multibody.
+pub struct Plant {
+    pipeline: PhysicsPipeline,
+    params: IntegrationParameters,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    gravity: Vector,
+    /// Rigid bodies, base first (same order as the model's links).
+    link_bodies: Vec<RigidBodyHandle>,
+    joint_handles: Vec<MultibodyJointHandle>,
+    /// Joint axis in the child link's frame.
+    axes: Vec<Vector>,
+    effort_limits: Vec<f64>,
+    clamp: bool,
+    torque: Vec<f64>,
+    time: f64,
+    steps: u64,
+    clamp_events: u64,
+    clamped_now: usize,
+}
+
+pub(crate) fn to_pose(t: &Isometry3<f64>) -> Pose {
+    let q = t.rotation.quaternion();
+    Pose::from_parts(
+        Vector::new(t.translation.x, t.translation.y, t.translation.z),
+        Rotation::from_xyzw(q.i, q.j, q.k, q.w),
+    )
+}
+
+pub(crate) fn to_isometry(p: &Pose) -> Isometry3<f64> {
+    let r = p.rotation;
+    Isometry3::from_parts(
+        Translation3::new(p.translation.x, p.translation.y, p.translation.z),
+        UnitQuaternion::new_normalize(Quaternion::new(r.w, r.x, r.y, r.z)),
+    )
+}
+
+fn per_joint(what: &'static str, v: &[f64], dof: usize) -> Result<(), PlantError> {
+    if v.len() != dof {
+        return Err(PlantError::DofMismatch {
+            what,
+            expected: dof,
+            got: v.len(),
+        });
+    }
+    match v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
+        Some((index, &value)) => Err(PlantError::NotFinite { what, index, value }),
+        None => Ok(()),
+    }
+}
+
+fn non_negative(field: &'static str, v: &[f64]) -> Result<(), PlantError> {
+    match v.iter().find(|x| **x < 0.0) {
+        Some(x) => Err(PlantError::BadConfig {
+            field,
+            reason: format!("must be non-negative, got {x}"),
+        }),
+        None => Ok(()),
+    }
+}
+
+impl std::fmt::Debug for Plant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Plant")
+            .field("dof", &self.dof())
+            .field("dt", &self.params.dt)
+            .field("substeps", &self.params.num_solver_iterations)
+            .field("time", &self.time)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Plant {
+    /// Builds the multibody from `model`: a fixed base, one dynamic body per moving link with the
+    /// URDF inertial, one revolute multibody joint per model joint.
+    pub fn new(model: &RobotModel, config: &PlantConfig) -> Result<Self, PlantError> {
+        let dof = model.dof();
+        if !(config.dt.is_finite() && config.dt > 0.0) {
+            return Err(PlantError::BadConfig {
+                field: "dt",
+                reason: format!("must be a positive number of seconds, got {}", config.dt),
+            });
+        }
+        if config.substeps == 0 || config.substeps > 1000 {
+            return Err(PlantError::BadConfig {
+                field: "substeps",
+                reason: format!("must be in 1..=1000, got {}", config.substeps),
+            });
+        }
+        let damping = config.damping.clone().unwrap_or_else(|| model.joints.iter().map(|j| j.damping).collect());
+        let friction = config.friction.clone().unwrap_or_else(|| model.joints.iter().map(|j| j.friction).collect());
+        per_joint("damping", &damping, dof)?;
+        per_joint("friction", &friction, dof)?;
+        per_joint("armature", &config.armature, dof)?;
+        non_negative("damping", &damping)?;
+        non_negative("friction", &friction)?;
+        non_negative("armature", &config.armature)?;
+
+        let mut bodies = RigidBodySet::new();
+        let mut multibody_joints = MultibodyJointSet::new();
+        let poses = model.link_poses(&vec![0.0; dof]).expect("zero configuration has the model's length");
+        let mut link_bodies = Vec::with_capacity(dof + 1);
+        link_bodies.push(bodies.insert(RigidBodyBuilder::fixed().pose(to_pose(&poses[0]))));
+        for (i, link) in model.links.iter().enumerate().skip(1) {
+            let inertial = &link.inertial;
+            let c = inertial.com;
+            let m = inertial.inertia_com;
+            let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
+                m[(0, 0)],
+                m[(1, 0)],
+                m[(2, 0)],
+                m[(0, 1)],
+                m[(1, 1)],
+                m[(2, 1)],
+                m[(0, 2)],
+                m[(1, 2)],
+                m[(2, 2)],
+            ]);
+            let mprops = MassProperties::with_inertia_matrix(Vector::new(c.x, c.y, c.z), inertial.mass, inertia);
+            let body = RigidBodyBuilder::dynamic()
+                .pose(to_pose(&poses[i]))
+                .additional_mass_properties(mprops)
+                .can_sleep(false)
+                .linear_damping(0.0)
+                .angular_damping(0.0);
+            link_bodies.push(bodies.insert(body));
+        }
+
+        let mut joint_handles = Vec::with_capacity(dof);
+        let mut axes = Vec::with_capacity(dof);
+        for (i, joint) in model.joints.iter().enumerate() {
+            let a = joint.axis.into_inner();
+            // rapier's revolute coordinate turns about the joint frame's x axis: map x onto the
+            // URDF axis in both body frames, so body_to_parent = origin · rot(axis, q).
+            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &a)
+                .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI));
+            let frame1 = joint.parent_from_joint * Isometry3::from_parts(Translation3::identity(), x_to_axis);
+            let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
+            let locked = JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y | JointAxesMask::ANG_Z;
+            let data = GenericJointBuilder::new(locked)
+                .local_frame1(to_pose(&frame1))
+                .local_frame2(to_pose(&frame2))
+                .build();
+            let handle = multibody_joints
+                .insert(link_bodies[i], link_bodies[i + 1], data, true)
+                .ok_or_else(|| PlantError::BadConfig {
+                    field: "joints",
+                    reason: format!("rapier refused joint `{}` (would close a loop)", joint.name),
+                })?;
+            joint_handles.push(handle);
+            axes.push(Vector::new(a.x, a.y, a.z));
+        }
+
+        let mut params = IntegrationParameters::default();
+        params.dt = config.dt;
+        params.num_solver_iterations = config.substeps;
+
+        let mut plant = Self {
+            pipeline: PhysicsPipeline::new(),
+            params,
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies,
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints,
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+            gravity: Vector::new(model.gravity.x, model.gravity.y, model.gravity.z),
+            link_bodies,
+            joint_handles,
+            axes,
+            effort_limits: model.effort_limits(),
+            clamp: config.clamp_to_effort_limits,
+            torque: vec![0.0; dof],
+            time: 0.0,
+            steps: 0,
+            clamp_events: 0,
+            clamped_now: 0,
+        };
+        {
+            let (mb, ids) = plant.multibody_and_dofs();
+            for (j, id) in ids.into_iter().enumerate() {
+                mb.damping_mut()[id] = damping[j];
+                mb.frictions_mut()[id] = friction[j];
+                mb.armature_mut()[id] = config.armature[j];
+            }
+        }
+        Ok(plant)
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.joint_handles.len()
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Physics steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Physics time step (s).
+    pub fn dt(&self) -> f64 {
+        self.params.dt
+    }
+
+    /// Joint-steps on which a torque was clamped, since the start.
+    pub fn clamp_events(&self) -> u64 {
+        self.clamp_events
+    }
+
+    /// The multibody and, per joint, its generalised-coordinate index.
+    fn multibody_and_dofs(&mut self) -> (&mut rapier3d_f64::prelude::Multibody, Vec<usize>) {
+        let mut ids = Vec::with_capacity(self.joint_handles.len());
+        for h in &self.joint_handles {
+            let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
+            ids.push(mb.link(link).expect("link id from the handle").assembly_id());
+        }
+        let (mb, _) = self.multibody_joints.get_mut(self.joint_handles[0]).expect("joint handles are kept valid");
+        (mb, ids)
+    }
+
+    fn multibody(&self) -> (&rapier3d_f64::prelude::Multibody, Vec<usize>) {
+        let mut ids = Vec::with_capacity(self.joint_handles.len());
+        let mut out = None;
+        for h in &self.joint_handles {
+            let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
+            ids.push(mb.link(link).expect("link id from the handle").assembly_id());
+            out = Some(mb);
+        }
+        (out.expect("at least one joint"), ids)
+    }
+
+    /// Joint positions from the encoders (rad).
+    pub fn q(&self) -> Vec<f64> {
+        self.joint_handles
+            .iter()
+            .map(|h| {
+                let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
+                mb.link(link).expect("link id from the handle").joint.coords()[3]
+            })
+            .collect()
+    }
+
+    /// Joint velocities from the encoders (rad/s).
+    pub fn dq(&self) -> Vec<f64> {
+        let (mb, ids) = self.multibody();
+        let v = mb.generalized_velocity();
+        ids.iter().map(|&i| v[i]).collect()
+    }
+
+    /// Joint accelerations of the last step (rad/s²), as rapier computed them.
+    pub fn ddq(&self) -> Vec<f64> {
+        let (mb, ids) = self.multibody();
+        let a = mb.generalized_acceleration();
+        ids.iter().map(|&i| a[i]).collect()
+    }
+
+    /// Sets the joint state (and recomputes the link poses).
+    pub fn set_state(&mut self, q: &[f64], dq: &[f64]) -> Result<(), PlantError> {
+        per_joint("q", q, self.dof())?;
+        per_joint("dq", dq, self.dof())?;
+        let current = self.q();
+        let (mb, ids) = self.multibody_and_dofs();
+        let mut disp = vec![0.0; mb.ndofs()];
+        for (j, &id) in ids.iter().enumerate() {
+            disp[id] = q[j] - current[j];
+        }
+        mb.apply_displacements(&disp);
+        let mut v = mb.generalized_velocity_mut();
+        for (j, &id) in ids.iter().enumerate() {
+            v[id] = dq[j];
+        }
+        let (mb, _) = self
+            .multibody_joints
+            .get_mut(self.joint_handles[0])
+            .expect("joint handles are kept valid");
+        mb.forward_kinematics(&self.bodies, true);
+        mb.update_rigid_bodies(&mut self.bodies, false);
+        Ok(())
+    }
+
+    /// Sets the joint torque held over the following steps, clamped to the effort limits when the
+    /// plant is so configured. Non-finite torques are refused: NaN never reaches the multibody.
+    pub fn apply_torque(&mut self, tau: &[f64]) -> Result<ClampReport, PlantError> {
+        per_joint("tau", tau, self.dof())?;
+        let mut report = ClampReport {
+            applied: Vec::with_capacity(tau.len()),
+            clamped_joints: Vec::new(),
+        };
+        for (j, (&t, &limit)) in tau.iter().zip(&self.effort_limits).enumerate() {
+            let applied = if self.clamp && t.abs() > limit {
+                report.clamped_joints.push(j);
+                limit.copysign(t)
+            } else {
+                t
+            };
+            report.applied.push(applied);
+        }
+        self.torque.copy_from_slice(&report.applied);
+        self.clamped_now = report.clamped_joints.len();
+        Ok(report)
+    }
+
+    /// The torque currently held (N·m), after clamping.
+    pub fn applied_torque(&self) -> &[f64] {
+        &self.torque
+    }
+
+    /// Advances one physics step with the held torque.
+    pub fn step(&mut self) -> Result<(), PlantError> {
+        // Joint axes move with the links: the world-frame torques are set anew every step.
+        // Joint j pushes its child by +τ_j·axis and its parent by −τ_j·axis (the fixed base
+        // takes no torque that matters).
+        for h in &self.link_bodies {
+            self.bodies[*h].reset_torques(false);
+        }
+        for (j, &tau) in self.torque.iter().enumerate() {
+            let child = self.link_bodies[j + 1];
+            let torque = self.bodies[child].rotation() * self.axes[j] * tau;
+            self.bodies[child].add_torque(torque, false);
+            if j > 0 {
+                self.bodies[self.link_bodies[j]].add_torque(-torque, false);
+            }
+        }
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        self.steps += 1;
+        self.time = self.steps as f64 * self.params.dt;
+        self.clamp_events += self.clamped_now as u64;
+        let q = self.q();
+        let dq = self.dq();
+        if let Some(joint) = (0..q.len()).find(|&j| !(q[j].is_finite() && dq[j].is_finite())) {
+            return Err(PlantError::Diverged { t: self.time, joint });
+        }
+        Ok(())
+    }
+
+    /// Poses of every link in the base frame, base first (same order as the model's links).
+    pub fn link_poses(&self) -> Vec<Isometry3<f64>> {
+        self.link_bodies.iter().map(|h| to_isometry(self.bodies[*h].position())).collect()
+    }
+}

@@ -1,0 +1,277 @@
+//! Rigid-body dynamics of the chain (29)-(30): recursive Newton-Euler, mass matrix, the
+//! Christoffel-consistent Coriolis matrix and the Slotine-Li regressor of (30)/(37).
+//!
+//! Parameters θ_d: for each moving link, in its own frame, the 10 standard inertial parameters
+//! [m, m·c_x, m·c_y, m·c_z, I_xx, I_xy, I_xz, I_yy, I_yz, I_zz] with the inertia about the link
+//! origin (not the centre of mass), so that the dynamics are linear in θ_d.
+//!
+//! The paper's (29) writes H q̈ + (½Ḣ + C) q̇ + g with C skew-symmetric; "½Ḣ + C" is the usual
+//! Coriolis matrix built from the Christoffel symbols, which is what [`RobotModel::coriolis_matrix`]
+//! returns. Its product with a second velocity follows from polarisation of the velocity-product
+//! term c(q, v) = C(q, v)v, because the Christoffel symbols are symmetric in their two velocity
+//! indices: C(q, q̇) q̇_r = [c(q, q̇ + q̇_r) − c(q, q̇ − q̇_r)] / 4.
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, SMatrix, Vector3};
+
+use crate::model::{shift_inertia, LinkInertial};
+use crate::{RobotModel, RobotModelError};
+
+/// Standard inertial parameters per link.
+pub const PARAMS_PER_LINK: usize = 10;
+
+/// The 10 standard parameters of one link (see the module doc for the order).
+pub fn inertial_parameters_of(i: &LinkInertial) -> [f64; PARAMS_PER_LINK] {
+    let io = shift_inertia(&i.inertia_com, i.mass, &i.com.coords);
+    let h = i.com.coords * i.mass;
+    [
+        i.mass,
+        h.x,
+        h.y,
+        h.z,
+        io[(0, 0)],
+        io[(0, 1)],
+        io[(0, 2)],
+        io[(1, 1)],
+        io[(1, 2)],
+        io[(2, 2)],
+    ]
+}
+
+/// Angular velocity, angular acceleration and linear acceleration of a link origin (base frame).
+#[derive(Clone, Copy, Default)]
+struct LinkMotion {
+    w: Vector3<f64>,
+    dw: Vector3<f64>,
+    a: Vector3<f64>,
+}
+
+/// Link kinematics needed by the Newton-Euler passes.
+struct ChainState {
+    /// base_from_link for the moving links 1..=n.
+    rot: Vec<Matrix3<f64>>,
+    origin: Vec<Vector3<f64>>,
+    axis: Vec<Vector3<f64>>,
+}
+
+type Wrench6x10 = SMatrix<f64, 6, PARAMS_PER_LINK>;
+
+fn sym_basis(k: usize) -> Matrix3<f64> {
+    let mut e = Matrix3::zeros();
+    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][k];
+    e[(r, c)] = 1.0;
+    e[(c, r)] = 1.0;
+    e
+}
+
+impl RobotModel {
+    /// θ_d of the model's own inertials, 10 per moving link.
+    pub fn inertial_parameters(&self) -> DVector<f64> {
+        DVector::from_iterator(
+            PARAMS_PER_LINK * self.dof(),
+            self.links[1..].iter().flat_map(|l| inertial_parameters_of(&l.inertial)),
+        )
+    }
+
+    fn chain_state(&self, q: &[f64]) -> Result<ChainState, RobotModelError> {
+        let poses: Vec<Isometry3<f64>> = self.link_poses(q)?;
+        let moving = &poses[1..];
+        Ok(ChainState {
+            rot: moving.iter().map(|t| *t.rotation.to_rotation_matrix().matrix()).collect(),
+            origin: moving.iter().map(|t| t.translation.vector).collect(),
+            axis: moving
+                .iter()
+                .zip(&self.joints)
+                .map(|(t, j)| t.rotation * j.axis.into_inner())
+                .collect(),
+        })
+    }
+
+    /// Forward recursion of ω, ω̇ and the origin acceleration; gravity enters as a base
+    /// acceleration −g.
+    fn motion(&self, s: &ChainState, dq: &[f64], ddq: &[f64], gravity: bool) -> Vec<LinkMotion> {
+        let mut out = Vec::with_capacity(self.dof());
+        let mut prev = LinkMotion {
+            a: if gravity { -self.gravity } else { Vector3::zeros() },
+            ..Default::default()
+        };
+        let mut prev_origin = Vector3::zeros();
+        for i in 0..self.dof() {
+            let r = s.origin[i] - prev_origin;
+            let a = prev.a + prev.dw.cross(&r) + prev.w.cross(&prev.w.cross(&r));
+            let z = s.axis[i];
+            let m = LinkMotion {
+                w: prev.w + z * dq[i],
+                dw: prev.dw + z * ddq[i] + prev.w.cross(&z) * dq[i],
+                a,
+            };
+            out.push(m);
+            prev = m;
+            prev_origin = s.origin[i];
+        }
+        out
+    }
+
+    /// Newton-Euler wrench (force; moment about the link origin) of link `i` as a linear map of its
+    /// 10 parameters: rows 0-2 force, rows 3-5 moment, base frame.
+    fn wrench_regressor(rot: &Matrix3<f64>, m: &LinkMotion) -> Wrench6x10 {
+        let mut w = Wrench6x10::zeros();
+        w.fixed_view_mut::<3, 1>(0, 0).copy_from(&m.a);
+        for k in 0..3 {
+            let rk = rot.column(k).into_owned();
+            let f = m.dw.cross(&rk) + m.w.cross(&m.w.cross(&rk));
+            let n = rk.cross(&m.a);
+            w.fixed_view_mut::<3, 1>(0, 1 + k).copy_from(&f);
+            w.fixed_view_mut::<3, 1>(3, 1 + k).copy_from(&n);
+        }
+        let wl = rot.transpose() * m.w;
+        let dwl = rot.transpose() * m.dw;
+        for k in 0..6 {
+            let e = sym_basis(k);
+            let n = rot * (e * dwl + wl.cross(&(e * wl)));
+            w.fixed_view_mut::<3, 1>(3, 4 + k).copy_from(&n);
+        }
+        w
+    }
+
+    /// Joint torques from per-link wrenches by the backward recursion.
+    fn project_wrenches(&self, s: &ChainState, f: &[Vector3<f64>], n: &[Vector3<f64>]) -> DVector<f64> {
+        let dof = self.dof();
+        let mut tau = DVector::zeros(dof);
+        let mut force = Vector3::zeros();
+        let mut moment = Vector3::zeros();
+        for i in (0..dof).rev() {
+            let lever = if i + 1 < dof { s.origin[i + 1] - s.origin[i] } else { Vector3::zeros() };
+            moment = n[i] + moment + lever.cross(&force);
+            force += f[i];
+            tau[i] = s.axis[i].dot(&moment);
+        }
+        tau
+    }
+
+    fn rnea_with(&self, s: &ChainState, theta: &DVector<f64>, dq: &[f64], ddq: &[f64], gravity: bool) -> DVector<f64> {
+        let motion = self.motion(s, dq, ddq, gravity);
+        let mut f = Vec::with_capacity(self.dof());
+        let mut n = Vec::with_capacity(self.dof());
+        for (i, m) in motion.iter().enumerate() {
+            let th = theta.fixed_rows::<PARAMS_PER_LINK>(PARAMS_PER_LINK * i);
+            let w = Self::wrench_regressor(&s.rot[i], m) * th;
+            f.push(w.fixed_rows::<3>(0).into_owned());
+            n.push(w.fixed_rows::<3>(3).into_owned());
+        }
+        self.project_wrenches(s, &f, &n)
+    }
+
+    fn check_theta(&self, theta: &DVector<f64>) -> Result<(), RobotModelError> {
+        if theta.len() == PARAMS_PER_LINK * self.dof() {
+            Ok(())
+        } else {
+            Err(RobotModelError::DofMismatch {
+                what: "theta_d",
+                expected: PARAMS_PER_LINK * self.dof(),
+                got: theta.len(),
+            })
+        }
+    }
+
+    /// Inverse dynamics τ = H(q)q̈ + C(q, q̇)q̇ + g(q) by recursive Newton-Euler, for parameters θ.
+    pub fn inverse_dynamics(&self, q: &[f64], dq: &[f64], ddq: &[f64], theta: &DVector<f64>) -> Result<DVector<f64>, RobotModelError> {
+        self.check_len("dq", dq.len())?;
+        self.check_len("ddq", ddq.len())?;
+        self.check_theta(theta)?;
+        let s = self.chain_state(q)?;
+        Ok(self.rnea_with(&s, theta, dq, ddq, true))
+    }
+
+    /// Gravity torques g(q).
+    pub fn gravity_torques(&self, q: &[f64], theta: &DVector<f64>) -> Result<DVector<f64>, RobotModelError> {
+        let z = vec![0.0; self.dof()];
+        self.inverse_dynamics(q, &z, &z, theta)
+    }
+
+    /// Mass matrix H(q) (columns: RNEA with unit accelerations, no velocity, no gravity).
+    pub fn mass_matrix(&self, q: &[f64], theta: &DVector<f64>) -> Result<DMatrix<f64>, RobotModelError> {
+        self.check_theta(theta)?;
+        let s = self.chain_state(q)?;
+        let n = self.dof();
+        let zero = vec![0.0; n];
+        let mut h = DMatrix::zeros(n, n);
+        let mut e = vec![0.0; n];
+        for j in 0..n {
+            e[j] = 1.0;
+            h.set_column(j, &self.rnea_with(&s, theta, &zero, &e, false));
+            e[j] = 0.0;
+        }
+        // Symmetric by construction up to rounding; make it exactly so for the Cholesky solve.
+        Ok((&h + h.transpose()) * 0.5)
+    }
+
+    /// Velocity-product torques c(q, v) = C(q, v)v.
+    fn velocity_product(&self, s: &ChainState, theta: &DVector<f64>, v: &[f64]) -> DVector<f64> {
+        let zero = vec![0.0; self.dof()];
+        self.rnea_with(s, theta, v, &zero, false)
+    }
+
+    /// The Christoffel Coriolis matrix C(q, q̇) ("½Ḣ + C" of (29)), so that Ḣ − 2C is skew.
+    pub fn coriolis_matrix(&self, q: &[f64], dq: &[f64], theta: &DVector<f64>) -> Result<DMatrix<f64>, RobotModelError> {
+        self.check_len("dq", dq.len())?;
+        self.check_theta(theta)?;
+        let s = self.chain_state(q)?;
+        let n = self.dof();
+        let mut c = DMatrix::zeros(n, n);
+        for j in 0..n {
+            let mut plus = dq.to_vec();
+            let mut minus = dq.to_vec();
+            plus[j] += 1.0;
+            minus[j] -= 1.0;
+            let col = (self.velocity_product(&s, theta, &plus) - self.velocity_product(&s, theta, &minus)) * 0.25;
+            c.set_column(j, &col);
+        }
+        Ok(c)
+    }
+
+    /// Forward dynamics q̈ = H⁻¹(τ − C q̇ − g); `None` if H is not positive definite.
+    pub fn forward_dynamics(&self, q: &[f64], dq: &[f64], tau: &[f64], theta: &DVector<f64>) -> Result<Option<DVector<f64>>, RobotModelError> {
+        self.check_len("tau", tau.len())?;
+        let h = self.mass_matrix(q, theta)?;
+        let z = vec![0.0; self.dof()];
+        let bias = self.inverse_dynamics(q, dq, &z, theta)?;
+        let rhs = DVector::from_column_slice(tau) - bias;
+        Ok(h.cholesky().map(|c| c.solve(&rhs)))
+    }
+
+    /// The Slotine-Li regressor Y_d(q, q̇, q̇_r, q̈_r) of (30)/(37), n × 10n, with
+    /// Y_d θ = H q̈_r + C(q, q̇) q̇_r + g for every θ.
+    pub fn dynamics_regressor(&self, q: &[f64], dq: &[f64], dq_r: &[f64], ddq_r: &[f64]) -> Result<DMatrix<f64>, RobotModelError> {
+        self.check_len("dq", dq.len())?;
+        self.check_len("dq_r", dq_r.len())?;
+        self.check_len("ddq_r", ddq_r.len())?;
+        let n = self.dof();
+        let s = self.chain_state(q)?;
+        let zero = vec![0.0; n];
+        let plus: Vec<f64> = dq.iter().zip(dq_r).map(|(a, b)| a + b).collect();
+        let minus: Vec<f64> = dq.iter().zip(dq_r).map(|(a, b)| a - b).collect();
+        // Zero-velocity terms are linear in the accelerations, so H q̈_r and g share one pass.
+        let m_acc = self.motion(&s, &zero, ddq_r, true);
+        let m_plus = self.motion(&s, &plus, &zero, false);
+        let m_minus = self.motion(&s, &minus, &zero, false);
+        let mut y = DMatrix::zeros(n, PARAMS_PER_LINK * n);
+        for l in 0..n {
+            let w = Self::wrench_regressor(&s.rot[l], &m_acc[l])
+                + (Self::wrench_regressor(&s.rot[l], &m_plus[l]) - Self::wrench_regressor(&s.rot[l], &m_minus[l])) * 0.25;
+            let wf = w.fixed_rows::<3>(0);
+            let wn = w.fixed_rows::<3>(3);
+            for k in 0..=l {
+                let lever = s.origin[l] - s.origin[k];
+                let z = s.axis[k];
+                // z · (n + lever × f) = zᵀ n + (z × lever)ᵀ f... written as zᵀn + (lever × f)·z.
+                let zl = lever.cross(&z); // (lever × f)·z = f·(z × lever) = −f·(lever × z)
+                for c in 0..PARAMS_PER_LINK {
+                    let fc = wf.column(c);
+                    let nc = wn.column(c);
+                    y[(k, PARAMS_PER_LINK * l + c)] = z.dot(&nc) - zl.dot(&fc);
+                }
+            }
+        }
+        Ok(y)
+    }
+}

@@ -1,0 +1,354 @@
+//! URDF → [`RobotModel`]: the one place where the file format meets the chain.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+
+use crate::model::{combine_inertials, CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel};
+use crate::RobotModelError;
+
+/// Standard gravity (m/s²) along the base frame's −z; a model field, so a user may change it.
+const STANDARD_GRAVITY: f64 = 9.80665;
+
+impl RobotModel {
+    /// Loads a serial-chain robot from a URDF file.
+    pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, RobotModelError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| RobotModelError::Io {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        Self::from_urdf_str(&text, &path.display().to_string())
+    }
+
+    /// Loads a serial-chain robot from URDF text; `source_name` labels errors.
+    pub fn from_urdf_str(text: &str, source_name: &str) -> Result<Self, RobotModelError> {
+        let robot = urdf_rs::read_from_string(text).map_err(|e| RobotModelError::Parse {
+            source_name: source_name.to_string(),
+            reason: e.to_string(),
+        })?;
+        build(&robot, source_name)
+    }
+}
+
+fn pose_of(origin: &urdf_rs::Pose) -> Isometry3<f64> {
+    let [x, y, z] = origin.xyz.0;
+    let [r, p, yaw] = origin.rpy.0;
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(r, p, yaw),
+    )
+}
+
+fn finite(
+    source_name: &str,
+    element: &'static str,
+    name: &str,
+    field: &'static str,
+    values: &[f64],
+) -> Result<(), RobotModelError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(RobotModelError::BadNumber {
+            source_name: source_name.to_string(),
+            element,
+            name: name.to_string(),
+            field,
+            reason: format!("not a finite number: {values:?}"),
+        })
+    }
+}
+
+fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotModelError> {
+    let i = &link.inertial;
+    finite(src, "link", &link.name, "inertial/origin", &[i.origin.xyz.0, i.origin.rpy.0].concat())?;
+    let t = &i.inertia;
+    finite(src, "link", &link.name, "inertial/inertia", &[t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz])?;
+    finite(src, "link", &link.name, "inertial/mass", &[i.mass.value])?;
+    if i.mass.value < 0.0 {
+        return Err(RobotModelError::BadInertial {
+            source_name: src.to_string(),
+            link: link.name.clone(),
+            reason: format!("negative mass {}", i.mass.value),
+        });
+    }
+    let local = Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
+    let pose = pose_of(&i.origin);
+    let r = pose.rotation.to_rotation_matrix();
+    let inertia_com = r.matrix() * local * r.matrix().transpose();
+    // Physical inertia: positive semi-definite with the triangle inequality on principal moments.
+    let eig = local.symmetric_eigenvalues();
+    let (a, b, c) = (eig[0], eig[1], eig[2]);
+    let tol = 1e-12 * (a.abs() + b.abs() + c.abs()).max(1e-30);
+    if a < -tol || b < -tol || c < -tol || a + b < c - tol || b + c < a - tol || a + c < b - tol {
+        return Err(RobotModelError::BadInertial {
+            source_name: src.to_string(),
+            link: link.name.clone(),
+            reason: format!("inertia tensor is not physical (principal moments {a:.3e}, {b:.3e}, {c:.3e})"),
+        });
+    }
+    Ok(LinkInertial {
+        mass: i.mass.value,
+        com: Point3::from(pose.translation.vector),
+        inertia_com,
+    })
+}
+
+fn link_collision(src: &str, link: &urdf_rs::Link, skipped: &mut Vec<String>) -> Result<Vec<CollisionShape>, RobotModelError> {
+    let mut out = Vec::new();
+    for c in &link.collision {
+        finite(src, "link", &link.name, "collision/origin", &[c.origin.xyz.0, c.origin.rpy.0].concat())?;
+        let pose = pose_of(&c.origin);
+        let positive = |field: &'static str, v: f64| -> Result<f64, RobotModelError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(RobotModelError::BadNumber {
+                    source_name: src.to_string(),
+                    element: "link",
+                    name: link.name.clone(),
+                    field,
+                    reason: format!("collision size must be a positive number, got {v}"),
+                })
+            }
+        };
+        match &c.geometry {
+            urdf_rs::Geometry::Capsule { radius, length } => {
+                let radius = positive("collision/capsule/radius", *radius)?;
+                let half = 0.5 * positive("collision/capsule/length", *length)?;
+                out.push(CollisionShape::Capsule {
+                    a: pose.transform_point(&Point3::new(0.0, 0.0, -half)),
+                    b: pose.transform_point(&Point3::new(0.0, 0.0, half)),
+                    radius,
+                });
+            }
+            urdf_rs::Geometry::Cylinder { radius, length } => out.push(CollisionShape::Cylinder {
+                link_from_shape: pose,
+                half_height: 0.5 * positive("collision/cylinder/length", *length)?,
+                radius: positive("collision/cylinder/radius", *radius)?,
+            }),
+            urdf_rs::Geometry::Box { size } => {
+                let [x, y, z] = size.0;
+                out.push(CollisionShape::Cuboid {
+                    link_from_shape: pose,
+                    half_extents: Vector3::new(
+                        0.5 * positive("collision/box/size", x)?,
+                        0.5 * positive("collision/box/size", y)?,
+                        0.5 * positive("collision/box/size", z)?,
+                    ),
+                });
+            }
+            urdf_rs::Geometry::Sphere { radius } => out.push(CollisionShape::Ball {
+                center: Point3::from(pose.translation.vector),
+                radius: positive("collision/sphere/radius", *radius)?,
+            }),
+            urdf_rs::Geometry::Mesh { .. } => skipped.push(link.name.clone()),
+        }
+    }
+    Ok(out)
+}
+
+fn transform_shape(s: &CollisionShape, t: &Isometry3<f64>) -> CollisionShape {
+    match *s {
+        CollisionShape::Capsule { a, b, radius } => CollisionShape::Capsule {
+            a: t.transform_point(&a),
+            b: t.transform_point(&b),
+            radius,
+        },
+        CollisionShape::Cuboid { link_from_shape, half_extents } => CollisionShape::Cuboid {
+            link_from_shape: t * link_from_shape,
+            half_extents,
+        },
+        CollisionShape::Cylinder { link_from_shape, half_height, radius } => CollisionShape::Cylinder {
+            link_from_shape: t * link_from_shape,
+            half_height,
+            radius,
+        },
+        CollisionShape::Ball { center, radius } => CollisionShape::Ball {
+            center: t.transform_point(&center),
+            radius,
+        },
+    }
+}
+
+fn transform_inertial(i: &LinkInertial, t: &Isometry3<f64>) -> LinkInertial {
+    let r = t.rotation.to_rotation_matrix();
+    LinkInertial {
+        mass: i.mass,
+        com: t.transform_point(&i.com),
+        inertia_com: r.matrix() * i.inertia_com * r.matrix().transpose(),
+    }
+}
+
+fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelError> {
+    let not_chain = |reason: String| RobotModelError::NotSerialChain {
+        source_name: src.to_string(),
+        reason,
+    };
+    let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    if links.len() != robot.links.len() {
+        return Err(not_chain("two links share a name".into()));
+    }
+    let mut child_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
+    let mut has_parent: HashMap<&str, &str> = HashMap::new();
+    for j in &robot.joints {
+        for l in [&j.parent.link, &j.child.link] {
+            if !links.contains_key(l.as_str()) {
+                return Err(not_chain(format!("joint `{}` names unknown link `{l}`", j.name)));
+            }
+        }
+        if let Some(prev) = has_parent.insert(j.child.link.as_str(), j.name.as_str()) {
+            return Err(not_chain(format!(
+                "link `{}` is the child of two joints (`{prev}`, `{}`)",
+                j.child.link, j.name
+            )));
+        }
+        if let Some(prev) = child_joint.insert(j.parent.link.as_str(), j) {
+            return Err(not_chain(format!(
+                "link `{}` has two child joints (`{}`, `{}`): branches are not supported",
+                j.parent.link, prev.name, j.name
+            )));
+        }
+    }
+    let roots: Vec<&str> = robot
+        .links
+        .iter()
+        .map(|l| l.name.as_str())
+        .filter(|l| !has_parent.contains_key(l))
+        .collect();
+    let root = match roots.as_slice() {
+        [r] => *r,
+        [] => return Err(not_chain("no root link (the joints form a loop)".into())),
+        many => return Err(not_chain(format!("several root links: {many:?}"))),
+    };
+
+    let mut skipped = Vec::new();
+    let mut out_links = vec![LinkModel {
+        name: root.to_string(),
+        inertial: link_inertial(src, links[root])?,
+        collision: link_collision(src, links[root], &mut skipped)?,
+    }];
+    let mut out_joints: Vec<JointModel> = Vec::new();
+    // Pose of the current URDF link in the frame of the last chain link it is merged into.
+    let mut merged_from_current = Isometry3::identity();
+    let mut tool_name = root.to_string();
+    let mut current = root;
+    let mut visited = 1usize;
+    while let Some(j) = child_joint.get(current) {
+        visited += 1;
+        if visited > robot.links.len() {
+            return Err(not_chain("the joints form a loop".into()));
+        }
+        finite(src, "joint", &j.name, "origin", &[j.origin.xyz.0, j.origin.rpy.0].concat())?;
+        let origin = merged_from_current * pose_of(&j.origin);
+        let child = links[j.child.link.as_str()];
+        match j.joint_type {
+            urdf_rs::JointType::Fixed => {
+                let last = out_links.last_mut().expect("chain has a root link");
+                let inertial = link_inertial(src, child)?;
+                if inertial.mass > 0.0 {
+                    last.inertial = combine_inertials(&last.inertial, &transform_inertial(&inertial, &origin));
+                }
+                for s in link_collision(src, child, &mut skipped)? {
+                    last.collision.push(transform_shape(&s, &origin));
+                }
+                merged_from_current = origin;
+                tool_name = child.name.clone();
+            }
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                let axis = Vector3::from(j.axis.xyz.0);
+                finite(src, "joint", &j.name, "axis", axis.as_slice())?;
+                let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| RobotModelError::BadNumber {
+                    source_name: src.to_string(),
+                    element: "joint",
+                    name: j.name.clone(),
+                    field: "axis",
+                    reason: "zero-length axis".into(),
+                })?;
+                let l = &j.limit;
+                finite(src, "joint", &j.name, "limit", &[l.effort, l.velocity])?;
+                let bad = |field: &'static str, reason: String| RobotModelError::BadNumber {
+                    source_name: src.to_string(),
+                    element: "joint",
+                    name: j.name.clone(),
+                    field,
+                    reason,
+                };
+                if l.effort <= 0.0 {
+                    return Err(bad("limit/effort", format!("effort limit must be positive, got {}", l.effort)));
+                }
+                if l.velocity <= 0.0 {
+                    return Err(bad("limit/velocity", format!("velocity limit must be positive, got {}", l.velocity)));
+                }
+                let kind = if j.joint_type == urdf_rs::JointType::Revolute {
+                    finite(src, "joint", &j.name, "limit/lower,upper", &[l.lower, l.upper])?;
+                    if l.lower >= l.upper {
+                        return Err(bad("limit", format!("lower {} is not below upper {}", l.lower, l.upper)));
+                    }
+                    JointKind::Revolute { lower: l.lower, upper: l.upper }
+                } else {
+                    JointKind::Continuous
+                };
+                let (damping, friction) = j.dynamics.as_ref().map_or((0.0, 0.0), |d| (d.damping, d.friction));
+                finite(src, "joint", &j.name, "dynamics", &[damping, friction])?;
+                if damping < 0.0 || friction < 0.0 {
+                    return Err(bad("dynamics", "damping and friction must be non-negative".into()));
+                }
+                let inertial = link_inertial(src, child)?;
+                if inertial.mass <= 0.0 {
+                    return Err(RobotModelError::BadInertial {
+                        source_name: src.to_string(),
+                        link: child.name.clone(),
+                        reason: "a moving link needs an <inertial> with positive mass".into(),
+                    });
+                }
+                out_joints.push(JointModel {
+                    name: j.name.clone(),
+                    parent_from_joint: origin,
+                    axis,
+                    kind,
+                    effort_limit: l.effort,
+                    velocity_limit: l.velocity,
+                    damping,
+                    friction,
+                });
+                out_links.push(LinkModel {
+                    name: child.name.clone(),
+                    inertial,
+                    collision: link_collision(src, child, &mut skipped)?,
+                });
+                merged_from_current = Isometry3::identity();
+                tool_name = child.name.clone();
+            }
+            ref other => {
+                return Err(RobotModelError::UnsupportedJoint {
+                    source_name: src.to_string(),
+                    joint: j.name.clone(),
+                    joint_type: format!("{other:?}").to_lowercase(),
+                });
+            }
+        }
+        current = j.child.link.as_str();
+    }
+    if visited != robot.links.len() {
+        return Err(not_chain(format!(
+            "{} of {} links are not on the chain from root `{root}`",
+            robot.links.len() - visited,
+            robot.links.len()
+        )));
+    }
+    if out_joints.is_empty() {
+        return Err(RobotModelError::NoJoints { source_name: src.to_string() });
+    }
+    Ok(RobotModel {
+        name: robot.name.clone(),
+        links: out_links,
+        joints: out_joints,
+        tool_name,
+        last_link_from_tool: merged_from_current,
+        gravity: Vector3::new(0.0, 0.0, -STANDARD_GRAVITY),
+        skipped_collision_meshes: skipped,
+    })
+}

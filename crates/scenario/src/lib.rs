@@ -1,0 +1,113 @@
+//! Scenarios: a TOML file fully describes a run (robot, camera, board, mounting, initial state,
+//! desired trajectory, controller and gains, rates, sensor realism, duration, seed). Experiments
+//! are data; the code holds no scenario constants.
+//!
+//! Every table rejects unknown keys; every number is validated after parsing, and an error names
+//! the file, the field (as a dotted path) and the reason.
+#![warn(missing_docs)]
+
+mod error;
+mod schema;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+pub use error::ScenarioError;
+pub use schema::*;
+
+/// A scenario as loaded: the parsed file, where it came from, and the repository root that its
+/// asset paths are relative to.
+#[derive(Clone, Debug)]
+pub struct LoadedScenario {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// Directory that relative asset paths resolve against.
+    pub root: PathBuf,
+}
+
+impl LoadedScenario {
+    /// Resolves an asset path from the scenario against the root.
+    pub fn asset(&self, p: &str) -> PathBuf {
+        let p = Path::new(p);
+        if p.is_absolute() { p.to_path_buf() } else { self.root.join(p) }
+    }
+}
+
+/// Finds a scenario by name (`scenarios/NAME.toml` under `root`) or by path.
+pub fn resolve(name_or_path: &str, root: &Path) -> Result<PathBuf, ScenarioError> {
+    let direct = PathBuf::from(name_or_path);
+    if direct.extension().is_some_and(|e| e == "toml") || direct.components().count() > 1 {
+        return if direct.is_file() {
+            Ok(direct)
+        } else {
+            Err(ScenarioError::NotFound {
+                name: name_or_path.to_string(),
+                looked_in: vec![direct],
+            })
+        };
+    }
+    let candidate = root.join("scenarios").join(format!("{name_or_path}.toml"));
+    if candidate.is_file() {
+        Ok(candidate)
+    } else {
+        Err(ScenarioError::NotFound {
+            name: name_or_path.to_string(),
+            looked_in: vec![candidate],
+        })
+    }
+}
+
+/// Parses and validates a scenario from text; `path` labels errors, `root` resolves assets.
+pub fn parse(text: &str, path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
+    let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        file: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let loaded = LoadedScenario {
+        scenario,
+        path: path.to_path_buf(),
+        root: root.to_path_buf(),
+    };
+    validate::scenario(&loaded)?;
+    Ok(loaded)
+}
+
+/// Reads, parses and validates a scenario file.
+pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io {
+        file: path.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    parse(&text, path, root)
+}
+
+/// Every `scenarios/*.toml` under `root` with its description, sorted by name.
+pub fn list(root: &Path) -> Vec<(String, Result<String, ScenarioError>)> {
+    let mut out = Vec::new();
+    let Ok(dir) = std::fs::read_dir(root.join("scenarios")) else {
+        return out;
+    };
+    for entry in dir.flatten() {
+        let p = entry.path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let desc = std::fs::read_to_string(&p)
+                .map_err(|e| ScenarioError::Io {
+                    file: p.clone(),
+                    reason: e.to_string(),
+                })
+                .and_then(|t| {
+                    let v: toml::Table = toml::from_str(&t).map_err(|e| ScenarioError::Parse {
+                        file: p.clone(),
+                        reason: e.to_string(),
+                    })?;
+                    Ok(v.get("description").and_then(|d| d.as_str()).unwrap_or("(no description)").to_string())
+                });
+            out.push((name, desc));
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}

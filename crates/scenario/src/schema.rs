@@ -1,0 +1,339 @@
+//! The scenario file format. Field docs say what each number means; the scenario files say why
+//! each value was chosen.
+
+use serde::{Deserialize, Serialize};
+use vs_control::IbuvsConfig;
+use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig};
+
+/// A 3 × 4 homogeneous transform given by its first three rows [R | t].
+pub type Transform3x4 = [[f64; 4]; 3];
+
+/// A complete run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// One line for `testbed list`.
+    pub description: String,
+    /// Seed of every random number in the run (sensor noise, dropped frames).
+    pub seed: u64,
+    /// Simulated duration (s).
+    #[serde(default = "default_duration")]
+    pub duration: f64,
+    /// The robot.
+    pub robot: RobotSpec,
+    /// Physics.
+    pub plant: PlantSpec,
+    /// Camera intrinsics asset.
+    pub camera: AssetSpec,
+    /// Board asset.
+    pub board: AssetSpec,
+    /// Where camera and board are (Table 1).
+    pub mounting: MountingSpec,
+    /// Sensor realism.
+    #[serde(default)]
+    pub sensor: SensorSpec,
+    /// Desired trajectory.
+    pub trajectory: TrajectorySpec,
+    /// Controller, its rate, gains and prior.
+    pub controller: ControllerSpec,
+    /// Static obstacles (occluders) in the base frame.
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+    /// Logging rates.
+    #[serde(default)]
+    pub recording: RecordingSpec,
+}
+
+/// 1500 control periods at 30 Hz, as Table 5.
+pub fn default_duration() -> f64 {
+    49.5
+}
+
+/// Robot description and initial state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// URDF path, relative to the repository root.
+    pub urdf: String,
+    /// q(0) (rad).
+    pub initial_q: Vec<f64>,
+    /// q̇(0) (rad/s); zero when absent.
+    #[serde(default)]
+    pub initial_dq: Option<Vec<f64>>,
+}
+
+/// Physics parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// Physics step (s).
+    pub dt: f64,
+    /// rapier substeps per step.
+    #[serde(default = "default_substeps")]
+    pub substeps: usize,
+    /// Reflected rotor inertia per joint (kg·m²).
+    pub armature: Vec<f64>,
+    /// Viscous damping per joint (N·m·s/rad); URDF values when absent.
+    #[serde(default)]
+    pub damping: Option<Vec<f64>>,
+    /// Dry friction per joint (N·m); URDF values when absent.
+    #[serde(default)]
+    pub friction: Option<Vec<f64>>,
+    /// Clamp torques to the URDF effort limits.
+    #[serde(default = "default_true")]
+    pub clamp_to_effort_limits: bool,
+}
+
+fn default_substeps() -> usize {
+    4
+}
+
+fn default_true() -> bool {
+    true
+}
+
+/// A path to an asset file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AssetSpec {
+    /// Path relative to the repository root.
+    pub file: String,
+}
+
+/// Camera mounting kind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MountingKind {
+    /// Camera fixed in the world, board on the end-effector.
+    EyeToHand,
+    /// Camera on the end-effector, board fixed in the world.
+    EyeInHand,
+}
+
+/// Camera and board placement; one form for both mountings (Table 1). Transforms are named
+/// after the frames they map, `a_from_b` meaning p_a = T p_b (the paper's T_b^a).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountingSpec {
+    /// Which mounting.
+    pub kind: MountingKind,
+    /// Eye-to-hand camera pose, T_b^c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_from_base: Option<Transform3x4>,
+    /// Eye-in-hand camera pose, T_e^c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_from_tool: Option<Transform3x4>,
+    /// Eye-to-hand board pose, T_End^ColorBoard.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_from_tool: Option<Transform3x4>,
+    /// Eye-in-hand board pose, T_b^B.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_from_base: Option<Transform3x4>,
+}
+
+impl MountingSpec {
+    /// The placement fields as one value.
+    pub fn placement(&self) -> Placement {
+        Placement {
+            camera_from_base: self.camera_from_base,
+            camera_from_tool: self.camera_from_tool,
+            board_from_tool: self.board_from_tool,
+            board_from_base: self.board_from_base,
+        }
+    }
+}
+
+/// The two transforms that place camera and board: eye-to-hand needs `camera_from_base` (T_b^c)
+/// and `board_from_tool` (T_End^ColorBoard); eye-in-hand needs `camera_from_tool` (T_e^c) and
+/// `board_from_base` (T_b^B).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Placement {
+    /// Eye-to-hand camera pose, T_b^c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_from_base: Option<Transform3x4>,
+    /// Eye-in-hand camera pose, T_e^c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_from_tool: Option<Transform3x4>,
+    /// Eye-to-hand board pose, T_End^ColorBoard.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_from_tool: Option<Transform3x4>,
+    /// Eye-in-hand board pose, T_b^B.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub board_from_base: Option<Transform3x4>,
+}
+
+impl Placement {
+    /// (camera transform, board transform, their field names) for `kind`.
+    pub fn pair(&self, kind: MountingKind) -> (Option<&Transform3x4>, Option<&Transform3x4>, &'static str, &'static str) {
+        match kind {
+            MountingKind::EyeToHand => (self.camera_from_base.as_ref(), self.board_from_tool.as_ref(), "camera_from_base", "board_from_tool"),
+            MountingKind::EyeInHand => (self.camera_from_tool.as_ref(), self.board_from_base.as_ref(), "camera_from_tool", "board_from_base"),
+        }
+    }
+}
+
+/// Sensor realism (defaults: ideal except the 30 Hz frame rate of the paper's cameras).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorSpec {
+    /// Frames per second.
+    pub frame_rate_hz: f64,
+    /// Delay of a frame, in frames.
+    pub latency_frames: usize,
+    /// Gaussian pixel noise σ (px), per axis.
+    pub noise_sigma_px: f64,
+    /// Round measured pixels to integers.
+    pub quantise: bool,
+    /// Probability that a frame is lost.
+    pub drop_probability: f64,
+    /// Observe at every control update instead (the "continuous camera" of the tests).
+    pub continuous: bool,
+}
+
+impl Default for SensorSpec {
+    fn default() -> Self {
+        Self {
+            frame_rate_hz: 30.0,
+            latency_frames: 0,
+            noise_sigma_px: 0.0,
+            quantise: false,
+            drop_probability: 0.0,
+            continuous: false,
+        }
+    }
+}
+
+/// Plane of the Cartesian circle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum CirclePlane {
+    /// Perpendicular to the camera's optical axis at the centre pose: the features draw circles
+    /// in the image.
+    ImagePlane,
+    /// Perpendicular to this base-frame vector.
+    Normal([f64; 3]),
+}
+
+/// Desired trajectory: the images of one rigid motion, so that zero error is reachable (NOTES §2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectorySpec {
+    /// End-effector configuration at the centre of the circle (rad).
+    pub center_q: Vec<f64>,
+    /// Circle radius (m) traced by the end-effector origin, orientation held.
+    pub radius: f64,
+    /// Period of one revolution (s).
+    pub period: f64,
+    /// Phase at t = 0 (rad).
+    #[serde(default)]
+    pub phase: f64,
+    /// Plane of the circle.
+    pub plane: CirclePlane,
+}
+
+/// The controller, its rate and its prior.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// Control rate (Hz); torques are held between updates.
+    pub rate_hz: f64,
+    /// Scheme and gains.
+    pub scheme: SchemeSpec,
+    /// The controller's prior knowledge of the unknowns.
+    pub prior: PriorSpec,
+}
+
+/// A controller scheme.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum SchemeSpec {
+    /// IBUVS-F / IBUVS-A / IBUVS-AAG.
+    Ibuvs(IbuvsConfig),
+    /// Classic calibrated IBVS (not from the paper).
+    CalibratedIbvs(CalibratedIbvsConfig),
+    /// Broyden uncalibrated IBVS (not from the paper).
+    Broyden(BroydenConfig),
+}
+
+/// What the controller believes about the unknowns, used only for its initial estimates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PriorSpec {
+    /// θ̂_d(0) = dynamics_scale × θ_d of the URDF.
+    pub dynamics_scale: f64,
+    /// Believed intrinsics fx, fy, u0, v0 (px).
+    pub intrinsics: [f64; 4],
+    /// Believed camera and board transforms (same names and meaning as in `mounting`).
+    pub placement: Placement,
+    /// Believed feature positions in the board frame (m); the board file's when absent.
+    #[serde(default)]
+    pub features: Option<Vec<[f64; 3]>>,
+}
+
+/// A box obstacle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    /// Pose of the box centre in the base frame.
+    pub pose: Transform3x4,
+    /// Half extents (m).
+    pub half_extents: [f64; 3],
+}
+
+/// How often the Rerun recorder logs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordingSpec {
+    /// 3D scene and image plane (Hz).
+    pub scene_hz: f64,
+    /// Time series (Hz).
+    pub series_hz: f64,
+}
+
+impl Default for RecordingSpec {
+    fn default() -> Self {
+        Self {
+            scene_hz: 30.0,
+            series_hz: 100.0,
+        }
+    }
+}
+
+/// A study: the same base scenario run with several controllers (Table 5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Table5Study {
+    /// Must be "table5".
+    pub study: String,
+    /// One line for `testbed list`.
+    pub description: String,
+    /// Base scenario name or path.
+    pub base: String,
+    /// Duration of each run (s).
+    pub duration: f64,
+    /// Convergence threshold on the average pixel error (px).
+    pub threshold_px: f64,
+    /// IBUVS-A gains template (λ is set per group).
+    pub ibuvs_a: IbuvsConfig,
+    /// IBUVS-AAG template (the adaptive gain is set per group).
+    pub ibuvs_aag: IbuvsConfig,
+    /// IBUVS-F template (λ is set per group).
+    pub ibuvs_f: IbuvsConfig,
+    /// The seven groups of Table 5.
+    pub groups: Vec<Table5Group>,
+}
+
+/// One row of Table 5 with the paper's times.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Table5Group {
+    /// IBUVS-A λ.
+    pub a_lambda: f64,
+    /// IBUVS-AAG λ(∞), λ(0), λ'(0).
+    pub aag: [f64; 3],
+    /// IBUVS-F λ.
+    pub f_lambda: f64,
+    /// The paper's convergent times (s): A, AAG, F.
+    pub paper_s: [f64; 3],
+}

@@ -1,0 +1,86 @@
+//! Desired trajectories: the images of one rigid motion of the end-effector, so that zero image
+//! error is reachable (NOTES §2), as the paper's experiments track circles (Figs. 5, 9).
+//!
+//! The end-effector origin runs on a circle of radius r about its pose at `center_q`, orientation
+//! held; y_d(t) is the true camera's projection of the board features at that reference pose (the
+//! "teach by showing" a real user would do). ẏ_d and ÿ_d are central differences of y_d over
+//! h = 1e-4 s, accurate to O(h²) ≈ 1e-8 relative on this smooth motion.
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use vs_control::DesiredSample;
+use vs_robot::{CameraMounting, PoseDerivatives};
+use vs_vision::Rig;
+
+/// A Cartesian circle of the end-effector and its image.
+#[derive(Clone, Debug)]
+pub struct CircleTrajectory {
+    centre: Isometry3<f64>,
+    e1: Vector3<f64>,
+    e2: Vector3<f64>,
+    radius: f64,
+    omega: f64,
+    phase: f64,
+}
+
+const H: f64 = 1e-4;
+
+impl CircleTrajectory {
+    /// A circle about `centre` (tool pose in the base frame) in the plane normal to `normal`.
+    pub fn new(centre: Isometry3<f64>, normal: Vector3<f64>, radius: f64, period: f64, phase: f64) -> Self {
+        let n = normal.normalize();
+        let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let e1 = n.cross(&helper).normalize();
+        let e2 = n.cross(&e1);
+        Self {
+            centre,
+            e1,
+            e2,
+            radius,
+            omega: 2.0 * std::f64::consts::PI / period,
+            phase,
+        }
+    }
+
+    /// The reference tool pose at time t.
+    pub fn tool_pose(&self, t: f64) -> Isometry3<f64> {
+        let a = self.omega * t + self.phase;
+        let offset = self.radius * (a.cos() * self.e1 + a.sin() * self.e2);
+        Isometry3::from_parts(Translation3::from(self.centre.translation.vector + offset), self.centre.rotation)
+    }
+
+    /// The reference tool position at time t.
+    pub fn tool_position(&self, t: f64) -> Point3<f64> {
+        Point3::from(self.tool_pose(t).translation.vector)
+    }
+
+    fn pixels(&self, rig: &Rig, t: f64) -> Vec<[f64; 2]> {
+        let tool = self.tool_pose(t);
+        let pose = match rig.mounting().kind {
+            CameraMounting::EyeToHand => tool,
+            CameraMounting::EyeInHand => tool.inverse(),
+        };
+        let r = *pose.rotation.to_rotation_matrix().matrix();
+        let pd = PoseDerivatives {
+            r,
+            p: pose.translation.vector,
+            dr: Vec::new(),
+            dp: Vec::new(),
+        };
+        rig.project_with(&pd).iter().map(|p| [p.pixel.x, p.pixel.y]).collect()
+    }
+
+    /// y_d, ẏ_d, ÿ_d at time t through the true camera `rig`.
+    pub fn sample(&self, rig: &Rig, t: f64) -> DesiredSample {
+        let y = self.pixels(rig, t);
+        let yp = self.pixels(rig, t + H);
+        let ym = self.pixels(rig, t - H);
+        let dy = yp.iter().zip(&ym).map(|(a, b)| [(a[0] - b[0]) / (2.0 * H), (a[1] - b[1]) / (2.0 * H)]).collect();
+        let ddy = yp
+            .iter()
+            .zip(&ym)
+            .zip(&y)
+            .map(|((a, b), c)| [(a[0] - 2.0 * c[0] + b[0]) / (H * H), (a[1] - 2.0 * c[1] + b[1]) / (H * H)])
+            .collect();
+        DesiredSample { y, dy, ddy }
+    }
+}
