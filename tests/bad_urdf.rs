@@ -21,13 +21,21 @@ fn every_bad_urdf_gives_a_clear_error() {
             Err(_) => panic!("{file}: the loader panicked"),
         };
         println!("{file}: {err}");
-        assert!(err.contains(file.as_str()), "{file}: the error does not name the file: {err}");
-        assert!(err.contains(needle.as_str()), "{file}: expected `{needle}` in: {err}");
+        assert!(
+            err.contains(file.as_str()),
+            "{file}: the error does not name the file: {err}"
+        );
+        assert!(
+            err.contains(needle.as_str()),
+            "{file}: expected `{needle}` in: {err}"
+        );
     }
 }
 
 #[test]
 fn a_missing_file_names_the_path() {
-    let err = RobotModel::from_urdf_file("/nonexistent/robot.urdf").unwrap_err().to_string();
+    let err = RobotModel::from_urdf_file("/nonexistent/robot.urdf")
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("/nonexistent/robot.urdf"), "{err}");
 }

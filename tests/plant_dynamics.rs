@@ -15,11 +15,20 @@ fn plant(model: &RobotModel, dt: f64, substeps: usize) -> Plant {
 }
 
 /// Forward dynamics of the model with a diagonal armature added to H.
-fn model_acceleration(model: &RobotModel, q: &[f64], dq: &[f64], tau: &[f64], armature: &[f64]) -> DVector<f64> {
+fn model_acceleration(
+    model: &RobotModel,
+    q: &[f64],
+    dq: &[f64],
+    tau: &[f64],
+    armature: &[f64],
+) -> DVector<f64> {
     let theta = model.inertial_parameters();
-    let h = model.mass_matrix(q, &theta).unwrap() + DMatrix::from_diagonal(&DVector::from_column_slice(armature));
+    let h = model.mass_matrix(q, &theta).unwrap()
+        + DMatrix::from_diagonal(&DVector::from_column_slice(armature));
     let bias = model.inverse_dynamics(q, dq, &[0.0; 6], &theta).unwrap();
-    h.cholesky().unwrap().solve(&(DVector::from_column_slice(tau) - bias))
+    h.cholesky()
+        .unwrap()
+        .solve(&(DVector::from_column_slice(tau) - bias))
 }
 
 fn accel_after_one_step(p: &mut Plant, q: &[f64], dq: &[f64], tau: &[f64]) -> DVector<f64> {
@@ -40,7 +49,12 @@ fn plant_starts_where_it_is_put_and_links_follow_the_model() {
         p.set_state(&q, &dq).unwrap();
         let got_q = p.q();
         for j in 0..6 {
-            assert!((got_q[j] - q[j]).abs() < 1e-12, "q{j}: set {} read {}", q[j], got_q[j]);
+            assert!(
+                (got_q[j] - q[j]).abs() < 1e-12,
+                "q{j}: set {} read {}",
+                q[j],
+                got_q[j]
+            );
         }
         assert_eq!(p.dq(), dq);
         for (a, b) in p.link_poses().iter().zip(model.link_poses(&q).unwrap()) {
@@ -95,9 +109,14 @@ fn rapier_acceleration_with_velocity_is_first_order_accurate() {
         coarse = coarse.max((&a1 - &m).norm() / m.norm());
         fine = fine.max((&a2 - &m).norm() / m.norm());
     }
-    println!("|q̇| ≤ 1 rad/s: max relative q̈ error {coarse:.3e} at dt = 1e-3 s, {fine:.3e} at dt = 1e-4 s");
+    println!(
+        "|q̇| ≤ 1 rad/s: max relative q̈ error {coarse:.3e} at dt = 1e-3 s, {fine:.3e} at dt = 1e-4 s"
+    );
     assert!(fine < 1e-3, "relative error {fine} at dt = 1e-4");
-    assert!(coarse / fine > 5.0, "error does not shrink first-order: {coarse} → {fine}");
+    assert!(
+        coarse / fine > 5.0,
+        "error does not shrink first-order: {coarse} → {fine}"
+    );
 }
 
 /// Kinetic (with armature) plus potential energy of the model at (q, q̇).
@@ -112,7 +131,12 @@ fn energy(model: &RobotModel, q: &[f64], dq: &[f64], armature: f64) -> f64 {
         .iter()
         .zip(&poses)
         .skip(1)
-        .map(|(l, t)| -l.inertial.mass * model.gravity.dot(&t.transform_point(&l.inertial.com).coords))
+        .map(|(l, t)| {
+            -l.inertial.mass
+                * model
+                    .gravity
+                    .dot(&t.transform_point(&l.inertial.com).coords)
+        })
         .sum();
     kinetic + potential
 }
@@ -155,15 +179,29 @@ fn free_motion_energy_drift_is_bounded_and_shrinks_with_substeps() {
     let gravity = common::mico();
     let b = energy_drift(&gravity, 0.01, 5.0);
     let c = energy_drift(&gravity, 0.0, 5.0);
-    for (label, d) in [("no gravity, no armature", &a), ("gravity, armature 0.01", &b), ("gravity, no armature (not bounded)", &c)] {
+    for (label, d) in [
+        ("no gravity, no armature", &a),
+        ("gravity, armature 0.01", &b),
+        ("gravity, no armature (not bounded)", &c),
+    ] {
         for (s, (w, e0)) in [1, 2, 4].iter().zip(d.iter()) {
-            println!("{label}: substeps {s}: max |E − E0| over 5 s = {w:.4e} J ({:.3e} of E0 = {e0:.4} J)", w / e0);
+            println!(
+                "{label}: substeps {s}: max |E − E0| over 5 s = {w:.4e} J ({:.3e} of E0 = {e0:.4} J)",
+                w / e0
+            );
         }
     }
     assert!(a[2].0 < 1e-3 * a[2].1, "ideal zero-g drift {} J", a[2].0);
-    assert!(b[2].0 < 0.05 * b[2].1, "gravity + armature drift {} J", b[2].0);
+    assert!(
+        b[2].0 < 0.05 * b[2].1,
+        "gravity + armature drift {} J",
+        b[2].0
+    );
     for d in [&a, &b] {
-        assert!(d[1].0 < d[0].0 && d[2].0 < d[1].0, "drift does not shrink with substeps: {d:?}");
+        assert!(
+            d[1].0 < d[0].0 && d[2].0 < d[1].0,
+            "drift does not shrink with substeps: {d:?}"
+        );
     }
 }
 
@@ -171,7 +209,11 @@ fn free_motion_energy_drift_is_bounded_and_shrinks_with_substeps() {
 fn gravity_compensation_holds_the_arm_in_three_configurations() {
     let model = common::mico();
     let theta = model.inertial_parameters();
-    for q0 in [[0.0, 3.14, 3.14, 0.0, 0.0, 0.0], [0.5, 2.4, 1.2, 0.3, 1.2, -0.4], [-1.0, 3.8, 4.5, 2.0, -0.8, 1.0]] {
+    for q0 in [
+        [0.0, 3.14, 3.14, 0.0, 0.0, 0.0],
+        [0.5, 2.4, 1.2, 0.3, 1.2, -0.4],
+        [-1.0, 3.8, 4.5, 2.0, -0.8, 1.0],
+    ] {
         let mut p = plant(&model, 1e-3, 4);
         p.set_state(&q0, &[0.0; 6]).unwrap();
         let mut worst = 0.0_f64;
@@ -196,7 +238,10 @@ fn torques_above_the_effort_limit_are_clamped_and_counted() {
     let request = [100.0, -100.0, 1.0, 25.0, -1.0, 0.0];
     let report = p.apply_torque(&request).unwrap();
     assert_eq!(report.clamped_joints, vec![0, 1, 3]);
-    assert_eq!(report.applied, vec![limits[0], -limits[1], 1.0, limits[3], -1.0, 0.0]);
+    assert_eq!(
+        report.applied,
+        vec![limits[0], -limits[1], 1.0, limits[3], -1.0, 0.0]
+    );
     p.step().unwrap();
     p.step().unwrap();
     assert_eq!(p.clamp_events(), 6);
@@ -207,21 +252,45 @@ fn torques_above_the_effort_limit_are_clamped_and_counted() {
 fn non_finite_or_misshaped_inputs_are_refused() {
     let model = common::mico();
     let mut p = Plant::new(&model, &PlantConfig::ideal(6)).unwrap();
-    assert!(p.apply_torque(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+    assert!(
+        p.apply_torque(&[f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .is_err()
+    );
     assert!(p.apply_torque(&[0.0; 5]).is_err());
-    assert!(p.set_state(&[0.0; 6], &[f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0]).is_err());
+    assert!(
+        p.set_state(&[0.0; 6], &[f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .is_err()
+    );
     let mut bad = PlantConfig::ideal(6);
     bad.dt = -1.0;
-    assert!(Plant::new(&model, &bad).unwrap_err().to_string().contains("dt"));
+    assert!(
+        Plant::new(&model, &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("dt")
+    );
     let mut bad = PlantConfig::ideal(6);
     bad.armature = vec![-1.0; 6];
-    assert!(Plant::new(&model, &bad).unwrap_err().to_string().contains("armature"));
+    assert!(
+        Plant::new(&model, &bad)
+            .unwrap_err()
+            .to_string()
+            .contains("armature")
+    );
 }
 
 /// One RK4 step of the model's own dynamics (with a diagonal armature).
-fn rk4_step(model: &RobotModel, q: &[f64], dq: &[f64], dt: f64, armature: &[f64]) -> (Vec<f64>, Vec<f64>) {
+fn rk4_step(
+    model: &RobotModel,
+    q: &[f64],
+    dq: &[f64],
+    dt: f64,
+    armature: &[f64],
+) -> (Vec<f64>, Vec<f64>) {
     let f = |q: &[f64], v: &[f64]| model_acceleration(model, q, v, &[0.0; 6], armature);
-    let add = |a: &[f64], b: &DVector<f64>, s: f64| -> Vec<f64> { a.iter().zip(b.iter()).map(|(x, y)| x + s * y).collect() };
+    let add = |a: &[f64], b: &DVector<f64>, s: f64| -> Vec<f64> {
+        a.iter().zip(b.iter()).map(|(x, y)| x + s * y).collect()
+    };
     let v0 = DVector::from_column_slice(dq);
     let a1 = f(q, dq);
     let (q2, v2) = (add(q, &v0, dt / 2.0), add(dq, &a1, dt / 2.0));
@@ -245,7 +314,10 @@ fn trajectory_error_against_rk4_shrinks_with_substeps() {
     // armature over 0.5 s: a falling six-link chain is chaotic, so after about a second any two
     // integrators (RK4 at two step sizes included) part ways and a pointwise comparison over 2 s
     // measures the chaos, not the integrator.
-    for (label, gravity, armature, seconds) in [("no gravity, no armature", false, 0.0, 2.0), ("gravity, armature 0.01", true, 0.01, 0.5)] {
+    for (label, gravity, armature, seconds) in [
+        ("no gravity, no armature", false, 0.0, 2.0),
+        ("gravity, armature 0.01", true, 0.01, 0.5),
+    ] {
         let mut model = common::mico();
         if !gravity {
             model.gravity = nalgebra::Vector3::zeros();
@@ -265,11 +337,25 @@ fn trajectory_error_against_rk4_shrinks_with_substeps() {
             for _ in 0..(seconds / c.dt).round() as usize {
                 p.step().unwrap();
             }
-            let err = p.q().iter().zip(&q).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            println!("{label}: dt 1 ms, substeps {substeps}: max |q − q_RK4| after {seconds} s = {err:.4e} rad");
+            let err = p
+                .q()
+                .iter()
+                .zip(&q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            println!(
+                "{label}: dt 1 ms, substeps {substeps}: max |q − q_RK4| after {seconds} s = {err:.4e} rad"
+            );
             errors.push(err);
         }
-        assert!(errors[1] < errors[0] && errors[2] < errors[1], "{label}: more substeps should track RK4 better: {errors:?}");
-        assert!(errors[2] < 0.05, "{label}: 4 substeps off by {} rad after 2 s", errors[2]);
+        assert!(
+            errors[1] < errors[0] && errors[2] < errors[1],
+            "{label}: more substeps should track RK4 better: {errors:?}"
+        );
+        assert!(
+            errors[2] < 0.05,
+            "{label}: 4 substeps off by {} rad after 2 s",
+            errors[2]
+        );
     }
 }

@@ -37,11 +37,13 @@ fn regressor_with_reference_velocity_is_h_ddq_r_plus_c_dq_r_plus_g() {
         let h = model.mass_matrix(&q, &theta).unwrap();
         let c = model.coriolis_matrix(&q, &dq, &theta).unwrap();
         let g = model.gravity_torques(&q, &theta).unwrap();
-        let expect = &h * DVector::from_column_slice(&ddq_r) + &c * DVector::from_column_slice(&dq_r) + g;
+        let expect =
+            &h * DVector::from_column_slice(&ddq_r) + &c * DVector::from_column_slice(&dq_r) + g;
         worst = worst.max((&y * &theta - expect).abs().max());
         // C(q, q̇) q̇ reproduces the velocity terms of Newton-Euler.
         let zero = [0.0; 6];
-        let bias = model.inverse_dynamics(&q, &dq, &zero, &theta).unwrap() - model.gravity_torques(&q, &theta).unwrap();
+        let bias = model.inverse_dynamics(&q, &dq, &zero, &theta).unwrap()
+            - model.gravity_torques(&q, &theta).unwrap();
         assert!((&c * DVector::from_column_slice(&dq) - bias).abs().max() < 1e-10);
     }
     println!("max |Y_d(q,q̇,q̇_r,q̈_r)θ − (Hq̈_r + Cq̇_r + g)| = {worst:.3e} N·m");
@@ -61,13 +63,18 @@ fn hdot_minus_two_c_is_skew_symmetric() {
         let qp: Vec<f64> = q.iter().zip(&dq).map(|(a, b)| a + eps * b).collect();
         let qm: Vec<f64> = q.iter().zip(&dq).map(|(a, b)| a - eps * b).collect();
         // Ḣ along the motion, by a central difference (truncation error O(eps²)).
-        let hdot: DMatrix<f64> = (model.mass_matrix(&qp, &theta).unwrap() - model.mass_matrix(&qm, &theta).unwrap()) / (2.0 * eps);
+        let hdot: DMatrix<f64> = (model.mass_matrix(&qp, &theta).unwrap()
+            - model.mass_matrix(&qm, &theta).unwrap())
+            / (2.0 * eps);
         let n = hdot - 2.0 * model.coriolis_matrix(&q, &dq, &theta).unwrap();
         let sym = (&n + n.transpose()).abs().max();
         worst = worst.max(sym / n.abs().max().max(1e-12));
     }
     println!("max |N + Nᵀ| / max |N| for N = Ḣ − 2C: {worst:.3e}");
-    assert!(worst < 1e-6, "Ḣ − 2C not skew: relative symmetric part {worst}");
+    assert!(
+        worst < 1e-6,
+        "Ḣ − 2C not skew: relative symmetric part {worst}"
+    );
 }
 
 #[test]
@@ -80,9 +87,15 @@ fn mass_matrix_is_symmetric_positive_definite_and_forward_dynamics_inverts_rnea(
         let dq = common::random_vec(6, 2.0, &mut rng);
         let ddq = common::random_vec(6, 5.0, &mut rng);
         let h = model.mass_matrix(&q, &theta).unwrap();
-        assert!(h.clone().cholesky().is_some(), "H(q) not positive definite at {q:?}");
+        assert!(
+            h.clone().cholesky().is_some(),
+            "H(q) not positive definite at {q:?}"
+        );
         let tau = model.inverse_dynamics(&q, &dq, &ddq, &theta).unwrap();
-        let back = model.forward_dynamics(&q, &dq, tau.as_slice(), &theta).unwrap().unwrap();
+        let back = model
+            .forward_dynamics(&q, &dq, tau.as_slice(), &theta)
+            .unwrap()
+            .unwrap();
         assert!((back - DVector::from_column_slice(&ddq)).abs().max() < 1e-8);
     }
 }

@@ -7,7 +7,8 @@ use nalgebra::{Isometry3, Vector3};
 use vs_robot::{CameraMounting, ModifiedDh};
 
 fn dh() -> ModifiedDh {
-    ModifiedDh::from_toml_file(common::repo().join("assets/robots/mico/mdh.toml")).expect("mdh.toml loads")
+    ModifiedDh::from_toml_file(common::repo().join("assets/robots/mico/mdh.toml"))
+        .expect("mdh.toml loads")
 }
 
 #[test]
@@ -26,11 +27,18 @@ fn urdf_forward_kinematics_equals_modified_dh_at_1000_configurations() {
         let urdf = model.tool_pose(&q).unwrap();
         let via_dh: Isometry3<f64> = dh.tip_pose(&q) * dh6_from_ee;
         worst_p = worst_p.max((urdf.translation.vector - via_dh.translation.vector).norm());
-        let dr = urdf.rotation.to_rotation_matrix().matrix() - via_dh.rotation.to_rotation_matrix().matrix();
+        let dr = urdf.rotation.to_rotation_matrix().matrix()
+            - via_dh.rotation.to_rotation_matrix().matrix();
         worst_r = worst_r.max(dr.abs().max());
     }
-    println!("URDF vs DH over 1000 configurations: worst position {:.3e} m, worst rotation entry {worst_r:.3e}", worst_p);
-    assert!(worst_p < 5e-4, "position differs by {worst_p} m (bound 0.5 mm, the URDF's rounding)");
+    println!(
+        "URDF vs DH over 1000 configurations: worst position {:.3e} m, worst rotation entry {worst_r:.3e}",
+        worst_p
+    );
+    assert!(
+        worst_p < 5e-4,
+        "position differs by {worst_p} m (bound 0.5 mm, the URDF's rounding)"
+    );
     assert!(worst_r < 1e-9, "orientation differs by {worst_r}");
 }
 
@@ -38,11 +46,21 @@ fn urdf_forward_kinematics_equals_modified_dh_at_1000_configurations() {
 fn sanity_poses_of_notes_section_6() {
     let model = common::mico();
     let pi = std::f64::consts::PI;
-    let up = model.tool_pose(&[pi, pi, pi, 0.0, 0.0, 0.0]).unwrap().translation.vector;
+    let up = model
+        .tool_pose(&[pi, pi, pi, 0.0, 0.0, 0.0])
+        .unwrap()
+        .translation
+        .vector;
     let zero = model.tool_pose(&[0.0; 6]).unwrap().translation.vector;
     println!("q = (π,π,π,0,0,0): {up:?}; q = 0: {zero:?}");
-    assert!((up - Vector3::new(0.0, -0.067, 0.977)).norm() < 2e-3, "straight-up pose at {up:?}");
-    assert!((zero - Vector3::new(0.0, 0.067, 0.397)).norm() < 2e-3, "zero pose at {zero:?}");
+    assert!(
+        (up - Vector3::new(0.0, -0.067, 0.977)).norm() < 2e-3,
+        "straight-up pose at {up:?}"
+    );
+    assert!(
+        (zero - Vector3::new(0.0, 0.067, 0.397)).norm() < 2e-3,
+        "zero pose at {zero:?}"
+    );
 }
 
 #[test]
@@ -86,8 +104,14 @@ fn link_poses_end_at_the_tool_and_eye_in_hand_inverts_eye_to_hand() {
     let mut rng = common::rng(4);
     for _ in 0..20 {
         let q = common::random_q(&model, &mut rng);
-        let eth = model.unified_transform(&q, CameraMounting::EyeToHand).unwrap().isometry();
-        let eih = model.unified_transform(&q, CameraMounting::EyeInHand).unwrap().isometry();
+        let eth = model
+            .unified_transform(&q, CameraMounting::EyeToHand)
+            .unwrap()
+            .isometry();
+        let eih = model
+            .unified_transform(&q, CameraMounting::EyeInHand)
+            .unwrap()
+            .isometry();
         let id = eth * eih;
         assert!(id.translation.vector.norm() < 1e-12 && id.rotation.angle() < 1e-9);
     }

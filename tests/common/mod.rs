@@ -14,7 +14,8 @@ pub fn repo() -> PathBuf {
 
 /// The MICO model from `assets/`.
 pub fn mico() -> RobotModel {
-    RobotModel::from_urdf_file(repo().join("assets/robots/mico/m1n6s200.urdf")).expect("the MICO URDF loads")
+    RobotModel::from_urdf_file(repo().join("assets/robots/mico/m1n6s200.urdf"))
+        .expect("the MICO URDF loads")
 }
 
 /// A seeded RNG, so every test is reproducible.

@@ -15,7 +15,10 @@ use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
-use crate::{ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind, damped_pseudo_inverse};
+use crate::{
+    ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
+    damped_pseudo_inverse,
+};
 
 /// The joint loop shared by the baselines: τ = Y_d(q, q̇, q̇_ref, q̈_ref)θ_nom − K_v(q̇ − q̇_ref).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -35,7 +38,12 @@ struct JointLoop {
 }
 
 impl JointLoop {
-    fn torque(&mut self, model: &RobotModel, input: &ControlInput<'_>, dq_ref: &DVector<f64>) -> Result<DVector<f64>, String> {
+    fn torque(
+        &mut self,
+        model: &RobotModel,
+        input: &ControlInput<'_>,
+        dq_ref: &DVector<f64>,
+    ) -> Result<DVector<f64>, String> {
         if let Some(p) = &self.prev {
             let raw = (dq_ref - p) / input.dt;
             let w = input.dt / (self.cfg.ddq_filter_tau + input.dt);
@@ -103,12 +111,23 @@ pub struct CalibratedIbvs {
 
 impl CalibratedIbvs {
     /// A controller with the given calibration and nominal dynamic parameters.
-    pub fn new(model: RobotModel, calib: Calibration, cfg: CalibratedIbvsConfig, theta_nominal: DVector<f64>) -> Result<Self, ControlError> {
+    pub fn new(
+        model: RobotModel,
+        calib: Calibration,
+        cfg: CalibratedIbvsConfig,
+        theta_nominal: DVector<f64>,
+    ) -> Result<Self, ControlError> {
         validate_loop(&cfg.joint_loop, model.dof())?;
-        if !(cfg.lambda > 0.0 && cfg.depth_estimate > 0.0 && cfg.sigma_threshold > 0.0 && cfg.mu_max >= 0.0) {
+        if !(cfg.lambda > 0.0
+            && cfg.depth_estimate > 0.0
+            && cfg.sigma_threshold > 0.0
+            && cfg.mu_max >= 0.0)
+        {
             return Err(ControlError::BadConfig {
                 field: "calibrated_ibvs".into(),
-                reason: "lambda, depth_estimate, sigma_threshold must be positive, mu_max non-negative".into(),
+                reason:
+                    "lambda, depth_estimate, sigma_threshold must be positive, mu_max non-negative"
+                        .into(),
             });
         }
         let n = model.dof();
@@ -130,7 +149,10 @@ impl CalibratedIbvs {
     fn jacobian_rows(&self, q: &[f64], pixel: [f64; 2], z: f64) -> Result<DMatrix<f64>, String> {
         let [fx, fy, u0, v0] = self.calib.intrinsics;
         let tool = self.model.tool_pose(q).map_err(|e| e.to_string())?;
-        let jac = self.model.geometric_jacobian(q).map_err(|e| e.to_string())?;
+        let jac = self
+            .model
+            .geometric_jacobian(q)
+            .map_err(|e| e.to_string())?;
         let camera_from_base = match self.calib.mounting {
             CameraMounting::EyeToHand => self.calib.camera_from_mount,
             CameraMounting::EyeInHand => self.calib.camera_from_mount * tool.inverse(),
@@ -163,7 +185,10 @@ impl CalibratedIbvs {
 }
 
 fn validate_loop(l: &JointLoopConfig, dof: usize) -> Result<(), ControlError> {
-    if l.k_v.len() != dof || l.k_v.iter().any(|k| !(k.is_finite() && *k > 0.0)) || !(l.ddq_filter_tau >= 0.0) {
+    if l.k_v.len() != dof
+        || l.k_v.iter().any(|k| !(k.is_finite() && *k > 0.0))
+        || !(l.ddq_filter_tau >= 0.0)
+    {
         return Err(ControlError::BadConfig {
             field: "joint_loop".into(),
             reason: format!("k_v needs {dof} positive entries and ddq_filter_tau ≥ 0"),
@@ -264,13 +289,28 @@ impl Controller for CalibratedIbvs {
             let mut rows = |_: usize, p: [f64; 2]| self.jacobian_rows(&q, p, z);
             stack(input, self.cfg.lambda, &mut rows, n, &mut warnings).map_err(bad)?
         };
-        let (dq_ref, cond) = reference_velocity(&j, &rhs, n, self.cfg.sigma_threshold, self.cfg.mu_max, &mut warnings);
-        let tau = self.joint.torque(&self.model, input, &dq_ref).map_err(bad)?;
+        let (dq_ref, cond) = reference_velocity(
+            &j,
+            &rhs,
+            n,
+            self.cfg.sigma_threshold,
+            self.cfg.mu_max,
+            &mut warnings,
+        );
+        let tau = self
+            .joint
+            .torque(&self.model, input, &dq_ref)
+            .map_err(bad)?;
         check_finite("IBVS-calibrated", input.t, &tau)?;
         self.telemetry = Telemetry {
             depth_estimates: vec![z; input.pixels.len()],
             image_error: err,
-            s_q: input.dq.iter().zip(dq_ref.iter()).map(|(a, b)| a - b).collect(),
+            s_q: input
+                .dq
+                .iter()
+                .zip(dq_ref.iter())
+                .map(|(a, b)| a - b)
+                .collect(),
             dq_r: dq_ref.iter().copied().collect(),
             jacobian_inverse_condition: cond,
             lambda: self.cfg.lambda,
@@ -313,9 +353,17 @@ pub struct BroydenIbvs {
 
 impl BroydenIbvs {
     /// A controller starting from the image Jacobian `initial_jacobian` (2N × n, px/rad).
-    pub fn new(model: RobotModel, cfg: BroydenConfig, initial_jacobian: DMatrix<f64>, theta_nominal: DVector<f64>) -> Result<Self, ControlError> {
+    pub fn new(
+        model: RobotModel,
+        cfg: BroydenConfig,
+        initial_jacobian: DMatrix<f64>,
+        theta_nominal: DVector<f64>,
+    ) -> Result<Self, ControlError> {
         validate_loop(&cfg.joint_loop, model.dof())?;
-        if initial_jacobian.ncols() != model.dof() || initial_jacobian.nrows() % 2 != 0 || initial_jacobian.iter().any(|v| !v.is_finite()) {
+        if initial_jacobian.ncols() != model.dof()
+            || initial_jacobian.nrows() % 2 != 0
+            || initial_jacobian.iter().any(|v| !v.is_finite())
+        {
             return Err(ControlError::BadConfig {
                 field: "initial_jacobian".into(),
                 reason: format!("must be a finite 2N × {} matrix", model.dof()),
@@ -388,20 +436,37 @@ impl Controller for BroydenIbvs {
         let jac = self.jacobian.clone();
         let (j, rhs, err) = {
             let mut rows = |i: usize, _: [f64; 2]| Ok(jac.rows(2 * i, 2).into_owned());
-            stack(input, self.cfg.lambda, &mut rows, n, &mut warnings).map_err(|reason| ControlError::BadInput {
-                controller: "IBVS-Broyden".into(),
-                reason,
+            stack(input, self.cfg.lambda, &mut rows, n, &mut warnings).map_err(|reason| {
+                ControlError::BadInput {
+                    controller: "IBVS-Broyden".into(),
+                    reason,
+                }
             })?
         };
-        let (dq_ref, cond) = reference_velocity(&j, &rhs, n, self.cfg.sigma_threshold, self.cfg.mu_max, &mut warnings);
-        let tau = self.joint.torque(&self.model, input, &dq_ref).map_err(|reason| ControlError::BadInput {
-            controller: "IBVS-Broyden".into(),
-            reason,
-        })?;
+        let (dq_ref, cond) = reference_velocity(
+            &j,
+            &rhs,
+            n,
+            self.cfg.sigma_threshold,
+            self.cfg.mu_max,
+            &mut warnings,
+        );
+        let tau = self
+            .joint
+            .torque(&self.model, input, &dq_ref)
+            .map_err(|reason| ControlError::BadInput {
+                controller: "IBVS-Broyden".into(),
+                reason,
+            })?;
         check_finite("IBVS-Broyden", input.t, &tau)?;
         self.telemetry = Telemetry {
             image_error: err,
-            s_q: input.dq.iter().zip(dq_ref.iter()).map(|(a, b)| a - b).collect(),
+            s_q: input
+                .dq
+                .iter()
+                .zip(dq_ref.iter())
+                .map(|(a, b)| a - b)
+                .collect(),
             dq_r: dq_ref.iter().copied().collect(),
             jacobian_inverse_condition: cond,
             lambda: self.cfg.lambda,

@@ -20,8 +20,8 @@ use vs_robot::{CameraMounting, RobotModel};
 
 use crate::regressor::{self, P1, P2};
 use crate::{
-    ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind, damped_pseudo_inverse, sig,
-    sig_scalar,
+    ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
+    damped_pseudo_inverse, sig, sig_scalar,
 };
 
 /// How λ of (31) is chosen.
@@ -131,11 +131,17 @@ impl IbuvsConfig {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(bad(field, format!("must be a non-negative number, got {v}")))
+                Err(bad(
+                    field,
+                    format!("must be a non-negative number, got {v}"),
+                ))
             }
         };
         if !(self.alpha1.is_finite() && self.alpha1 > 0.0 && self.alpha1 <= 1.0) {
-            return Err(bad("alpha1", format!("must be in (0, 1], got {}", self.alpha1)));
+            return Err(bad(
+                "alpha1",
+                format!("must be in (0, 1], got {}", self.alpha1),
+            ));
         }
         match &self.gain {
             GainSchedule::Constant { lambda } => positive("lambda", *lambda)?,
@@ -150,13 +156,22 @@ impl IbuvsConfig {
                 non_negative("slope_zero", *slope_zero)?;
                 positive("error_unit_px", *error_unit_px)?;
                 if lambda_zero < lambda_inf {
-                    return Err(bad("lambda_zero", "must not be below lambda_inf (66)".into()));
+                    return Err(bad(
+                        "lambda_zero",
+                        "must not be below lambda_inf (66)".into(),
+                    ));
                 }
             }
         }
         positive("k_y", self.k_y)?;
         if self.k_s.len() != dof {
-            return Err(bad("k_s", format!("needs {dof} entries (one per joint), got {}", self.k_s.len())));
+            return Err(bad(
+                "k_s",
+                format!(
+                    "needs {dof} entries (one per joint), got {}",
+                    self.k_s.len()
+                ),
+            ));
         }
         for &k in &self.k_s {
             positive("k_s", k)?;
@@ -263,7 +278,11 @@ impl Ibuvs {
         if init.theta_d.len() != vs_robot::PARAMS_PER_LINK * dof {
             return Err(ControlError::BadConfig {
                 field: "theta_d".into(),
-                reason: format!("needs {} entries, got {}", vs_robot::PARAMS_PER_LINK * dof, init.theta_d.len()),
+                reason: format!(
+                    "needs {} entries, got {}",
+                    vs_robot::PARAMS_PER_LINK * dof,
+                    init.theta_d.len()
+                ),
             });
         }
         let finite = init.theta_d.iter().all(|v| v.is_finite())
@@ -299,13 +318,17 @@ impl Ibuvs {
 
     /// V of (52) for the state of the last update, given the plant's truth. Estimates whose
     /// adaptation is off (Ψ⁻¹ = 0) contribute a constant and are left out.
-    pub fn lyapunov(&self, truth: &LyapunovTruth<'_>) -> f64 {
+    pub fn lyapunov_value(&self, truth: &LyapunovTruth<'_>) -> f64 {
         let a1 = self.cfg.alpha1;
         let v1: f64 = self
             .error_units
             .iter()
             .zip(truth.depths)
-            .map(|(e, z)| z / (a1 + 1.0) * self.cfg.k_y * (e[0].abs().powf(a1 + 1.0) + e[1].abs().powf(a1 + 1.0)))
+            .map(|(e, z)| {
+                z / (a1 + 1.0)
+                    * self.cfg.k_y
+                    * (e[0].abs().powf(a1 + 1.0) + e[1].abs().powf(a1 + 1.0))
+            })
             .sum();
         let s = DVector::from_column_slice(&self.telemetry.s_q);
         let v2 = if s.len() == truth.mass_matrix.nrows() {
@@ -349,13 +372,23 @@ impl Controller for Ibuvs {
     fn estimates(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         (
             self.theta_d.iter().copied().collect(),
-            self.theta_k.iter().flat_map(|t| t.iter().copied()).collect(),
-            self.theta_z.iter().flat_map(|t| t.iter().copied()).collect(),
+            self.theta_k
+                .iter()
+                .flat_map(|t| t.iter().copied())
+                .collect(),
+            self.theta_z
+                .iter()
+                .flat_map(|t| t.iter().copied())
+                .collect(),
         )
     }
 
     fn telemetry(&self) -> Telemetry {
         self.telemetry.clone()
+    }
+
+    fn lyapunov(&self, truth: &LyapunovTruth<'_>) -> Option<f64> {
+        Some(self.lyapunov_value(truth))
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
@@ -366,10 +399,14 @@ impl Controller for Ibuvs {
             reason,
         };
         if input.q.len() != n || input.dq.len() != n {
-            return Err(bad_input(format!("expected {n} joint positions and velocities")));
+            return Err(bad_input(format!(
+                "expected {n} joint positions and velocities"
+            )));
         }
         if input.pixels.len() != nf || input.desired.y.len() != nf || input.desired.dy.len() != nf {
-            return Err(bad_input(format!("expected {nf} features in pixels and desired trajectory")));
+            return Err(bad_input(format!(
+                "expected {nf} features in pixels and desired trajectory"
+            )));
         }
         if !(input.dt.is_finite() && input.dt > 0.0) {
             return Err(bad_input(format!("dt must be positive, got {}", input.dt)));
@@ -400,7 +437,9 @@ impl Controller for Ibuvs {
         let mut err_inf_px = 0.0_f64;
         for i in 0..nf {
             if let (Some(p), yd) = (input.pixels[i], input.desired.y[i]) {
-                err_inf_px = err_inf_px.max((p[0] - yd[0]).abs()).max((p[1] - yd[1]).abs());
+                err_inf_px = err_inf_px
+                    .max((p[0] - yd[0]).abs())
+                    .max((p[1] - yd[1]).abs());
             }
         }
         let lambda = self.cfg.gain.lambda(err_inf_px);
@@ -439,7 +478,10 @@ impl Controller for Ibuvs {
             let (d_hat, d_vec) = regressor::jacobians(&t_q, y, &self.theta_k[i]);
             if self.cfg.predict_pixels && input.pixel_age > 0.0 {
                 let dy = &d_hat * DVector::from_column_slice(input.dq) / z_hat;
-                y = [y[0] + dy[0] * input.pixel_age, y[1] + dy[1] * input.pixel_age];
+                y = [
+                    y[0] + dy[0] * input.pixel_age,
+                    y[1] + dy[1] * input.pixel_age,
+                ];
             }
             let yd = input.desired.y[i];
             let dyd = input.desired.dy[i];
@@ -488,8 +530,13 @@ impl Controller for Ibuvs {
             });
             (DVector::zeros(n), 0.0, 0.0)
         } else {
-            let pinv = damped_pseudo_inverse(&q_stack, self.cfg.sigma_threshold, self.cfg.mu_max).ok_or_else(|| {
-                self.fail(input.t, "Q̂", format!("SVD failed; ‖Q̂‖ = {:.3e}", q_stack.norm()))
+            let pinv = damped_pseudo_inverse(&q_stack, self.cfg.sigma_threshold, self.cfg.mu_max)
+                .ok_or_else(|| {
+                self.fail(
+                    input.t,
+                    "Q̂",
+                    format!("SVD failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
+                )
             })?;
             let dq_r = &pinv.inverse * &rhs;
             let smax = pinv.singular_values.first().copied().unwrap_or(0.0);
@@ -498,7 +545,10 @@ impl Controller for Ibuvs {
                 warnings.push(Warning {
                     kind: WarningKind::NearSingularJacobian,
                     feature: None,
-                    detail: format!("σ_min(Q̂) = {smin:.3e} < {:.3e}: damping μ² = {:.3e}", self.cfg.sigma_threshold, pinv.damping),
+                    detail: format!(
+                        "σ_min(Q̂) = {smin:.3e} < {:.3e}: damping μ² = {:.3e}",
+                        self.cfg.sigma_threshold, pinv.damping
+                    ),
                 });
             }
             let residual = (&q_stack * &dq_r - &rhs).norm();
@@ -506,13 +556,20 @@ impl Controller for Ibuvs {
                 warnings.push(Warning {
                     kind: WarningKind::LargeResidual,
                     feature: None,
-                    detail: format!("‖Q̂q̇_r − Ẑẏ_r‖ = {residual:.3e} of ‖Ẑẏ_r‖ = {:.3e}", rhs.norm()),
+                    detail: format!(
+                        "‖Q̂q̇_r − Ẑẏ_r‖ = {residual:.3e} of ‖Ẑẏ_r‖ = {:.3e}",
+                        rhs.norm()
+                    ),
                 });
             }
             (dq_r, if smax > 0.0 { smin / smax } else { 0.0 }, residual)
         };
         if dq_r.iter().any(|v| !v.is_finite()) {
-            return Err(self.fail(input.t, "q̇_r", format!("‖Ẑẏ_r‖ = {:.3e}, 1/cond(Q̂) = {inv_cond:.3e}", rhs.norm())));
+            return Err(self.fail(
+                input.t,
+                "q̇_r",
+                format!("‖Ẑẏ_r‖ = {:.3e}, 1/cond(Q̂) = {inv_cond:.3e}", rhs.norm()),
+            ));
         }
 
         // q̈_r by a filtered finite difference of q̇_r.
@@ -561,7 +618,10 @@ impl Controller for Ibuvs {
             self.theta_d -= y_d.transpose() * &s_q * (self.cfg.psi_d_inv * dt);
         }
         for r in &rows {
-            let ky_sig = [self.cfg.k_y * sig_scalar(r.err[0], a1), self.cfg.k_y * sig_scalar(r.err[1], a1)];
+            let ky_sig = [
+                self.cfg.k_y * sig_scalar(r.err[0], a1),
+                self.cfg.k_y * sig_scalar(r.err[1], a1),
+            ];
             if self.cfg.psi_k_inv > 0.0 {
                 let yk = regressor::y_k(r.y, r.err, a1, &a_dq, &b_dq);
                 let g = yk.row(0).transpose() * ky_sig[0] + yk.row(1).transpose() * ky_sig[1];
@@ -595,8 +655,20 @@ impl Controller for Ibuvs {
         self.telemetry = Telemetry {
             depth_estimates: depths,
             theta_d_norm: Some(self.theta_d.norm()),
-            theta_k_norm: Some(self.theta_k.iter().map(|t| t.norm_squared()).sum::<f64>().sqrt()),
-            theta_z_norm: Some(self.theta_z.iter().map(|t| t.norm_squared()).sum::<f64>().sqrt()),
+            theta_k_norm: Some(
+                self.theta_k
+                    .iter()
+                    .map(|t| t.norm_squared())
+                    .sum::<f64>()
+                    .sqrt(),
+            ),
+            theta_z_norm: Some(
+                self.theta_z
+                    .iter()
+                    .map(|t| t.norm_squared())
+                    .sum::<f64>()
+                    .sqrt(),
+            ),
             image_error,
             s_q: s_q.iter().copied().collect(),
             dq_r: dq_r.iter().copied().collect(),

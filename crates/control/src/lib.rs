@@ -28,4 +28,6 @@ pub use error::ControlError;
 pub use ibuvs::{GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LyapunovTruth};
 pub use linalg::{DampedPseudoInverse, damped_pseudo_inverse};
 pub use sig::{sig, sig_scalar};
-pub use types::{ControlInput, ControlOutput, Controller, DesiredSample, Telemetry, Warning, WarningKind};
+pub use types::{
+    ControlInput, ControlOutput, Controller, DesiredSample, Telemetry, Warning, WarningKind,
+};

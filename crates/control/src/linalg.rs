@@ -17,7 +17,11 @@ pub struct DampedPseudoInverse {
 /// while the smallest singular value is above `sigma_threshold`, rising smoothly to `mu_max²` as it
 /// falls to zero. For a wide full-rank A with μ = 0 this is (34), Aᵀ(AAᵀ)⁻¹; for the tall stacked
 /// Q̂ it is the least-squares solution, (AᵀA)⁻¹Aᵀ.
-pub fn damped_pseudo_inverse(a: &DMatrix<f64>, sigma_threshold: f64, mu_max: f64) -> Option<DampedPseudoInverse> {
+pub fn damped_pseudo_inverse(
+    a: &DMatrix<f64>,
+    sigma_threshold: f64,
+    mu_max: f64,
+) -> Option<DampedPseudoInverse> {
     let svd = a.clone().svd(true, true);
     let u = svd.u.as_ref()?;
     let v_t = svd.v_t.as_ref()?;
@@ -35,7 +39,11 @@ pub fn damped_pseudo_inverse(a: &DMatrix<f64>, sigma_threshold: f64, mu_max: f64
     let mut inverse = DMatrix::zeros(a.ncols(), a.nrows());
     for i in 0..k {
         let s = sv[i];
-        let w = if s * s + damping > 0.0 { s / (s * s + damping) } else { 0.0 };
+        let w = if s * s + damping > 0.0 {
+            s / (s * s + damping)
+        } else {
+            0.0
+        };
         if w == 0.0 {
             continue;
         }

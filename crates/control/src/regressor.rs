@@ -87,7 +87,13 @@ pub fn y_k2(a: &Matrix3<f64>, b: &Vector3<f64>) -> RowSVector<f64, P1> {
 }
 
 /// Y_k of (40): Q̂η = Y_k θ̂_k with Q = D + Δy dᵀ/(1 + α1) (32), at η = A, b's joint vector.
-pub fn y_k(pixel: [f64; 2], error: [f64; 2], alpha1: f64, a: &Matrix3<f64>, b: &Vector3<f64>) -> SMatrix<f64, 2, P1> {
+pub fn y_k(
+    pixel: [f64; 2],
+    error: [f64; 2],
+    alpha1: f64,
+    a: &Matrix3<f64>,
+    b: &Vector3<f64>,
+) -> SMatrix<f64, 2, P1> {
     let k2 = y_k2(a, b) / (1.0 + alpha1);
     let mut y = y_k1(pixel, a, b);
     for r in 0..2 {
@@ -121,7 +127,11 @@ pub fn y_z(dy_r: [f64; 2], r: &Matrix3<f64>, p: &Vector3<f64>) -> SMatrix<f64, 2
 
 /// The image Jacobian blocks of one feature from θ_k: D (2 × n, (23)) and dᵀ (1 × n, (25)), one
 /// column per joint (η = e_j).
-pub fn jacobians(t: &PoseDerivatives, pixel: [f64; 2], theta_k: &SVector<f64, P1>) -> (DMatrix<f64>, DVector<f64>) {
+pub fn jacobians(
+    t: &PoseDerivatives,
+    pixel: [f64; 2],
+    theta_k: &SVector<f64, P1>,
+) -> (DMatrix<f64>, DVector<f64>) {
     let n = t.dr.len();
     let mut d = DMatrix::zeros(2, n);
     let mut dt = DVector::zeros(n);

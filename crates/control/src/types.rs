@@ -106,4 +106,8 @@ pub trait Controller: Send {
     fn estimates(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         (Vec::new(), Vec::new(), Vec::new())
     }
+    /// The Lyapunov function (52) of the last update given the plant's truth, if the scheme has one.
+    fn lyapunov(&self, _truth: &crate::LyapunovTruth<'_>) -> Option<f64> {
+        None
+    }
 }

@@ -7,14 +7,21 @@ use vs_control::{sig, sig_scalar};
 use vs_robot::{CameraMounting, RobotModel};
 
 fn mico() -> RobotModel {
-    RobotModel::from_urdf_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/robots/mico/m1n6s200.urdf")).unwrap()
+    RobotModel::from_urdf_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/robots/mico/m1n6s200.urdf"
+    ))
+    .unwrap()
 }
 
 /// A small deterministic generator (no RNG crate needed here).
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64) / ((1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
@@ -34,10 +41,17 @@ fn regressors_with_true_parameters_reproduce_d_eta_d_eta_and_depth() {
                 UnitQuaternion::from_euler_angles(rng.next(), rng.next(), rng.next()),
             );
             let mut m_bar = Matrix3x4::zeros();
-            m_bar.fixed_view_mut::<3, 3>(0, 0).copy_from(&(omega * cam.rotation.to_rotation_matrix().matrix()));
-            m_bar.fixed_view_mut::<3, 1>(0, 3).copy_from(&(omega * cam.translation.vector));
+            m_bar
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&(omega * cam.rotation.to_rotation_matrix().matrix()));
+            m_bar
+                .fixed_view_mut::<3, 1>(0, 3)
+                .copy_from(&(omega * cam.translation.vector));
             let x = Vector3::new(0.2 * rng.next(), 0.2 * rng.next(), 0.2 * rng.next());
-            let (th_k, th_z) = (kinematic_parameters(&m_bar, &x), depth_parameters(&m_bar, &x));
+            let (th_k, th_z) = (
+                kinematic_parameters(&m_bar, &x),
+                depth_parameters(&m_bar, &x),
+            );
             let t = model.unified_transform(&q, mounting).unwrap();
             let p = t.r * x + t.p;
             let h = m_bar.fixed_view::<3, 3>(0, 0) * p + m_bar.column(3);
@@ -60,11 +74,15 @@ fn regressors_with_true_parameters_reproduce_d_eta_d_eta_and_depth() {
             let scale = d_eta.norm().max(1.0);
             worst = worst.max((yk1 - d_eta).norm() / scale);
             worst = worst.max((yk2 - dt_eta).abs() / dt_eta.abs().max(1.0));
-            worst = worst.max(((yz[0] - z * dy_r[0]).abs() + (yz[1] - z * dy_r[1]).abs()) / (z * 50.0));
+            worst =
+                worst.max(((yz[0] - z * dy_r[0]).abs() + (yz[1] - z * dy_r[1]).abs()) / (z * 50.0));
             assert!(((regressor::depth_row(&t.r, &t.p) * th_z)[0] - z).abs() < 1e-12);
             // The D̂ columns used by the controller are the same identity at η = e_j.
             let (d, dv) = regressor::jacobians(&t, [u, v], &th_k);
-            let d_direct = nalgebra::DMatrix::from_rows(&[(row(0) - row(2) * u) * &jx, (row(1) - row(2) * v) * &jx]);
+            let d_direct = nalgebra::DMatrix::from_rows(&[
+                (row(0) - row(2) * u) * &jx,
+                (row(1) - row(2) * v) * &jx,
+            ]);
             assert!((d - d_direct).norm() < 1e-9 * scale.max(1.0) * 10.0);
             assert!((dv.transpose() - row(2) * &jx).norm() < 1e-9);
         }
@@ -77,17 +95,22 @@ fn regressors_with_true_parameters_reproduce_d_eta_d_eta_and_depth() {
 fn y_k_is_q_hat_times_eta() {
     let model = mico();
     let mut rng = Lcg(9);
-    let m_bar = Matrix3x4::new(600.0, 10.0, 300.0, 20.0, 5.0, 650.0, 250.0, 30.0, 0.1, 0.05, 0.9, 1.1);
+    let m_bar = Matrix3x4::new(
+        600.0, 10.0, 300.0, 20.0, 5.0, 650.0, 250.0, 30.0, 0.1, 0.05, 0.9, 1.1,
+    );
     let x = Vector3::new(0.1, -0.05, 0.02);
     let th = kinematic_parameters(&m_bar, &x);
     for _ in 0..50 {
         let q: Vec<f64> = (0..6).map(|_| 3.0 + 2.0 * rng.next()).collect();
         let eta: Vec<f64> = (0..6).map(|_| rng.next()).collect();
-        let t = model.unified_transform(&q, CameraMounting::EyeToHand).unwrap();
+        let t = model
+            .unified_transform(&q, CameraMounting::EyeToHand)
+            .unwrap();
         let (y, e, alpha1) = ([300.0, 200.0], [12.0, -7.0], 0.6);
         let (d, dv) = regressor::jacobians(&t, y, &th);
         let eta_v = nalgebra::DVector::from_column_slice(&eta);
-        let q_eta = &d * &eta_v + nalgebra::DVector::from_column_slice(&e) * (dv.dot(&eta_v) / (1.0 + alpha1));
+        let q_eta = &d * &eta_v
+            + nalgebra::DVector::from_column_slice(&e) * (dv.dot(&eta_v) / (1.0 + alpha1));
         let (a, b) = regressor::directional(&t, &eta);
         let yk = regressor::y_k(y, e, alpha1, &a, &b) * th;
         assert!((yk[0] - q_eta[0]).abs() + (yk[1] - q_eta[1]).abs() < 1e-9 * q_eta.norm().max(1.0));
@@ -102,7 +125,10 @@ fn sig_is_the_signed_fractional_power_with_its_limits() {
     assert_eq!(sig(&[1.5, -2.0, 0.0], 1.0), vec![1.5, -2.0, 0.0]);
     // α → 1 converges to the identity.
     for xi in [-3.0, -0.2, 0.7, 5.0_f64] {
-        let errs: Vec<f64> = [0.9, 0.99, 0.999, 0.9999].iter().map(|&a| (sig_scalar(xi, a) - xi).abs()).collect();
+        let errs: Vec<f64> = [0.9, 0.99, 0.999, 0.9999]
+            .iter()
+            .map(|&a| (sig_scalar(xi, a) - xi).abs())
+            .collect();
         assert!(errs.windows(2).all(|w| w[1] < w[0]), "{errs:?}");
         assert!(errs[3] < 1e-3 * xi.abs().max(1.0) * 2.0);
     }

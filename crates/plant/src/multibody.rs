@@ -2,12 +2,13 @@
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d_f64::math::{Pose, Rotation, Vector};
-use rapier3d_f64::prelude::{
-    BroadPhaseBvh, CCDSolver, ColliderSet, GenericJointBuilder, ImpulseJointSet, IntegrationParameters, IslandManager,
-    JointAxesMask, MassProperties, MultibodyJointHandle, MultibodyJointSet, NarrowPhase, PhysicsPipeline,
-    RigidBodyBuilder, RigidBodyHandle, RigidBodySet,
-};
 use rapier3d_f64::prelude::SoftBodySet;
+use rapier3d_f64::prelude::{
+    BroadPhaseBvh, CCDSolver, ColliderSet, GenericJointBuilder, ImpulseJointSet,
+    IntegrationParameters, IslandManager, JointAxesMask, MassProperties, MultibodyJointHandle,
+    MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle,
+    RigidBodySet,
+};
 use vs_robot::RobotModel;
 
 use crate::PlantError;
@@ -156,8 +157,14 @@ impl Plant {
                 reason: format!("must be in 1..=1000, got {}", config.substeps),
             });
         }
-        let damping = config.damping.clone().unwrap_or_else(|| model.joints.iter().map(|j| j.damping).collect());
-        let friction = config.friction.clone().unwrap_or_else(|| model.joints.iter().map(|j| j.friction).collect());
+        let damping = config
+            .damping
+            .clone()
+            .unwrap_or_else(|| model.joints.iter().map(|j| j.damping).collect());
+        let friction = config
+            .friction
+            .clone()
+            .unwrap_or_else(|| model.joints.iter().map(|j| j.friction).collect());
         per_joint("damping", &damping, dof)?;
         per_joint("friction", &friction, dof)?;
         per_joint("armature", &config.armature, dof)?;
@@ -167,7 +174,9 @@ impl Plant {
 
         let mut bodies = RigidBodySet::new();
         let mut multibody_joints = MultibodyJointSet::new();
-        let poses = model.link_poses(&vec![0.0; dof]).expect("zero configuration has the model's length");
+        let poses = model
+            .link_poses(&vec![0.0; dof])
+            .expect("zero configuration has the model's length");
         let mut link_bodies = Vec::with_capacity(dof + 1);
         link_bodies.push(bodies.insert(RigidBodyBuilder::fixed().pose(to_pose(&poses[0]))));
         for (i, link) in model.links.iter().enumerate().skip(1) {
@@ -185,7 +194,11 @@ impl Plant {
                 m[(1, 2)],
                 m[(2, 2)],
             ]);
-            let mprops = MassProperties::with_inertia_matrix(Vector::new(c.x, c.y, c.z), inertial.mass, inertia);
+            let mprops = MassProperties::with_inertia_matrix(
+                Vector::new(c.x, c.y, c.z),
+                inertial.mass,
+                inertia,
+            );
             let body = RigidBodyBuilder::dynamic()
                 .pose(to_pose(&poses[i]))
                 .additional_mass_properties(mprops)
@@ -201,9 +214,12 @@ impl Plant {
             let a = joint.axis.into_inner();
             // rapier's revolute coordinate turns about the joint frame's x axis: map x onto the
             // URDF axis in both body frames, so body_to_parent = origin · rot(axis, q).
-            let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &a)
-                .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI));
-            let frame1 = joint.parent_from_joint * Isometry3::from_parts(Translation3::identity(), x_to_axis);
+            let x_to_axis =
+                UnitQuaternion::rotation_between(&Vector3::x(), &a).unwrap_or_else(|| {
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+                });
+            let frame1 = joint.parent_from_joint
+                * Isometry3::from_parts(Translation3::identity(), x_to_axis);
             let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
             let locked = JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y | JointAxesMask::ANG_Z;
             let data = GenericJointBuilder::new(locked)
@@ -288,10 +304,20 @@ impl Plant {
     fn multibody_and_dofs(&mut self) -> (&mut rapier3d_f64::prelude::Multibody, Vec<usize>) {
         let mut ids = Vec::with_capacity(self.joint_handles.len());
         for h in &self.joint_handles {
-            let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
-            ids.push(mb.link(link).expect("link id from the handle").assembly_id());
+            let (mb, link) = self
+                .multibody_joints
+                .get(*h)
+                .expect("joint handles are kept valid");
+            ids.push(
+                mb.link(link)
+                    .expect("link id from the handle")
+                    .assembly_id(),
+            );
         }
-        let (mb, _) = self.multibody_joints.get_mut(self.joint_handles[0]).expect("joint handles are kept valid");
+        let (mb, _) = self
+            .multibody_joints
+            .get_mut(self.joint_handles[0])
+            .expect("joint handles are kept valid");
         (mb, ids)
     }
 
@@ -299,8 +325,15 @@ impl Plant {
         let mut ids = Vec::with_capacity(self.joint_handles.len());
         let mut out = None;
         for h in &self.joint_handles {
-            let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
-            ids.push(mb.link(link).expect("link id from the handle").assembly_id());
+            let (mb, link) = self
+                .multibody_joints
+                .get(*h)
+                .expect("joint handles are kept valid");
+            ids.push(
+                mb.link(link)
+                    .expect("link id from the handle")
+                    .assembly_id(),
+            );
             out = Some(mb);
         }
         (out.expect("at least one joint"), ids)
@@ -311,8 +344,14 @@ impl Plant {
         self.joint_handles
             .iter()
             .map(|h| {
-                let (mb, link) = self.multibody_joints.get(*h).expect("joint handles are kept valid");
-                mb.link(link).expect("link id from the handle").joint.coords()[3]
+                let (mb, link) = self
+                    .multibody_joints
+                    .get(*h)
+                    .expect("joint handles are kept valid");
+                mb.link(link)
+                    .expect("link id from the handle")
+                    .joint
+                    .coords()[3]
             })
             .collect()
     }
@@ -419,13 +458,19 @@ impl Plant {
         let q = self.q();
         let dq = self.dq();
         if let Some(joint) = (0..q.len()).find(|&j| !(q[j].is_finite() && dq[j].is_finite())) {
-            return Err(PlantError::Diverged { t: self.time, joint });
+            return Err(PlantError::Diverged {
+                t: self.time,
+                joint,
+            });
         }
         Ok(())
     }
 
     /// Poses of every link in the base frame, base first (same order as the model's links).
     pub fn link_poses(&self) -> Vec<Isometry3<f64>> {
-        self.link_bodies.iter().map(|h| to_isometry(self.bodies[*h].position())).collect()
+        self.link_bodies
+            .iter()
+            .map(|h| to_isometry(self.bodies[*h].position()))
+            .collect()
     }
 }

@@ -39,6 +39,8 @@ pub mod entity {
     pub const CAMERA: &str = "world/camera";
     /// Pinhole (static); everything below it is in pixels of the camera image.
     pub const IMAGE: &str = "world/camera/image";
+    /// Image border rectangle, so features leaving the image are seen as such (static).
+    pub const BORDER: &str = "world/camera/image/border";
     /// Desired image paths, closed polylines (static).
     pub const DESIRED: &str = "world/camera/image/desired";
     /// Desired image position at the current instant (per frame).
@@ -233,6 +235,7 @@ impl RerunRecorder {
     }
 
     /// Sets how many past measured positions each feature trail keeps (at least 2).
+    #[must_use]
     pub fn with_trail_length(mut self, points: usize) -> Self {
         if let Some(inner) = &mut self.inner {
             inner.trail_length = points.max(2);
@@ -474,6 +477,15 @@ impl Inner {
             .with_resolution([cam.width as f32, cam.height as f32])
             .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
             .with_image_plane_distance(IMAGE_PLANE_DISTANCE_M),
+        )?;
+
+        let (w, h) = (cam.width as f32, cam.height as f32);
+        self.log_static_at(
+            BORDER,
+            &LineStrips2D::new([[[0.0, 0.0], [w, 0.0], [w, h], [0.0, h], [0.0, 0.0]]])
+                .with_colors([HIDDEN_COLOR])
+                .with_radii([1.0_f32])
+                .with_draw_order(5.0),
         )?;
 
         // Desired image paths, closed.

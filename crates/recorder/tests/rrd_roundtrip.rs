@@ -134,7 +134,7 @@ fn series_frame(k: usize) -> SeriesFrame {
         .map(|i| 100.0 * (-t).exp() + i as f64)
         .collect();
     let avg = e.iter().sum::<f64>() / e.len() as f64;
-    let with_estimates = k % 2 == 0;
+    let with_estimates = k.is_multiple_of(2);
     SeriesFrame {
         t,
         feature_error_px: e,
@@ -221,6 +221,7 @@ fn expected_entities() -> BTreeMap<String, (u64, Option<u64>)> {
     add(entity::CAMERA, 0, Some(s));
     add(entity::IMAGE, 1, Some(0));
     add(entity::DESIRED, 1, Some(0));
+    add(entity::BORDER, 1, Some(0));
     for path in [
         entity::TARGET,
         entity::MEASURED,

@@ -46,7 +46,10 @@ impl ModifiedDh {
             reason: e.to_string(),
         })?;
         for (i, r) in dh.rows.iter().enumerate() {
-            if ![r.alpha, r.a, r.d, r.sign, r.offset].iter().all(|v| v.is_finite()) {
+            if ![r.alpha, r.a, r.d, r.sign, r.offset]
+                .iter()
+                .all(|v| v.is_finite())
+            {
                 return Err(RobotModelError::BadNumber {
                     source_name: path.display().to_string(),
                     element: "row",
@@ -61,12 +64,20 @@ impl ModifiedDh {
 
     /// Pose of the last DH frame in frame 0.
     pub fn tip_pose(&self, q: &[f64]) -> Isometry3<f64> {
-        self.rows.iter().zip(q).fold(Isometry3::identity(), |t, (r, &qi)| {
-            let theta = r.sign * qi + r.offset;
-            t * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), r.alpha))
-                * Isometry3::translation(r.a, 0.0, 0.0)
-                * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta))
-                * Isometry3::translation(0.0, 0.0, r.d)
-        })
+        self.rows
+            .iter()
+            .zip(q)
+            .fold(Isometry3::identity(), |t, (r, &qi)| {
+                let theta = r.sign * qi + r.offset;
+                t * Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), r.alpha),
+                ) * Isometry3::translation(r.a, 0.0, 0.0)
+                    * Isometry3::from_parts(
+                        Translation3::identity(),
+                        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta),
+                    )
+                    * Isometry3::translation(0.0, 0.0, r.d)
+            })
     }
 }

@@ -13,7 +13,7 @@
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, SMatrix, Vector3};
 
-use crate::model::{shift_inertia, LinkInertial};
+use crate::model::{LinkInertial, shift_inertia};
 use crate::{RobotModel, RobotModelError};
 
 /// Standard inertial parameters per link.
@@ -68,7 +68,9 @@ impl RobotModel {
     pub fn inertial_parameters(&self) -> DVector<f64> {
         DVector::from_iterator(
             PARAMS_PER_LINK * self.dof(),
-            self.links[1..].iter().flat_map(|l| inertial_parameters_of(&l.inertial)),
+            self.links[1..]
+                .iter()
+                .flat_map(|l| inertial_parameters_of(&l.inertial)),
         )
     }
 
@@ -76,7 +78,10 @@ impl RobotModel {
         let poses: Vec<Isometry3<f64>> = self.link_poses(q)?;
         let moving = &poses[1..];
         Ok(ChainState {
-            rot: moving.iter().map(|t| *t.rotation.to_rotation_matrix().matrix()).collect(),
+            rot: moving
+                .iter()
+                .map(|t| *t.rotation.to_rotation_matrix().matrix())
+                .collect(),
             origin: moving.iter().map(|t| t.translation.vector).collect(),
             axis: moving
                 .iter()
@@ -91,7 +96,11 @@ impl RobotModel {
     fn motion(&self, s: &ChainState, dq: &[f64], ddq: &[f64], gravity: bool) -> Vec<LinkMotion> {
         let mut out = Vec::with_capacity(self.dof());
         let mut prev = LinkMotion {
-            a: if gravity { -self.gravity } else { Vector3::zeros() },
+            a: if gravity {
+                -self.gravity
+            } else {
+                Vector3::zeros()
+            },
             ..Default::default()
         };
         let mut prev_origin = Vector3::zeros();
@@ -134,13 +143,22 @@ impl RobotModel {
     }
 
     /// Joint torques from per-link wrenches by the backward recursion.
-    fn project_wrenches(&self, s: &ChainState, f: &[Vector3<f64>], n: &[Vector3<f64>]) -> DVector<f64> {
+    fn project_wrenches(
+        &self,
+        s: &ChainState,
+        f: &[Vector3<f64>],
+        n: &[Vector3<f64>],
+    ) -> DVector<f64> {
         let dof = self.dof();
         let mut tau = DVector::zeros(dof);
         let mut force = Vector3::zeros();
         let mut moment = Vector3::zeros();
         for i in (0..dof).rev() {
-            let lever = if i + 1 < dof { s.origin[i + 1] - s.origin[i] } else { Vector3::zeros() };
+            let lever = if i + 1 < dof {
+                s.origin[i + 1] - s.origin[i]
+            } else {
+                Vector3::zeros()
+            };
             moment = n[i] + moment + lever.cross(&force);
             force += f[i];
             tau[i] = s.axis[i].dot(&moment);
@@ -148,7 +166,14 @@ impl RobotModel {
         tau
     }
 
-    fn rnea_with(&self, s: &ChainState, theta: &DVector<f64>, dq: &[f64], ddq: &[f64], gravity: bool) -> DVector<f64> {
+    fn rnea_with(
+        &self,
+        s: &ChainState,
+        theta: &DVector<f64>,
+        dq: &[f64],
+        ddq: &[f64],
+        gravity: bool,
+    ) -> DVector<f64> {
         let motion = self.motion(s, dq, ddq, gravity);
         let mut f = Vec::with_capacity(self.dof());
         let mut n = Vec::with_capacity(self.dof());
@@ -174,7 +199,13 @@ impl RobotModel {
     }
 
     /// Inverse dynamics τ = H(q)q̈ + C(q, q̇)q̇ + g(q) by recursive Newton-Euler, for parameters θ.
-    pub fn inverse_dynamics(&self, q: &[f64], dq: &[f64], ddq: &[f64], theta: &DVector<f64>) -> Result<DVector<f64>, RobotModelError> {
+    pub fn inverse_dynamics(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        ddq: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<DVector<f64>, RobotModelError> {
         self.check_len("dq", dq.len())?;
         self.check_len("ddq", ddq.len())?;
         self.check_theta(theta)?;
@@ -183,13 +214,21 @@ impl RobotModel {
     }
 
     /// Gravity torques g(q).
-    pub fn gravity_torques(&self, q: &[f64], theta: &DVector<f64>) -> Result<DVector<f64>, RobotModelError> {
+    pub fn gravity_torques(
+        &self,
+        q: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<DVector<f64>, RobotModelError> {
         let z = vec![0.0; self.dof()];
         self.inverse_dynamics(q, &z, &z, theta)
     }
 
     /// Mass matrix H(q) (columns: RNEA with unit accelerations, no velocity, no gravity).
-    pub fn mass_matrix(&self, q: &[f64], theta: &DVector<f64>) -> Result<DMatrix<f64>, RobotModelError> {
+    pub fn mass_matrix(
+        &self,
+        q: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<DMatrix<f64>, RobotModelError> {
         self.check_theta(theta)?;
         let s = self.chain_state(q)?;
         let n = self.dof();
@@ -212,7 +251,12 @@ impl RobotModel {
     }
 
     /// The Christoffel Coriolis matrix C(q, q̇) ("½Ḣ + C" of (29)), so that Ḣ − 2C is skew.
-    pub fn coriolis_matrix(&self, q: &[f64], dq: &[f64], theta: &DVector<f64>) -> Result<DMatrix<f64>, RobotModelError> {
+    pub fn coriolis_matrix(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<DMatrix<f64>, RobotModelError> {
         self.check_len("dq", dq.len())?;
         self.check_theta(theta)?;
         let s = self.chain_state(q)?;
@@ -223,14 +267,22 @@ impl RobotModel {
             let mut minus = dq.to_vec();
             plus[j] += 1.0;
             minus[j] -= 1.0;
-            let col = (self.velocity_product(&s, theta, &plus) - self.velocity_product(&s, theta, &minus)) * 0.25;
+            let col = (self.velocity_product(&s, theta, &plus)
+                - self.velocity_product(&s, theta, &minus))
+                * 0.25;
             c.set_column(j, &col);
         }
         Ok(c)
     }
 
     /// Forward dynamics q̈ = H⁻¹(τ − C q̇ − g); `None` if H is not positive definite.
-    pub fn forward_dynamics(&self, q: &[f64], dq: &[f64], tau: &[f64], theta: &DVector<f64>) -> Result<Option<DVector<f64>>, RobotModelError> {
+    pub fn forward_dynamics(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        tau: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<Option<DVector<f64>>, RobotModelError> {
         self.check_len("tau", tau.len())?;
         let h = self.mass_matrix(q, theta)?;
         let z = vec![0.0; self.dof()];
@@ -241,7 +293,13 @@ impl RobotModel {
 
     /// The Slotine-Li regressor Y_d(q, q̇, q̇_r, q̈_r) of (30)/(37), n × 10n, with
     /// Y_d θ = H q̈_r + C(q, q̇) q̇_r + g for every θ.
-    pub fn dynamics_regressor(&self, q: &[f64], dq: &[f64], dq_r: &[f64], ddq_r: &[f64]) -> Result<DMatrix<f64>, RobotModelError> {
+    pub fn dynamics_regressor(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        dq_r: &[f64],
+        ddq_r: &[f64],
+    ) -> Result<DMatrix<f64>, RobotModelError> {
         self.check_len("dq", dq.len())?;
         self.check_len("dq_r", dq_r.len())?;
         self.check_len("ddq_r", ddq_r.len())?;
@@ -257,7 +315,9 @@ impl RobotModel {
         let mut y = DMatrix::zeros(n, PARAMS_PER_LINK * n);
         for l in 0..n {
             let w = Self::wrench_regressor(&s.rot[l], &m_acc[l])
-                + (Self::wrench_regressor(&s.rot[l], &m_plus[l]) - Self::wrench_regressor(&s.rot[l], &m_minus[l])) * 0.25;
+                + (Self::wrench_regressor(&s.rot[l], &m_plus[l])
+                    - Self::wrench_regressor(&s.rot[l], &m_minus[l]))
+                    * 0.25;
             let wf = w.fixed_rows::<3>(0);
             let wn = w.fixed_rows::<3>(3);
             for k in 0..=l {

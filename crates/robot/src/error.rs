@@ -28,7 +28,9 @@ pub enum RobotModelError {
         reason: String,
     },
     /// A joint type the model does not support.
-    #[error("{source_name}: joint `{joint}` has unsupported type {joint_type} (revolute, continuous or fixed only)")]
+    #[error(
+        "{source_name}: joint `{joint}` has unsupported type {joint_type} (revolute, continuous or fixed only)"
+    )]
     UnsupportedJoint {
         /// File being parsed.
         source_name: String,

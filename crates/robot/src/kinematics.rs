@@ -32,7 +32,10 @@ impl PoseDerivatives {
     /// The pose as an isometry.
     pub fn isometry(&self) -> Isometry3<f64> {
         let rot = nalgebra::Rotation3::from_matrix_unchecked(self.r);
-        Isometry3::from_parts(Translation3::from(self.p), UnitQuaternion::from_rotation_matrix(&rot))
+        Isometry3::from_parts(
+            Translation3::from(self.p),
+            UnitQuaternion::from_rotation_matrix(&rot),
+        )
     }
 
     /// Maps a point: R x + P.
@@ -77,14 +80,20 @@ impl RobotModel {
     }
 
     /// Joint axes and origins in the base frame: (origin of joint i, unit axis of joint i).
-    pub(crate) fn joint_axes(poses: &[Isometry3<f64>], model: &RobotModel) -> Vec<(Point3<f64>, Vector3<f64>)> {
+    pub(crate) fn joint_axes(
+        poses: &[Isometry3<f64>],
+        model: &RobotModel,
+    ) -> Vec<(Point3<f64>, Vector3<f64>)> {
         model
             .joints
             .iter()
             .enumerate()
             .map(|(i, j)| {
                 let t = &poses[i + 1];
-                (Point3::from(t.translation.vector), t.rotation * j.axis.into_inner())
+                (
+                    Point3::from(t.translation.vector),
+                    t.rotation * j.axis.into_inner(),
+                )
             })
             .collect()
     }
@@ -103,7 +112,11 @@ impl RobotModel {
 
     /// The unified model's T(q) of (20) and Table 1 with its derivatives: T_e^b for eye-to-hand,
     /// its inverse T_b^e = [Rᵀ, −RᵀP] for eye-in-hand (∂Rᵀ = (∂R)ᵀ, ∂(−RᵀP) = −(∂R)ᵀP − Rᵀ∂P).
-    pub fn unified_transform(&self, q: &[f64], mounting: CameraMounting) -> Result<PoseDerivatives, RobotModelError> {
+    pub fn unified_transform(
+        &self,
+        q: &[f64],
+        mounting: CameraMounting,
+    ) -> Result<PoseDerivatives, RobotModelError> {
         let t = self.tool_pose_derivatives(q)?;
         Ok(match mounting {
             CameraMounting::EyeToHand => t,
@@ -113,7 +126,12 @@ impl RobotModel {
                     r: rt,
                     p: -rt * t.p,
                     dr: t.dr.iter().map(|d| d.transpose()).collect(),
-                    dp: t.dr.iter().zip(&t.dp).map(|(d, dp)| -(d.transpose() * t.p) - rt * dp).collect(),
+                    dp: t
+                        .dr
+                        .iter()
+                        .zip(&t.dp)
+                        .map(|(d, dp)| -(d.transpose() * t.p) - rt * dp)
+                        .collect(),
                 }
             }
         })
@@ -127,7 +145,8 @@ impl RobotModel {
         let p = tool.translation.vector;
         let mut j = DMatrix::zeros(6, self.dof());
         for (k, (o, z)) in Self::joint_axes(&poses, self).iter().enumerate() {
-            j.fixed_view_mut::<3, 1>(0, k).copy_from(&z.cross(&(p - o.coords)));
+            j.fixed_view_mut::<3, 1>(0, k)
+                .copy_from(&z.cross(&(p - o.coords)));
             j.fixed_view_mut::<3, 1>(3, k).copy_from(z);
         }
         Ok(j)

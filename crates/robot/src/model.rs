@@ -136,7 +136,12 @@ impl RobotModel {
 
     /// A copy of this model with `mass` (kg) added at `com_in_tool` (tool frame) to the last link,
     /// as a point mass; how a payload or a board carried by the end-effector changes the plant.
-    pub fn with_tool_payload(&self, mass: f64, com_in_tool: Point3<f64>, inertia_com: Matrix3<f64>) -> Self {
+    pub fn with_tool_payload(
+        &self,
+        mass: f64,
+        com_in_tool: Point3<f64>,
+        inertia_com: Matrix3<f64>,
+    ) -> Self {
         let mut out = self.clone();
         if let Some(last) = out.links.last_mut() {
             let c = self.last_link_from_tool.transform_point(&com_in_tool);
@@ -151,7 +156,11 @@ impl RobotModel {
         out
     }
 
-    pub(crate) fn check_len(&self, what: &'static str, got: usize) -> Result<(), crate::RobotModelError> {
+    pub(crate) fn check_len(
+        &self,
+        what: &'static str,
+        got: usize,
+    ) -> Result<(), crate::RobotModelError> {
         if got == self.dof() {
             Ok(())
         } else {
@@ -165,7 +174,11 @@ impl RobotModel {
 }
 
 /// Inertia of a body about a point offset by `d` from its centre of mass (parallel-axis theorem).
-pub(crate) fn shift_inertia(inertia_com: &Matrix3<f64>, mass: f64, d: &Vector3<f64>) -> Matrix3<f64> {
+pub(crate) fn shift_inertia(
+    inertia_com: &Matrix3<f64>,
+    mass: f64,
+    d: &Vector3<f64>,
+) -> Matrix3<f64> {
     inertia_com + mass * (Matrix3::identity() * d.dot(d) - d * d.transpose())
 }
 

@@ -5,8 +5,10 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use crate::model::{combine_inertials, CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel};
 use crate::RobotModelError;
+use crate::model::{
+    CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel, combine_inertials,
+};
 
 /// Standard gravity (m/s²) along the base frame's −z; a model field, so a user may change it.
 const STANDARD_GRAVITY: f64 = 9.80665;
@@ -63,9 +65,21 @@ fn finite(
 
 fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotModelError> {
     let i = &link.inertial;
-    finite(src, "link", &link.name, "inertial/origin", &[i.origin.xyz.0, i.origin.rpy.0].concat())?;
+    finite(
+        src,
+        "link",
+        &link.name,
+        "inertial/origin",
+        &[i.origin.xyz.0, i.origin.rpy.0].concat(),
+    )?;
     let t = &i.inertia;
-    finite(src, "link", &link.name, "inertial/inertia", &[t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz])?;
+    finite(
+        src,
+        "link",
+        &link.name,
+        "inertial/inertia",
+        &[t.ixx, t.ixy, t.ixz, t.iyy, t.iyz, t.izz],
+    )?;
     finite(src, "link", &link.name, "inertial/mass", &[i.mass.value])?;
     if i.mass.value < 0.0 {
         return Err(RobotModelError::BadInertial {
@@ -74,7 +88,9 @@ fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotM
             reason: format!("negative mass {}", i.mass.value),
         });
     }
-    let local = Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
+    let local = Matrix3::new(
+        t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
+    );
     let pose = pose_of(&i.origin);
     let r = pose.rotation.to_rotation_matrix();
     let inertia_com = r.matrix() * local * r.matrix().transpose();
@@ -86,7 +102,9 @@ fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotM
         return Err(RobotModelError::BadInertial {
             source_name: src.to_string(),
             link: link.name.clone(),
-            reason: format!("inertia tensor is not physical (principal moments {a:.3e}, {b:.3e}, {c:.3e})"),
+            reason: format!(
+                "inertia tensor is not physical (principal moments {a:.3e}, {b:.3e}, {c:.3e})"
+            ),
         });
     }
     Ok(LinkInertial {
@@ -96,10 +114,20 @@ fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotM
     })
 }
 
-fn link_collision(src: &str, link: &urdf_rs::Link, skipped: &mut Vec<String>) -> Result<Vec<CollisionShape>, RobotModelError> {
+fn link_collision(
+    src: &str,
+    link: &urdf_rs::Link,
+    skipped: &mut Vec<String>,
+) -> Result<Vec<CollisionShape>, RobotModelError> {
     let mut out = Vec::new();
     for c in &link.collision {
-        finite(src, "link", &link.name, "collision/origin", &[c.origin.xyz.0, c.origin.rpy.0].concat())?;
+        finite(
+            src,
+            "link",
+            &link.name,
+            "collision/origin",
+            &[c.origin.xyz.0, c.origin.rpy.0].concat(),
+        )?;
         let pose = pose_of(&c.origin);
         let positive = |field: &'static str, v: f64| -> Result<f64, RobotModelError> {
             if v.is_finite() && v > 0.0 {
@@ -157,11 +185,18 @@ fn transform_shape(s: &CollisionShape, t: &Isometry3<f64>) -> CollisionShape {
             b: t.transform_point(&b),
             radius,
         },
-        CollisionShape::Cuboid { link_from_shape, half_extents } => CollisionShape::Cuboid {
+        CollisionShape::Cuboid {
+            link_from_shape,
+            half_extents,
+        } => CollisionShape::Cuboid {
             link_from_shape: t * link_from_shape,
             half_extents,
         },
-        CollisionShape::Cylinder { link_from_shape, half_height, radius } => CollisionShape::Cylinder {
+        CollisionShape::Cylinder {
+            link_from_shape,
+            half_height,
+            radius,
+        } => CollisionShape::Cylinder {
             link_from_shape: t * link_from_shape,
             half_height,
             radius,
@@ -187,7 +222,8 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
         source_name: src.to_string(),
         reason,
     };
-    let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+    let links: HashMap<&str, &urdf_rs::Link> =
+        robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
     if links.len() != robot.links.len() {
         return Err(not_chain("two links share a name".into()));
     }
@@ -196,7 +232,10 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
     for j in &robot.joints {
         for l in [&j.parent.link, &j.child.link] {
             if !links.contains_key(l.as_str()) {
-                return Err(not_chain(format!("joint `{}` names unknown link `{l}`", j.name)));
+                return Err(not_chain(format!(
+                    "joint `{}` names unknown link `{l}`",
+                    j.name
+                )));
             }
         }
         if let Some(prev) = has_parent.insert(j.child.link.as_str(), j.name.as_str()) {
@@ -241,7 +280,13 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
         if visited > robot.links.len() {
             return Err(not_chain("the joints form a loop".into()));
         }
-        finite(src, "joint", &j.name, "origin", &[j.origin.xyz.0, j.origin.rpy.0].concat())?;
+        finite(
+            src,
+            "joint",
+            &j.name,
+            "origin",
+            &[j.origin.xyz.0, j.origin.rpy.0].concat(),
+        )?;
         let origin = merged_from_current * pose_of(&j.origin);
         let child = links[j.child.link.as_str()];
         match j.joint_type {
@@ -249,7 +294,8 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
                 let last = out_links.last_mut().expect("chain has a root link");
                 let inertial = link_inertial(src, child)?;
                 if inertial.mass > 0.0 {
-                    last.inertial = combine_inertials(&last.inertial, &transform_inertial(&inertial, &origin));
+                    last.inertial =
+                        combine_inertials(&last.inertial, &transform_inertial(&inertial, &origin));
                 }
                 for s in link_collision(src, child, &mut skipped)? {
                     last.collision.push(transform_shape(&s, &origin));
@@ -277,24 +323,48 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
                     reason,
                 };
                 if l.effort <= 0.0 {
-                    return Err(bad("limit/effort", format!("effort limit must be positive, got {}", l.effort)));
+                    return Err(bad(
+                        "limit/effort",
+                        format!("effort limit must be positive, got {}", l.effort),
+                    ));
                 }
                 if l.velocity <= 0.0 {
-                    return Err(bad("limit/velocity", format!("velocity limit must be positive, got {}", l.velocity)));
+                    return Err(bad(
+                        "limit/velocity",
+                        format!("velocity limit must be positive, got {}", l.velocity),
+                    ));
                 }
                 let kind = if j.joint_type == urdf_rs::JointType::Revolute {
-                    finite(src, "joint", &j.name, "limit/lower,upper", &[l.lower, l.upper])?;
+                    finite(
+                        src,
+                        "joint",
+                        &j.name,
+                        "limit/lower,upper",
+                        &[l.lower, l.upper],
+                    )?;
                     if l.lower >= l.upper {
-                        return Err(bad("limit", format!("lower {} is not below upper {}", l.lower, l.upper)));
+                        return Err(bad(
+                            "limit",
+                            format!("lower {} is not below upper {}", l.lower, l.upper),
+                        ));
                     }
-                    JointKind::Revolute { lower: l.lower, upper: l.upper }
+                    JointKind::Revolute {
+                        lower: l.lower,
+                        upper: l.upper,
+                    }
                 } else {
                     JointKind::Continuous
                 };
-                let (damping, friction) = j.dynamics.as_ref().map_or((0.0, 0.0), |d| (d.damping, d.friction));
+                let (damping, friction) = j
+                    .dynamics
+                    .as_ref()
+                    .map_or((0.0, 0.0), |d| (d.damping, d.friction));
                 finite(src, "joint", &j.name, "dynamics", &[damping, friction])?;
                 if damping < 0.0 || friction < 0.0 {
-                    return Err(bad("dynamics", "damping and friction must be non-negative".into()));
+                    return Err(bad(
+                        "dynamics",
+                        "damping and friction must be non-negative".into(),
+                    ));
                 }
                 let inertial = link_inertial(src, child)?;
                 if inertial.mass <= 0.0 {
@@ -340,7 +410,9 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
         )));
     }
     if out_joints.is_empty() {
-        return Err(RobotModelError::NoJoints { source_name: src.to_string() });
+        return Err(RobotModelError::NoJoints {
+            source_name: src.to_string(),
+        });
     }
     Ok(RobotModel {
         name: robot.name.clone(),

@@ -6,7 +6,9 @@ use thiserror::Error;
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ScenarioError {
     /// No such scenario.
-    #[error("scenario `{name}` not found (looked for {looked_in:?}); `testbed list` shows the scenarios")]
+    #[error(
+        "scenario `{name}` not found (looked for {looked_in:?}); `testbed list` shows the scenarios"
+    )]
     NotFound {
         /// Name or path given.
         name: String,

@@ -31,7 +31,11 @@ impl LoadedScenario {
     /// Resolves an asset path from the scenario against the root.
     pub fn asset(&self, p: &str) -> PathBuf {
         let p = Path::new(p);
-        if p.is_absolute() { p.to_path_buf() } else { self.root.join(p) }
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.root.join(p)
+        }
     }
 }
 
@@ -92,7 +96,10 @@ pub fn list(root: &Path) -> Vec<(String, Result<String, ScenarioError>)> {
     for entry in dir.flatten() {
         let p = entry.path();
         if p.extension().is_some_and(|e| e == "toml") {
-            let name = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
             let desc = std::fs::read_to_string(&p)
                 .map_err(|e| ScenarioError::Io {
                     file: p.clone(),
@@ -103,7 +110,10 @@ pub fn list(root: &Path) -> Vec<(String, Result<String, ScenarioError>)> {
                         file: p.clone(),
                         reason: e.to_string(),
                     })?;
-                    Ok(v.get("description").and_then(|d| d.as_str()).unwrap_or("(no description)").to_string())
+                    Ok(v.get("description")
+                        .and_then(|d| d.as_str())
+                        .unwrap_or("(no description)")
+                        .to_string())
                 });
             out.push((name, desc));
         }

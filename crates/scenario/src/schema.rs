@@ -165,10 +165,28 @@ pub struct Placement {
 
 impl Placement {
     /// (camera transform, board transform, their field names) for `kind`.
-    pub fn pair(&self, kind: MountingKind) -> (Option<&Transform3x4>, Option<&Transform3x4>, &'static str, &'static str) {
+    pub fn pair(
+        &self,
+        kind: MountingKind,
+    ) -> (
+        Option<&Transform3x4>,
+        Option<&Transform3x4>,
+        &'static str,
+        &'static str,
+    ) {
         match kind {
-            MountingKind::EyeToHand => (self.camera_from_base.as_ref(), self.board_from_tool.as_ref(), "camera_from_base", "board_from_tool"),
-            MountingKind::EyeInHand => (self.camera_from_tool.as_ref(), self.board_from_base.as_ref(), "camera_from_tool", "board_from_base"),
+            MountingKind::EyeToHand => (
+                self.camera_from_base.as_ref(),
+                self.board_from_tool.as_ref(),
+                "camera_from_base",
+                "board_from_tool",
+            ),
+            MountingKind::EyeInHand => (
+                self.camera_from_tool.as_ref(),
+                self.board_from_base.as_ref(),
+                "camera_from_tool",
+                "board_from_base",
+            ),
         }
     }
 }

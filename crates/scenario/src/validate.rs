@@ -10,7 +10,12 @@ struct V<'a> {
 pub const ROTATION_TOLERANCE: f64 = 0.03;
 
 impl V<'_> {
-    fn placement(&self, prefix: &str, p: &crate::Placement, kind: crate::MountingKind) -> Result<(), ScenarioError> {
+    fn placement(
+        &self,
+        prefix: &str,
+        p: &crate::Placement,
+        kind: crate::MountingKind,
+    ) -> Result<(), ScenarioError> {
         let (cam, board, cam_name, board_name) = p.pair(kind);
         let others = [
             ("camera_from_base", p.camera_from_base.is_some()),
@@ -20,11 +25,24 @@ impl V<'_> {
         ];
         for (name, present) in others {
             if present && name != cam_name && name != board_name {
-                return Err(self.err(&format!("{prefix}.{name}"), format!("does not apply to {kind:?} (it takes {cam_name} and {board_name})")));
+                return Err(self.err(
+                    &format!("{prefix}.{name}"),
+                    format!("does not apply to {kind:?} (it takes {cam_name} and {board_name})"),
+                ));
             }
         }
-        let cam = cam.ok_or_else(|| self.err(&format!("{prefix}.{cam_name}"), format!("missing: {kind:?} needs it")))?;
-        let board = board.ok_or_else(|| self.err(&format!("{prefix}.{board_name}"), format!("missing: {kind:?} needs it")))?;
+        let cam = cam.ok_or_else(|| {
+            self.err(
+                &format!("{prefix}.{cam_name}"),
+                format!("missing: {kind:?} needs it"),
+            )
+        })?;
+        let board = board.ok_or_else(|| {
+            self.err(
+                &format!("{prefix}.{board_name}"),
+                format!("missing: {kind:?} needs it"),
+            )
+        })?;
         self.transform(&format!("{prefix}.{cam_name}"), cam)?;
         self.transform(&format!("{prefix}.{board_name}"), board)
     }
@@ -37,13 +55,25 @@ impl V<'_> {
         }
     }
     fn finite(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
-        if v.is_finite() { Ok(()) } else { Err(self.err(field, format!("must be a finite number, got {v}"))) }
+        if v.is_finite() {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("must be a finite number, got {v}")))
+        }
     }
     fn positive(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
-        if v.is_finite() && v > 0.0 { Ok(()) } else { Err(self.err(field, format!("must be a positive number, got {v}"))) }
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("must be a positive number, got {v}")))
+        }
     }
     fn non_negative(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
-        if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(self.err(field, format!("must be a non-negative number, got {v}"))) }
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("must be a non-negative number, got {v}")))
+        }
     }
     fn all_finite(&self, field: &str, v: &[f64]) -> Result<(), ScenarioError> {
         for (i, x) in v.iter().enumerate() {
@@ -52,11 +82,22 @@ impl V<'_> {
         Ok(())
     }
     fn len(&self, field: &str, v: &[f64], n: usize) -> Result<(), ScenarioError> {
-        if v.len() == n { self.all_finite(field, v) } else { Err(self.err(field, format!("needs {n} entries (one per joint), got {}", v.len()))) }
+        if v.len() == n {
+            self.all_finite(field, v)
+        } else {
+            Err(self.err(
+                field,
+                format!("needs {n} entries (one per joint), got {}", v.len()),
+            ))
+        }
     }
     fn file(&self, field: &str, p: &str) -> Result<(), ScenarioError> {
         let path = self.s.asset(p);
-        if path.is_file() { Ok(()) } else { Err(self.err(field, format!("asset {} does not exist", path.display()))) }
+        if path.is_file() {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("asset {} does not exist", path.display())))
+        }
     }
     fn transform(&self, field: &str, t: &Transform3x4) -> Result<(), ScenarioError> {
         for (r, row) in t.iter().enumerate() {
@@ -65,7 +106,9 @@ impl V<'_> {
             }
         }
         let r = nalgebra::Matrix3::from_fn(|i, j| t[i][j]);
-        let dev = (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max();
+        let dev = (r.transpose() * r - nalgebra::Matrix3::identity())
+            .abs()
+            .max();
         if dev > ROTATION_TOLERANCE || r.determinant() <= 0.0 {
             return Err(self.err(
                 field,
@@ -94,16 +137,28 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     }
     v.positive("plant.dt", sc.plant.dt)?;
     if sc.plant.dt > 0.01 {
-        return Err(v.err("plant.dt", format!("{} s is too coarse for the wrist joints (at most 0.01 s)", sc.plant.dt)));
+        return Err(v.err(
+            "plant.dt",
+            format!(
+                "{} s is too coarse for the wrist joints (at most 0.01 s)",
+                sc.plant.dt
+            ),
+        ));
     }
     if sc.plant.substeps == 0 || sc.plant.substeps > 64 {
-        return Err(v.err("plant.substeps", format!("must be in 1..=64, got {}", sc.plant.substeps)));
+        return Err(v.err(
+            "plant.substeps",
+            format!("must be in 1..=64, got {}", sc.plant.substeps),
+        ));
     }
     v.len("plant.armature", &sc.plant.armature, n)?;
     for (i, a) in sc.plant.armature.iter().enumerate() {
         v.non_negative(&format!("plant.armature[{i}]"), *a)?;
     }
-    for (name, vals) in [("plant.damping", &sc.plant.damping), ("plant.friction", &sc.plant.friction)] {
+    for (name, vals) in [
+        ("plant.damping", &sc.plant.damping),
+        ("plant.friction", &sc.plant.friction),
+    ] {
         if let Some(d) = vals {
             v.len(name, d, n)?;
             for (i, a) in d.iter().enumerate() {
@@ -118,10 +173,16 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     v.positive("sensor.frame_rate_hz", se.frame_rate_hz)?;
     v.non_negative("sensor.noise_sigma_px", se.noise_sigma_px)?;
     if !(0.0..1.0).contains(&se.drop_probability) {
-        return Err(v.err("sensor.drop_probability", format!("must be in [0, 1), got {}", se.drop_probability)));
+        return Err(v.err(
+            "sensor.drop_probability",
+            format!("must be in [0, 1), got {}", se.drop_probability),
+        ));
     }
     if se.latency_frames > 100 {
-        return Err(v.err("sensor.latency_frames", "more than 100 frames of latency is not a camera"));
+        return Err(v.err(
+            "sensor.latency_frames",
+            "more than 100 frames of latency is not a camera",
+        ));
     }
     let tr = &sc.trajectory;
     v.len("trajectory.center_q", &tr.center_q, n)?;
@@ -137,17 +198,33 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     let c = &sc.controller;
     v.positive("controller.rate_hz", c.rate_hz)?;
     if c.rate_hz * sc.plant.dt > 1.0 + 1e-9 {
-        return Err(v.err("controller.rate_hz", format!("{} Hz is faster than the physics ({} Hz)", c.rate_hz, 1.0 / sc.plant.dt)));
+        return Err(v.err(
+            "controller.rate_hz",
+            format!(
+                "{} Hz is faster than the physics ({} Hz)",
+                c.rate_hz,
+                1.0 / sc.plant.dt
+            ),
+        ));
     }
     let steps_per_update = 1.0 / (c.rate_hz * sc.plant.dt);
     if (steps_per_update - steps_per_update.round()).abs() > 1e-6 {
-        return Err(v.err("controller.rate_hz", format!("must divide the physics rate {} Hz evenly", 1.0 / sc.plant.dt)));
+        return Err(v.err(
+            "controller.rate_hz",
+            format!(
+                "must divide the physics rate {} Hz evenly",
+                1.0 / sc.plant.dt
+            ),
+        ));
     }
     match &c.scheme {
         SchemeSpec::Ibuvs(g) => {
             v.finite("controller.scheme.alpha1", g.alpha1)?;
             if !(g.alpha1 > 0.0 && g.alpha1 <= 1.0) {
-                return Err(v.err("controller.scheme.alpha1", format!("must be in (0, 1], got {}", g.alpha1)));
+                return Err(v.err(
+                    "controller.scheme.alpha1",
+                    format!("must be in (0, 1], got {}", g.alpha1),
+                ));
             }
             v.positive("controller.scheme.k_y", g.k_y)?;
             v.len("controller.scheme.k_s", &g.k_s, n)?;
@@ -164,8 +241,15 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             v.non_negative("controller.scheme.mu_max", g.mu_max)?;
             v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
             match &g.gain {
-                vs_control::GainSchedule::Constant { lambda } => v.positive("controller.scheme.gain.lambda", *lambda)?,
-                vs_control::GainSchedule::Adaptive { lambda_inf, lambda_zero, slope_zero, error_unit_px } => {
+                vs_control::GainSchedule::Constant { lambda } => {
+                    v.positive("controller.scheme.gain.lambda", *lambda)?
+                }
+                vs_control::GainSchedule::Adaptive {
+                    lambda_inf,
+                    lambda_zero,
+                    slope_zero,
+                    error_unit_px,
+                } => {
                     v.positive("controller.scheme.gain.lambda_inf", *lambda_inf)?;
                     v.positive("controller.scheme.gain.lambda_zero", *lambda_zero)?;
                     v.non_negative("controller.scheme.gain.slope_zero", *slope_zero)?;

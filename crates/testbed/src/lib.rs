@@ -3,4 +3,39 @@
 //! command line over this library.
 #![warn(missing_docs)]
 
+pub mod run;
+pub mod setup;
 pub mod trajectory;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+pub use run::{RunOptions, RunResult, Sample, Summary, run};
+pub use setup::World;
+
+/// The repository root: `$IBUVS_ROOT`, else the directory holding `scenarios/` at or above the
+/// current one, else the workspace this binary was built from.
+pub fn repo_root() -> PathBuf {
+    if let Ok(r) = std::env::var("IBUVS_ROOT") {
+        return PathBuf::from(r);
+    }
+    if let Ok(mut d) = std::env::current_dir() {
+        loop {
+            if d.join("scenarios").is_dir() && d.join("assets").is_dir() {
+                return d;
+            }
+            if !d.pop() {
+                break;
+            }
+        }
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Loads a scenario by name or path and builds its world.
+pub fn load_world(name_or_path: &str, root: &Path) -> Result<World> {
+    let path = vs_scenario::resolve(name_or_path, root)?;
+    let loaded = vs_scenario::load(&path, root)?;
+    World::build(loaded)
+}

@@ -26,9 +26,19 @@ const H: f64 = 1e-4;
 
 impl CircleTrajectory {
     /// A circle about `centre` (tool pose in the base frame) in the plane normal to `normal`.
-    pub fn new(centre: Isometry3<f64>, normal: Vector3<f64>, radius: f64, period: f64, phase: f64) -> Self {
+    pub fn new(
+        centre: Isometry3<f64>,
+        normal: Vector3<f64>,
+        radius: f64,
+        period: f64,
+        phase: f64,
+    ) -> Self {
         let n = normal.normalize();
-        let helper = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let helper = if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let e1 = n.cross(&helper).normalize();
         let e2 = n.cross(&e1);
         Self {
@@ -45,7 +55,10 @@ impl CircleTrajectory {
     pub fn tool_pose(&self, t: f64) -> Isometry3<f64> {
         let a = self.omega * t + self.phase;
         let offset = self.radius * (a.cos() * self.e1 + a.sin() * self.e2);
-        Isometry3::from_parts(Translation3::from(self.centre.translation.vector + offset), self.centre.rotation)
+        Isometry3::from_parts(
+            Translation3::from(self.centre.translation.vector + offset),
+            self.centre.rotation,
+        )
     }
 
     /// The reference tool position at time t.
@@ -66,7 +79,10 @@ impl CircleTrajectory {
             dr: Vec::new(),
             dp: Vec::new(),
         };
-        rig.project_with(&pd).iter().map(|p| [p.pixel.x, p.pixel.y]).collect()
+        rig.project_with(&pd)
+            .iter()
+            .map(|p| [p.pixel.x, p.pixel.y])
+            .collect()
     }
 
     /// y_d, ẏ_d, ÿ_d at time t through the true camera `rig`.
@@ -74,12 +90,21 @@ impl CircleTrajectory {
         let y = self.pixels(rig, t);
         let yp = self.pixels(rig, t + H);
         let ym = self.pixels(rig, t - H);
-        let dy = yp.iter().zip(&ym).map(|(a, b)| [(a[0] - b[0]) / (2.0 * H), (a[1] - b[1]) / (2.0 * H)]).collect();
+        let dy = yp
+            .iter()
+            .zip(&ym)
+            .map(|(a, b)| [(a[0] - b[0]) / (2.0 * H), (a[1] - b[1]) / (2.0 * H)])
+            .collect();
         let ddy = yp
             .iter()
             .zip(&ym)
             .zip(&y)
-            .map(|((a, b), c)| [(a[0] - 2.0 * c[0] + b[0]) / (H * H), (a[1] - 2.0 * c[1] + b[1]) / (H * H)])
+            .map(|((a, b), c)| {
+                [
+                    (a[0] - 2.0 * c[0] + b[0]) / (H * H),
+                    (a[1] - 2.0 * c[1] + b[1]) / (H * H),
+                ]
+            })
             .collect();
         DesiredSample { y, dy, ddy }
     }

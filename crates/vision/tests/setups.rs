@@ -301,6 +301,62 @@ fn eye_in_hand_boards_face_the_robot() {
             "{}: the printed side faces away from the arm",
             setup.name
         );
+        // The numbers quoted in the docs.
+        let d = b.translation.vector.norm();
+        assert!(
+            (0.87..0.98).contains(&d),
+            "{}: board origin {d:.3} m from the base",
+            setup.name
+        );
+        for p in rig.features_in_base(&[0.0; 6]).unwrap() {
+            assert!(
+                (0.49..0.81).contains(&p.z),
+                "{}: feature height {:.3}",
+                setup.name,
+                p.z
+            );
+        }
+        // The EIH camera sits 60 mm off the tool axis, 10 mm back, looking along +y_tool.
+        let tool_from_camera = setup.mounting.fixed.inverse();
+        assert!(
+            (tool_from_camera.translation.vector - nalgebra::Vector3::new(0.0, 0.06, -0.01)).norm()
+                < 1e-12
+        );
+        assert!(
+            (tool_from_camera.rotation * nalgebra::Vector3::z() - nalgebra::Vector3::y()).norm()
+                < 1e-12
+        );
+    }
+}
+
+/// The ETH cameras stand about 1.4 m from the base at 0.55 m height, looking at the robot, with
+/// image v pointing down (NOTES §5).
+#[test]
+fn eye_to_hand_cameras_look_at_the_robot() {
+    let robot = mico();
+    for setup in paper_setups()
+        .into_iter()
+        .filter(|s| s.mounting.kind == CameraMounting::EyeToHand)
+    {
+        let rig = setup.rig(robot.clone());
+        let c = rig.base_from_camera(&[0.0; 6]).unwrap();
+        let centre = c.translation.vector;
+        let horizontal = centre.xy().norm();
+        let axis = c.rotation * nalgebra::Vector3::z();
+        let down = c.rotation * nalgebra::Vector3::y();
+        let to_base = (nalgebra::Vector3::new(0.0, 0.0, 0.55) - centre).normalize();
+        println!(
+            "{}: camera at ({:.3}, {:.3}, {:.3}) m, {horizontal:.3} m from the base axis, optical axis . (to base) = {:.3}",
+            setup.name,
+            centre.x,
+            centre.y,
+            centre.z,
+            axis.dot(&to_base)
+        );
+        assert!((1.3..1.45).contains(&horizontal));
+        assert!((centre.z - 0.55).abs() < 0.01);
+        assert!(axis.dot(&to_base) > 0.95);
+        assert!(down.z < -0.99);
     }
     // Visibility status types are exhaustive for callers (compile-time use).
     let _ = VisibilityStatus::Visible;

@@ -1,0 +1,652 @@
+//! The run loop: physics at its dt, the controller at its rate with torques held between updates
+//! (zero-order hold), the camera at its frame rate with its latency. Deterministic for a seed.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use nalgebra::{Point2, Point3};
+use serde::Serialize;
+use vs_control::{ControlInput, DesiredSample, LyapunovTruth, WarningKind};
+use vs_recorder::{
+    BoardGeometry, CameraGeometry, FeatureView, LinkShapes, Primitive, RerunRecorder, RerunSink,
+    SceneFrame, SeriesFrame, StaticScene, TraceWriter,
+};
+use vs_robot::CollisionShape;
+use vs_vision::Visibility;
+
+use crate::setup::World;
+
+/// Convergence threshold of the paper: average pixel error of the four features below 10 px.
+pub const CONVERGENCE_PX: f64 = 10.0;
+
+/// What to record and when to stop.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// CSV trace path (a JSON of the resolved scenario is written beside it).
+    pub trace: Option<PathBuf>,
+    /// Write one trace row every this many physics steps.
+    pub trace_every: usize,
+    /// Rerun sink.
+    pub rerun: RerunSink,
+    /// Where to save the `.rrd` if the viewer cannot be reached.
+    pub rerun_fallback: PathBuf,
+    /// Override of the scenario's duration (s).
+    pub duration: Option<f64>,
+    /// Set to stop the run early; the data so far is kept.
+    pub stop: Arc<AtomicBool>,
+    /// Evaluate the Lyapunov function (52) at every control update.
+    pub lyapunov: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            trace: None,
+            trace_every: 1,
+            rerun: RerunSink::Disabled,
+            rerun_fallback: PathBuf::from("out/run.rrd"),
+            duration: None,
+            stop: Arc::new(AtomicBool::new(false)),
+            lyapunov: true,
+        }
+    }
+}
+
+/// The end-of-run summary.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller name.
+    pub controller: String,
+    /// Simulated time reached (s).
+    pub simulated_s: f64,
+    /// First time the average error fell below the threshold (the paper's convergent time).
+    pub convergent_time_s: Option<f64>,
+    /// Time after which the average error stayed below the threshold to the end.
+    pub settled_time_s: Option<f64>,
+    /// Threshold used (px).
+    pub threshold_px: f64,
+    /// Average error at t = 0 (px).
+    pub initial_error_px: f64,
+    /// Average error at the end (px).
+    pub final_error_px: f64,
+    /// RMS of the average error over the run (px).
+    pub rms_error_px: f64,
+    /// RMS over the last 10 s (or the whole run if shorter) (px).
+    pub rms_error_last_10s_px: f64,
+    /// Largest |τ_j| applied, per joint (N·m).
+    pub peak_torque: Vec<f64>,
+    /// Joint-steps with a clamped torque.
+    pub clamp_events: u64,
+    /// Fraction of joint-steps clamped.
+    pub clamp_fraction: f64,
+    /// Feature-frames in which a feature was not visible.
+    pub features_lost: u64,
+    /// Frames delivered to the controller.
+    pub frames: u64,
+    /// Frames dropped by the sensor.
+    pub frames_dropped: u64,
+    /// Warnings raised by the controller, by kind (control updates with that warning).
+    pub warnings: BTreeMap<String, u64>,
+    /// Largest increase of V between control updates (Lyapunov check), if evaluated.
+    pub lyapunov_max_increase: Option<f64>,
+    /// V at the start and the end.
+    pub lyapunov_start_end: Option<(f64, f64)>,
+    /// Why the run stopped before its duration, if it did.
+    pub stopped_early: Option<String>,
+    /// Wall-clock time of the loop (s).
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub real_time_factor: f64,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// Path of the trace, if written.
+    pub trace: Option<String>,
+    /// Path of the `.rrd`, if saved.
+    pub rrd: Option<String>,
+    /// Notes from setting up (re-orthonormalised rotations, viewer fallback).
+    pub notes: Vec<String>,
+}
+
+/// One sample of the run at a control update, kept in memory for tests and studies.
+#[derive(Clone, Debug, Default)]
+pub struct Sample {
+    /// Time (s).
+    pub t: f64,
+    /// Average true pixel error (px).
+    pub err_avg_px: f64,
+    /// Joint positions.
+    pub q: Vec<f64>,
+    /// Camera position in the base frame.
+    pub camera_position: Point3<f64>,
+    /// Tool position in the base frame.
+    pub tool_position: Point3<f64>,
+    /// V of (52), if evaluated.
+    pub lyapunov: Option<f64>,
+}
+
+/// A finished run: its summary and its control-rate samples.
+pub struct RunResult {
+    /// Summary.
+    pub summary: Summary,
+    /// One sample per control update.
+    pub samples: Vec<Sample>,
+}
+
+fn trace_columns(nf: usize) -> Vec<String> {
+    let mut c = vec!["t".to_string()];
+    for p in ["q", "dq", "tau"] {
+        for j in 1..=6 {
+            c.push(format!("{p}{j}"));
+        }
+    }
+    for i in 1..=nf {
+        for s in [
+            "u", "v", "u_true", "v_true", "u_des", "v_des", "z", "z_hat", "visible",
+        ] {
+            let (a, b) = s.split_at(1);
+            c.push(format!("{a}{i}{b}"));
+        }
+    }
+    c.push("err_avg_px".into());
+    c
+}
+
+fn average_error(true_px: &[Option<[f64; 2]>], desired: &DesiredSample) -> f64 {
+    let n = true_px.len().max(1) as f64;
+    true_px
+        .iter()
+        .zip(&desired.y)
+        .map(|(p, d)| match p {
+            Some(p) => ((p[0] - d[0]).powi(2) + (p[1] - d[1]).powi(2)).sqrt(),
+            None => f64::NAN,
+        })
+        .sum::<f64>()
+        / n
+}
+
+fn static_scene(world: &World) -> StaticScene {
+    let link_shapes = world
+        .model
+        .links
+        .iter()
+        .map(|l| LinkShapes {
+            name: l.name.clone(),
+            primitives: l
+                .collision
+                .iter()
+                .map(|s| match *s {
+                    CollisionShape::Capsule { a, b, radius } => Primitive::Capsule { a, b, radius },
+                    CollisionShape::Cuboid {
+                        link_from_shape,
+                        half_extents,
+                    } => Primitive::Box {
+                        half_extents,
+                        pose: link_from_shape,
+                    },
+                    CollisionShape::Cylinder {
+                        link_from_shape,
+                        half_height,
+                        radius,
+                    } => Primitive::Capsule {
+                        a: link_from_shape.transform_point(&Point3::new(0.0, 0.0, -half_height)),
+                        b: link_from_shape.transform_point(&Point3::new(0.0, 0.0, half_height)),
+                        radius,
+                    },
+                    CollisionShape::Ball { center, radius } => Primitive::Sphere { center, radius },
+                })
+                .collect(),
+        })
+        .collect();
+    let rig = world.rig();
+    let board = rig.board();
+    let cam = rig.camera();
+    // Desired image paths: one period of the circle, sampled.
+    let period = world.loaded.scenario.trajectory.period;
+    let samples: Vec<DesiredSample> = (0..120)
+        .map(|k| world.trajectory.sample(rig, period * k as f64 / 120.0))
+        .collect();
+    let desired_image_paths = (0..board.features.len())
+        .map(|i| {
+            samples
+                .iter()
+                .map(|s| Point2::new(s.y[i][0], s.y[i][1]))
+                .collect()
+        })
+        .collect();
+    StaticScene {
+        link_shapes,
+        board: BoardGeometry {
+            half_extents: board.body.half_extents(),
+            box_pose_in_board: board.body.board_from_box(),
+            features: board
+                .features
+                .iter()
+                .map(|f| (f.position, f.colour))
+                .collect(),
+        },
+        camera: CameraGeometry {
+            fx: cam.fx,
+            fy: cam.fy,
+            u0: cam.u0,
+            v0: cam.v0,
+            width: cam.width,
+            height: cam.height,
+        },
+        desired_image_paths,
+        obstacles: world
+            .loaded
+            .scenario
+            .obstacles
+            .iter()
+            .map(|o| {
+                let t = &o.pose;
+                let m = nalgebra::Matrix3::from_fn(|i, j| t[i][j]);
+                let rot = nalgebra::Rotation3::from_matrix(&m);
+                (
+                    nalgebra::Isometry3::from_parts(
+                        nalgebra::Translation3::new(t[0][3], t[1][3], t[2][3]),
+                        nalgebra::UnitQuaternion::from_rotation_matrix(&rot),
+                    ),
+                    nalgebra::Vector3::from(o.half_extents),
+                )
+            })
+            .collect(),
+    }
+}
+
+/// Runs a world to its end (or until `options.stop` is set), recording as asked.
+pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
+    let sc = world.loaded.scenario.clone();
+    let dt = sc.plant.dt;
+    let duration = options.duration.unwrap_or(sc.duration);
+    let n_steps = (duration / dt).round() as u64;
+    let nf = world.rig().feature_count();
+    let n = world.model.dof();
+    let every_control = world.steps_per_control as u64;
+    let mut notes = world.notes.clone();
+
+    // Recorders.
+    let mut trace = match &options.trace {
+        Some(path) => {
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+            }
+            let json_path = path.with_extension("json");
+            vs_recorder::write_json_atomic(&json_path, &world.resolved)?;
+            Some(TraceWriter::create(path, trace_columns(nf))?)
+        }
+        None => None,
+    };
+    let (mut rec, notice) = RerunRecorder::new(
+        options.rerun.clone(),
+        &format!("ibuvs_testbed/{}", world.name),
+        &options.rerun_fallback,
+    )?;
+    if let Some(n) = notice {
+        eprintln!("{n}");
+        notes.push(n);
+    }
+    let scene_every = ((1.0 / sc.recording.scene_hz) / dt).round().max(1.0) as u64;
+    let series_every = ((1.0 / sc.recording.series_hz) / dt).round().max(1.0) as u64;
+    if rec.is_enabled() {
+        rec.log_static(&static_scene(&world))?;
+    }
+
+    let mut summary = Summary {
+        scenario: world.name.clone(),
+        controller: world.controller.name().to_string(),
+        threshold_px: CONVERGENCE_PX,
+        peak_torque: vec![0.0; n],
+        ..Summary::default()
+    };
+    let mut samples = Vec::with_capacity((n_steps / every_control + 1) as usize);
+    let mut pixels: Vec<Option<[f64; 2]>> = vec![None; nf];
+    let mut pixel_time = 0.0;
+    let mut new_frame = false;
+    let mut last_vis: Vec<Visibility> = Vec::new();
+    let mut desired = world.trajectory.sample(world.rig(), 0.0);
+    let mut err_avg = f64::NAN;
+    let mut true_px: Vec<Option<[f64; 2]>> = vec![None; nf];
+    let mut depths = vec![f64::NAN; nf];
+    let mut sum_sq = 0.0;
+    let mut count = 0u64;
+    let mut last10 = (0.0, 0u64);
+    let mut below_since: Option<f64> = None;
+    let mut prev_v: Option<f64> = None;
+    let mut v_start = None;
+    let mut max_increase = f64::NEG_INFINITY;
+    let start = Instant::now();
+    let tail_start = (duration - 10.0).max(0.0);
+    let mut step = 0u64;
+    while step < n_steps {
+        if options.stop.load(Ordering::Relaxed) {
+            summary.stopped_early = Some(format!(
+                "stopped by the user at t = {:.3} s",
+                step as f64 * dt
+            ));
+            break;
+        }
+        let t = step as f64 * dt;
+        let q = world.plant.q();
+        let dq = world.plant.dq();
+        let control_due = step % every_control == 0;
+        // Camera: ray checks only when a frame is taken.
+        let frame_due = if world.continuous_camera {
+            control_due
+        } else {
+            world.sensor.due(t)
+        };
+        if frame_due {
+            last_vis = world
+                .scene
+                .visibility(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            world
+                .sensor
+                .capture(t, world.scene.rig().camera(), &last_vis);
+            summary.features_lost += last_vis.iter().filter(|v| !v.visible).count() as u64;
+        }
+        if let Some(frame) = world.sensor.poll(t) {
+            pixels = frame.pixels;
+            pixel_time = frame.t_capture;
+            new_frame = true;
+            summary.frames += 1;
+        }
+        let need_truth = control_due
+            || trace
+                .as_ref()
+                .is_some_and(|_| step % options.trace_every as u64 == 0);
+        if need_truth {
+            desired = world.trajectory.sample(world.rig(), t);
+            let proj = world
+                .rig()
+                .project(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            for (i, p) in proj.iter().enumerate() {
+                true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
+                depths[i] = p.depth;
+            }
+            err_avg = average_error(&true_px, &desired);
+        }
+        if control_due {
+            let input = ControlInput {
+                t,
+                dt: dt * every_control as f64,
+                q: &q,
+                dq: &dq,
+                pixels: &pixels,
+                pixel_age: t - pixel_time,
+                new_frame,
+                desired: &desired,
+            };
+            new_frame = false;
+            let out = match world.controller.update(&input) {
+                Ok(o) => o,
+                Err(e) => {
+                    summary.stopped_early = Some(format!("controller failure: {e}"));
+                    break;
+                }
+            };
+            let mut kinds: Vec<WarningKind> = out.warnings.iter().map(|w| w.kind).collect();
+            kinds.dedup();
+            for k in kinds {
+                *summary.warnings.entry(format!("{k:?}")).or_default() += 1;
+            }
+            let report = world.plant.apply_torque(&out.tau)?;
+            for (p, a) in summary.peak_torque.iter_mut().zip(&report.applied) {
+                *p = p.max(a.abs());
+            }
+            // Lyapunov function (52) with the plant's truth.
+            let mut v = None;
+            if options.lyapunov {
+                let h = world.model.mass_matrix(&q, &world.truth.theta_d)?
+                    + nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(
+                        &sc.plant.armature,
+                    ));
+                let truth = LyapunovTruth {
+                    mass_matrix: &h,
+                    theta_d: &world.truth.theta_d,
+                    theta_k: &world.truth.theta_k,
+                    theta_z: &world.truth.theta_z,
+                    depths: &depths,
+                };
+                v = world.controller.lyapunov(&truth);
+                if let Some(v) = v {
+                    if let Some(p) = prev_v {
+                        max_increase = max_increase.max(v - p);
+                    }
+                    v_start.get_or_insert(v);
+                    prev_v = Some(v);
+                }
+            }
+            if step == 0 {
+                summary.initial_error_px = err_avg;
+            }
+            if err_avg.is_finite() {
+                sum_sq += err_avg * err_avg;
+                count += 1;
+                if t >= tail_start {
+                    last10.0 += err_avg * err_avg;
+                    last10.1 += 1;
+                }
+            }
+            if err_avg < CONVERGENCE_PX {
+                summary.convergent_time_s.get_or_insert(t);
+                below_since.get_or_insert(t);
+            } else {
+                below_since = None;
+            }
+            let cam = world
+                .rig()
+                .base_from_camera(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let tool = world.model.tool_pose(&q)?;
+            samples.push(Sample {
+                t,
+                err_avg_px: err_avg,
+                q: q.clone(),
+                camera_position: Point3::from(cam.translation.vector),
+                tool_position: Point3::from(tool.translation.vector),
+                lyapunov: v,
+            });
+            if rec.is_enabled() && step % series_every == 0 {
+                let tel = world.controller.telemetry();
+                let per: Vec<f64> = true_px
+                    .iter()
+                    .zip(&desired.y)
+                    .map(|(p, d)| {
+                        p.map_or(f64::NAN, |p| {
+                            ((p[0] - d[0]).powi(2) + (p[1] - d[1]).powi(2)).sqrt()
+                        })
+                    })
+                    .collect();
+                let arr = |v: &[f64]| -> [f64; 6] {
+                    std::array::from_fn(|j| v.get(j).copied().unwrap_or(0.0))
+                };
+                rec.log_series(&SeriesFrame {
+                    t,
+                    feature_error_px: per,
+                    avg_error_px: Some(err_avg),
+                    q: arr(&q),
+                    dq: arr(&dq),
+                    tau: arr(&report.applied),
+                    depth_true: depths.clone(),
+                    depth_estimated: tel.depth_estimates.clone(),
+                    theta_d_norm: tel.theta_d_norm,
+                    theta_k_norm: tel.theta_k_norm,
+                    theta_z_norm: tel.theta_z_norm,
+                    lyapunov: v,
+                    extra: vec![
+                        ("lambda".into(), tel.lambda),
+                        (
+                            "jacobian_inverse_condition".into(),
+                            tel.jacobian_inverse_condition,
+                        ),
+                        ("pinv_residual".into(), tel.residual),
+                    ],
+                })?;
+            }
+        }
+        if rec.is_enabled() && step % scene_every == 0 {
+            let link_poses = world.plant.link_poses();
+            let cam = world
+                .rig()
+                .base_from_camera(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let board = world
+                .rig()
+                .base_from_board(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let feats = world
+                .rig()
+                .features_in_base(&q)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let features = (0..nf)
+                .map(|i| FeatureView {
+                    measured_px: pixels[i].map(|p| Point2::new(p[0], p[1])),
+                    true_px: true_px[i].map(|p| Point2::new(p[0], p[1])),
+                    desired_px: Point2::new(desired.y[i][0], desired.y[i][1]),
+                    visible: last_vis.get(i).is_some_and(|v| v.visible),
+                    p_in_world: feats[i],
+                })
+                .collect();
+            rec.log_scene(&SceneFrame {
+                t,
+                link_poses,
+                world_from_camera: cam,
+                world_from_board: board,
+                features,
+            })?;
+        }
+        if let Some(tw) = trace.as_mut() {
+            if step % options.trace_every as u64 == 0 {
+                let tel = world.controller.telemetry();
+                let mut row: Vec<Option<f64>> = Vec::with_capacity(tw.num_columns());
+                row.push(Some(t));
+                row.extend(q.iter().map(|v| Some(*v)));
+                row.extend(dq.iter().map(|v| Some(*v)));
+                row.extend(world.plant.applied_torque().iter().map(|v| Some(*v)));
+                for i in 0..nf {
+                    row.push(pixels[i].map(|p| p[0]));
+                    row.push(pixels[i].map(|p| p[1]));
+                    row.push(true_px[i].map(|p| p[0]));
+                    row.push(true_px[i].map(|p| p[1]));
+                    row.push(Some(desired.y[i][0]));
+                    row.push(Some(desired.y[i][1]));
+                    row.push(Some(depths[i]));
+                    row.push(tel.depth_estimates.get(i).copied());
+                    row.push(Some(if pixels[i].is_some() { 1.0 } else { 0.0 }));
+                }
+                row.push(Some(err_avg));
+                tw.write_row(&row)?;
+            }
+        }
+        if let Err(e) = world.plant.step() {
+            summary.stopped_early = Some(format!("plant failure: {e}"));
+            step += 1;
+            break;
+        }
+        step += 1;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    summary.simulated_s = step as f64 * dt;
+    summary.final_error_px = err_avg;
+    summary.rms_error_px = if count > 0 {
+        (sum_sq / count as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    summary.rms_error_last_10s_px = if last10.1 > 0 {
+        (last10.0 / last10.1 as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    summary.settled_time_s = below_since;
+    summary.clamp_events = world.plant.clamp_events();
+    summary.clamp_fraction = summary.clamp_events as f64 / (step.max(1) * n as u64) as f64;
+    summary.frames_dropped = world.sensor.dropped_frames();
+    summary.lyapunov_max_increase = max_increase.is_finite().then_some(max_increase);
+    summary.lyapunov_start_end = v_start.zip(prev_v);
+    summary.wall_s = wall;
+    summary.real_time_factor = summary.simulated_s / wall.max(1e-9);
+    summary.steps = step;
+    summary.rrd = rec.rrd_path().map(|p| p.display().to_string());
+    if let Some(tw) = trace {
+        let complete = summary.stopped_early.is_none();
+        let path = tw.finish(complete)?;
+        summary.trace = Some(path.display().to_string());
+    }
+    rec.finish()?;
+    summary.notes = notes;
+    Ok(RunResult { summary, samples })
+}
+
+impl Summary {
+    /// A human-readable block for stdout.
+    pub fn render(&self) -> String {
+        let f = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
+        let mut s = String::new();
+        s += &format!(
+            "scenario {}  controller {}\n",
+            self.scenario, self.controller
+        );
+        s += &format!(
+            "  convergent time (avg error < {} px): {}   stays below from: {}\n",
+            self.threshold_px,
+            f(self.convergent_time_s),
+            f(self.settled_time_s)
+        );
+        s += &format!(
+            "  error: initial {:.2} px, final {:.4} px, RMS {:.3} px, RMS last 10 s {:.4} px\n",
+            self.initial_error_px,
+            self.final_error_px,
+            self.rms_error_px,
+            self.rms_error_last_10s_px
+        );
+        s += &format!(
+            "  peak |τ| per joint (N·m): {}   clamped joint-steps: {} ({:.3} %)\n",
+            self.peak_torque
+                .iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" "),
+            self.clamp_events,
+            100.0 * self.clamp_fraction
+        );
+        s += &format!(
+            "  frames {} (dropped {}), feature-frames not visible: {}\n",
+            self.frames, self.frames_dropped, self.features_lost
+        );
+        if !self.warnings.is_empty() {
+            s += &format!("  controller warnings (updates): {:?}\n", self.warnings);
+        }
+        if let (Some(inc), Some((a, b))) = (self.lyapunov_max_increase, self.lyapunov_start_end) {
+            s +=
+                &format!("  Lyapunov V (52): {a:.4e} → {b:.4e}, largest step increase {inc:.3e}\n");
+        }
+        s += &format!(
+            "  simulated {:.3} s in {:.2} s wall (real-time factor {:.1}), {} physics steps\n",
+            self.simulated_s, self.wall_s, self.real_time_factor, self.steps
+        );
+        if let Some(t) = &self.trace {
+            s += &format!("  trace: {t}\n");
+        }
+        if let Some(r) = &self.rrd {
+            s += &format!("  rerun recording: {r}\n");
+        }
+        if let Some(e) = &self.stopped_early {
+            s += &format!("  STOPPED EARLY: {e}\n");
+        }
+        for n in &self.notes {
+            s += &format!("  note: {n}\n");
+        }
+        s
+    }
+}

@@ -1,0 +1,370 @@
+//! From a scenario file to a runnable world: the plant and the camera hold the truth, the
+//! controller gets only its prior, encoders and pixels.
+
+use anyhow::{Context, Result, anyhow, bail};
+use nalgebra::{DVector, Isometry3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector3};
+use serde_json::json;
+use vs_control::baselines::{BroydenIbvs, CalibratedIbvs, Calibration};
+use vs_control::regressor::{self, P1, P2};
+use vs_control::{Controller, Ibuvs, InitialEstimates};
+use vs_plant::{Plant, PlantConfig};
+use vs_robot::{CameraMounting, RobotModel};
+use vs_scenario::{CirclePlane, LoadedScenario, MountingKind, Placement, SchemeSpec, Transform3x4};
+use vs_vision::{
+    Board, BoxObstacle, Camera, CameraSensor, Mounting, OcclusionScene, Rig, SensorConfig,
+    rotation_from_rows,
+};
+
+use crate::trajectory::CircleTrajectory;
+
+/// The plant-side truth an evaluator needs (Lyapunov function, depth plots); never given to the
+/// controller.
+#[derive(Clone, Debug)]
+pub struct Truth {
+    /// θ_d of the URDF (the plant's rigid-body parameters).
+    pub theta_d: DVector<f64>,
+    /// θ_k,i of the true camera and features (pixel units).
+    pub theta_k: Vec<nalgebra::SVector<f64, P1>>,
+    /// θ_z,i.
+    pub theta_z: Vec<nalgebra::SVector<f64, P2>>,
+}
+
+/// Everything a run needs, built from one scenario.
+pub struct World {
+    /// Scenario name (file stem).
+    pub name: String,
+    /// The scenario as loaded.
+    pub loaded: LoadedScenario,
+    /// The robot model (URDF): the plant's truth and the controller's kinematic model.
+    pub model: RobotModel,
+    /// The rapier multibody.
+    pub plant: Plant,
+    /// True rig with occluders.
+    pub scene: OcclusionScene,
+    /// Frame rate, latency, noise.
+    pub sensor: CameraSensor,
+    /// Observe at every control update instead of at the frame rate.
+    pub continuous_camera: bool,
+    /// The controller.
+    pub controller: Box<dyn Controller>,
+    /// Plant truth for evaluation.
+    pub truth: Truth,
+    /// Desired trajectory.
+    pub trajectory: CircleTrajectory,
+    /// Physics steps per control update.
+    pub steps_per_control: usize,
+    /// The fully resolved scenario (every default filled in), for the trace's JSON.
+    pub resolved: serde_json::Value,
+    /// Things done to the input worth saying (re-orthonormalised rotations).
+    pub notes: Vec<String>,
+}
+
+fn isometry(t: &Transform3x4, field: &str, notes: &mut Vec<String>) -> Result<Isometry3<f64>> {
+    let rows = [
+        [t[0][0], t[0][1], t[0][2]],
+        [t[1][0], t[1][1], t[1][2]],
+        [t[2][0], t[2][1], t[2][2]],
+    ];
+    let (rot, note) = rotation_from_rows(rows).map_err(|e| anyhow!("field `{field}`: {e}"))?;
+    if note.reorthonormalised {
+        notes.push(format!(
+            "{field}: rotation re-orthonormalised (max |RᵀR − I| was {:.4}, largest entry change {:.4})",
+            note.deviation, note.max_entry_change
+        ));
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(t[0][3], t[1][3], t[2][3]),
+        UnitQuaternion::from_rotation_matrix(&rot),
+    ))
+}
+
+fn mounting_of(
+    kind: MountingKind,
+    p: &Placement,
+    prefix: &str,
+    notes: &mut Vec<String>,
+) -> Result<Mounting> {
+    let (cam, board, cam_name, board_name) = p.pair(kind);
+    let cam = cam.ok_or_else(|| anyhow!("field `{prefix}.{cam_name}` missing"))?;
+    let board = board.ok_or_else(|| anyhow!("field `{prefix}.{board_name}` missing"))?;
+    let cam = isometry(cam, &format!("{prefix}.{cam_name}"), notes)?;
+    let board = isometry(board, &format!("{prefix}.{board_name}"), notes)?;
+    Ok(match kind {
+        MountingKind::EyeToHand => Mounting::eye_to_hand(cam, board.inverse()),
+        MountingKind::EyeInHand => Mounting::eye_in_hand(cam, board.inverse()),
+    })
+}
+
+fn matrix_json(t: &Isometry3<f64>) -> serde_json::Value {
+    let m = t.to_homogeneous();
+    json!(
+        (0..4)
+            .map(|r| (0..4).map(|c| m[(r, c)]).collect::<Vec<_>>())
+            .collect::<Vec<_>>()
+    )
+}
+
+/// θ_k, θ_z of every feature of a rig (pixel units).
+pub fn rig_parameters(
+    rig: &Rig,
+) -> (
+    Vec<nalgebra::SVector<f64, P1>>,
+    Vec<nalgebra::SVector<f64, P2>>,
+) {
+    let m: &Matrix3x4<f64> = rig.projection_matrix();
+    let xs = rig.unified_features();
+    (
+        xs.iter()
+            .map(|x| regressor::kinematic_parameters(m, &x.coords))
+            .collect(),
+        xs.iter()
+            .map(|x| regressor::depth_parameters(m, &x.coords))
+            .collect(),
+    )
+}
+
+impl World {
+    /// Builds the world of a loaded scenario.
+    pub fn build(loaded: LoadedScenario) -> Result<Self> {
+        let file = loaded.path.display().to_string();
+        let sc = loaded.scenario.clone();
+        let name = loaded
+            .path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scenario".into());
+        let mut notes = Vec::new();
+        let urdf = loaded.asset(&sc.robot.urdf);
+        let model = RobotModel::from_urdf_file(&urdf)
+            .with_context(|| format!("{file}: field `robot.urdf`"))?;
+        let n = model.dof();
+        if sc.robot.initial_q.len() != n {
+            bail!(
+                "{file}: field `robot.initial_q`: the robot has {n} joints, {} angles given",
+                sc.robot.initial_q.len()
+            );
+        }
+        let camera = Camera::from_toml_file(loaded.asset(&sc.camera.file))
+            .with_context(|| format!("{file}: field `camera.file`"))?;
+        let board = Board::from_toml_file(loaded.asset(&sc.board.file))
+            .with_context(|| format!("{file}: field `board.file`"))?;
+        let mounting = mounting_of(
+            sc.mounting.kind,
+            &sc.mounting.placement(),
+            "mounting",
+            &mut notes,
+        )
+        .with_context(|| file.clone())?;
+        let rig = Rig::new(model.clone(), camera.clone(), board.clone(), mounting);
+        let mut obstacles = Vec::new();
+        for (i, o) in sc.obstacles.iter().enumerate() {
+            obstacles.push(BoxObstacle {
+                name: format!("obstacle{i}"),
+                base_from_box: isometry(&o.pose, &format!("obstacles[{i}].pose"), &mut notes)
+                    .with_context(|| file.clone())?,
+                half_extents: Vector3::from(o.half_extents),
+            });
+        }
+        let scene = OcclusionScene::new(rig.clone(), obstacles);
+
+        let plant_cfg = PlantConfig {
+            dt: sc.plant.dt,
+            substeps: sc.plant.substeps,
+            damping: sc.plant.damping.clone(),
+            friction: sc.plant.friction.clone(),
+            armature: sc.plant.armature.clone(),
+            clamp_to_effort_limits: sc.plant.clamp_to_effort_limits,
+        };
+        let mut plant =
+            Plant::new(&model, &plant_cfg).with_context(|| format!("{file}: field `plant`"))?;
+        let dq0 = sc.robot.initial_dq.clone().unwrap_or_else(|| vec![0.0; n]);
+        plant
+            .set_state(&sc.robot.initial_q, &dq0)
+            .with_context(|| format!("{file}: field `robot`"))?;
+
+        let continuous = sc.sensor.continuous;
+        let sensor_cfg = SensorConfig {
+            frame_rate_hz: if continuous {
+                sc.controller.rate_hz
+            } else {
+                sc.sensor.frame_rate_hz
+            },
+            latency_frames: if continuous {
+                0
+            } else {
+                sc.sensor.latency_frames as u32
+            },
+            noise_sigma_px: sc.sensor.noise_sigma_px,
+            quantise: sc.sensor.quantise,
+            drop_probability: sc.sensor.drop_probability,
+        };
+        let sensor = CameraSensor::new(sensor_cfg.clone(), sc.seed)
+            .with_context(|| format!("{file}: field `sensor`"))?;
+
+        // The desired trajectory: a Cartesian circle of the tool about its pose at centre_q.
+        let tr = &sc.trajectory;
+        let centre = model
+            .tool_pose(&tr.center_q)
+            .with_context(|| format!("{file}: field `trajectory.center_q`"))?;
+        let normal = match &tr.plane {
+            CirclePlane::ImagePlane => {
+                rig.base_from_camera(&tr.center_q)
+                    .map_err(|e| anyhow!("{e}"))?
+                    .rotation
+                    * Vector3::z()
+            }
+            CirclePlane::Normal(v) => Vector3::from(*v),
+        };
+        let trajectory = CircleTrajectory::new(centre, normal, tr.radius, tr.period, tr.phase);
+
+        // Truth, for evaluation only.
+        let (theta_k, theta_z) = rig_parameters(&rig);
+        let truth = Truth {
+            theta_d: model.inertial_parameters(),
+            theta_k,
+            theta_z,
+        };
+
+        // The controller's prior: believed intrinsics, transforms and feature positions.
+        let prior = &sc.controller.prior;
+        let prior_mounting = mounting_of(
+            sc.mounting.kind,
+            &prior.placement,
+            "controller.prior.placement",
+            &mut notes,
+        )
+        .with_context(|| file.clone())?;
+        let mut prior_camera = camera.clone();
+        [
+            prior_camera.fx,
+            prior_camera.fy,
+            prior_camera.u0,
+            prior_camera.v0,
+        ] = prior.intrinsics;
+        prior_camera.skew = 0.0;
+        prior_camera.distortion = None;
+        let mut prior_board = board.clone();
+        if let Some(f) = &prior.features {
+            if f.len() != board.features.len() {
+                bail!(
+                    "{file}: field `controller.prior.features`: {} given, the board has {}",
+                    f.len(),
+                    board.features.len()
+                );
+            }
+            for (feat, p) in prior_board.features.iter_mut().zip(f) {
+                feat.position = Point3::from(*p);
+            }
+        }
+        let prior_rig = Rig::new(model.clone(), prior_camera, prior_board, prior_mounting);
+        let theta_d0 = model.inertial_parameters() * prior.dynamics_scale;
+        let kind = match sc.mounting.kind {
+            MountingKind::EyeToHand => CameraMounting::EyeToHand,
+            MountingKind::EyeInHand => CameraMounting::EyeInHand,
+        };
+        let controller: Box<dyn Controller> = match &sc.controller.scheme {
+            SchemeSpec::Ibuvs(cfg) => {
+                let (theta_k0, theta_z0) = rig_parameters(&prior_rig);
+                let init = InitialEstimates {
+                    theta_d: theta_d0,
+                    theta_k: theta_k0,
+                    theta_z: theta_z0,
+                };
+                Box::new(
+                    Ibuvs::new(model.clone(), kind, cfg.clone(), init)
+                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                )
+            }
+            SchemeSpec::CalibratedIbvs(cfg) => {
+                let calib = Calibration {
+                    intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
+                    mounting: kind,
+                    camera_from_mount: mounting.fixed,
+                };
+                Box::new(
+                    CalibratedIbvs::new(model.clone(), calib, cfg.clone(), theta_d0)
+                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                )
+            }
+            SchemeSpec::Broyden(cfg) => {
+                // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
+                let (theta_k0, theta_z0) = rig_parameters(&prior_rig);
+                let t = model.unified_transform(&sc.robot.initial_q, kind)?;
+                let proj = prior_rig.project_with(&t);
+                let mut j0 = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
+                for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
+                    let px = [proj[i].pixel.x, proj[i].pixel.y];
+                    let (d, _) = regressor::jacobians(&t, px, tk);
+                    let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
+                    j0.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
+                }
+                Box::new(
+                    BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
+                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                )
+            }
+        };
+        let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
+
+        let resolved = json!({
+            "testbed_version": env!("CARGO_PKG_VERSION"),
+            "scenario_file": loaded.path.display().to_string(),
+            "scenario": serde_json::to_value(&sc)?,
+            "robot": {
+                "urdf": urdf.display().to_string(),
+                "name": model.name,
+                "joints": model.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
+                "effort_limits": model.effort_limits(),
+            },
+            "camera": {
+                "name": camera.name, "width": camera.width, "height": camera.height,
+                "fx": camera.fx, "fy": camera.fy, "u0": camera.u0, "v0": camera.v0, "skew": camera.skew,
+                "distortion": camera.distortion.map(|d| vec![d.k1, d.k2, d.p1, d.p2, d.k3]),
+            },
+            "board": {
+                "name": board.name,
+                "features": board.features.iter().map(|f| json!({"name": f.name, "colour": f.colour, "position_in_board": [f.position.x, f.position.y, f.position.z]})).collect::<Vec<_>>(),
+            },
+            "mounting": {
+                "kind": format!("{:?}", sc.mounting.kind),
+                "camera_from_mount": matrix_json(&mounting.fixed),
+                "camera_from_mount_meaning": match kind { CameraMounting::EyeToHand => "camera_from_base, T_b^c: p_camera = T p_base", CameraMounting::EyeInHand => "camera_from_tool, T_e^c: p_camera = T p_tool" },
+                "board_in_feature_frame": matrix_json(&mounting.board),
+                "board_in_feature_frame_meaning": match kind { CameraMounting::EyeToHand => "tool_from_board = (T_End^ColorBoard)^-1: p_tool = T p_board", CameraMounting::EyeInHand => "base_from_board = (T_b^B)^-1: p_base = T p_board" },
+                "unified_features_x_i": rig.unified_features().iter().map(|x| [x.x, x.y, x.z]).collect::<Vec<_>>(),
+            },
+            "sensor": {
+                "frame_rate_hz": sensor_cfg.frame_rate_hz, "latency_frames": sensor_cfg.latency_frames,
+                "noise_sigma_px": sensor_cfg.noise_sigma_px, "quantise": sensor_cfg.quantise,
+                "drop_probability": sensor_cfg.drop_probability, "continuous": continuous,
+            },
+            "rates": {
+                "physics_dt_s": sc.plant.dt, "substeps": sc.plant.substeps,
+                "control_rate_hz": sc.controller.rate_hz, "steps_per_control": steps_per_control,
+            },
+            "seed": sc.seed,
+            "duration_s": sc.duration,
+            "notes": notes,
+        });
+        Ok(Self {
+            name,
+            loaded,
+            model,
+            plant,
+            scene,
+            sensor,
+            continuous_camera: continuous,
+            controller,
+            truth,
+            trajectory,
+            steps_per_control,
+            resolved,
+            notes,
+        })
+    }
+
+    /// The true rig.
+    pub fn rig(&self) -> &Rig {
+        self.scene.rig()
+    }
+}
