@@ -65,10 +65,8 @@ pub fn resolve(name_or_path: &str, root: &Path) -> Result<PathBuf, ScenarioError
 
 /// Parses and validates a scenario from text; `path` labels errors, `root` resolves assets.
 pub fn parse(text: &str, path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
-    let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
-        file: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
+    let scenario: Scenario =
+        toml::from_str(text).map_err(|e| validate::parse_error(text, path, &e))?;
     let loaded = LoadedScenario {
         scenario,
         path: path.to_path_buf(),

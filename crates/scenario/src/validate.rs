@@ -27,20 +27,23 @@ impl V<'_> {
             if present && name != cam_name && name != board_name {
                 return Err(self.err(
                     &format!("{prefix}.{name}"),
-                    format!("does not apply to {kind:?} (it takes {cam_name} and {board_name})"),
+                    format!(
+                        "does not apply to {} (it takes {cam_name} and {board_name})",
+                        kind_name(kind)
+                    ),
                 ));
             }
         }
         let cam = cam.ok_or_else(|| {
             self.err(
                 &format!("{prefix}.{cam_name}"),
-                format!("missing: {kind:?} needs it"),
+                format!("missing: {} needs it", kind_name(kind)),
             )
         })?;
         let board = board.ok_or_else(|| {
             self.err(
                 &format!("{prefix}.{board_name}"),
-                format!("missing: {kind:?} needs it"),
+                format!("missing: {} needs it", kind_name(kind)),
             )
         })?;
         self.transform(&format!("{prefix}.{cam_name}"), cam)?;
@@ -83,13 +86,23 @@ impl V<'_> {
     }
     fn len(&self, field: &str, v: &[f64], n: usize) -> Result<(), ScenarioError> {
         if v.len() == n {
-            self.all_finite(field, v)
-        } else {
-            Err(self.err(
-                field,
-                format!("needs {n} entries (one per joint), got {}", v.len()),
-            ))
+            return self.all_finite(field, v);
         }
+        // Name the per-joint lists that agree on n, so that the odd one out is clear.
+        let agree: Vec<&str> = per_joint_lists(&self.s.scenario)
+            .into_iter()
+            .filter(|&(name, len)| len == n && name != field)
+            .map(|(name, _)| name)
+            .collect();
+        let why = match agree.as_slice() {
+            [] => String::new(),
+            [one] => format!(", as {one} has"),
+            [rest @ .., last] => format!(", as {} and {last} have", rest.join(", ")),
+        };
+        Err(self.err(
+            field,
+            format!("needs {n} entries (one per joint{why}), got {}", v.len()),
+        ))
     }
     fn file(&self, field: &str, p: &str) -> Result<(), ScenarioError> {
         let path = self.s.asset(p);
@@ -122,16 +135,62 @@ impl V<'_> {
     }
 }
 
+/// How a mounting kind is spelled in the file.
+fn kind_name(kind: crate::MountingKind) -> &'static str {
+    match kind {
+        crate::MountingKind::EyeToHand => "eye_to_hand",
+        crate::MountingKind::EyeInHand => "eye_in_hand",
+    }
+}
+
+/// The required lists with one entry per joint, with their lengths.
+fn per_joint_lists(sc: &crate::Scenario) -> Vec<(&'static str, usize)> {
+    let mut lists = vec![
+        ("robot.initial_q", sc.robot.initial_q.len()),
+        ("plant.armature", sc.plant.armature.len()),
+        ("trajectory.center_q", sc.trajectory.center_q.len()),
+    ];
+    match &sc.controller.scheme {
+        SchemeSpec::Ibuvs(g) => lists.push(("controller.scheme.k_s", g.k_s.len())),
+        SchemeSpec::CalibratedIbvs(g) => {
+            lists.push(("controller.scheme.joint_loop.k_v", g.joint_loop.k_v.len()))
+        }
+        SchemeSpec::Broyden(g) => {
+            lists.push(("controller.scheme.joint_loop.k_v", g.joint_loop.k_v.len()))
+        }
+    }
+    lists
+}
+
+/// The number of joints the file means: the length most of its per-joint lists share (ties go to
+/// `robot.initial_q`), so that one list of the wrong length is the one blamed. The URDF's joint
+/// count is checked against it when the world is built.
+fn joint_count(sc: &crate::Scenario) -> usize {
+    let lists = per_joint_lists(sc);
+    let votes = |n: usize| lists.iter().filter(|&&(_, len)| len == n).count();
+    let q = sc.robot.initial_q.len();
+    lists
+        .iter()
+        .map(|&(_, len)| len)
+        .filter(|&len| len > 0)
+        .fold(
+            q,
+            |best, len| {
+                if votes(len) > votes(best) { len } else { best }
+            },
+        )
+}
+
 pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     let v = V { s };
     let sc = &s.scenario;
     v.positive("duration", sc.duration)?;
     v.file("robot.urdf", &sc.robot.urdf)?;
-    let n = sc.robot.initial_q.len();
+    let n = joint_count(sc);
     if n == 0 {
         return Err(v.err("robot.initial_q", "must list one angle per joint"));
     }
-    v.all_finite("robot.initial_q", &sc.robot.initial_q)?;
+    v.len("robot.initial_q", &sc.robot.initial_q, n)?;
     if let Some(dq) = &sc.robot.initial_dq {
         v.len("robot.initial_dq", dq, n)?;
     }
@@ -212,7 +271,7 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
         return Err(v.err(
             "controller.rate_hz",
             format!(
-                "must divide the physics rate {} Hz evenly",
+                "must divide the physics rate {} Hz evenly (got {steps_per_update:.3} physics steps per control update)",
                 1.0 / sc.plant.dt
             ),
         ));
@@ -288,4 +347,213 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     v.positive("recording.scene_hz", sc.recording.scene_hz)?;
     v.positive("recording.series_hz", sc.recording.series_hz)?;
     Ok(())
+}
+
+/// A TOML error as a [`ScenarioError::Parse`], prefixed with the dotted field it is about where
+/// that can be told from the text. The parser's own message (key, line, column, snippet) names
+/// the key of a wrong value, but inside an internally tagged table (`[controller.scheme]`,
+/// `[controller.scheme.gain]`) serde buffers the table first and the parser can then only point
+/// at the table's header, with a message such as `invalid type: string "3e-4", expected f64`.
+pub(crate) fn parse_error(
+    text: &str,
+    file: &std::path::Path,
+    e: &toml::de::Error,
+) -> ScenarioError {
+    let message = e.to_string();
+    let field = e
+        .span()
+        .and_then(|span| locate_parse_error(text, span.start, e.message()));
+    ScenarioError::Parse {
+        file: file.to_path_buf(),
+        reason: match field {
+            Some(f) => format!("field `{f}`: {message}"),
+            None => message,
+        },
+    }
+}
+
+/// The dotted path of the field a parse error at byte `at` is about, if it can be found.
+fn locate_parse_error(text: &str, at: usize, message: &str) -> Option<String> {
+    let at = at.min(text.len());
+    let line_start = text.get(..at)?.rfind('\n').map_or(0, |i| i + 1);
+    let line = text[line_start..].lines().next().unwrap_or("").trim();
+    let header =
+        table_header(line).map(|(path, array)| resolve_header(text, line_start, path, array));
+    let missing = backticked(message, "missing field `");
+    if let Some(key) = missing {
+        return match header {
+            // A missing field is reported at the header of its table; when the table has
+            // sub-tables it may be one of theirs (tagged tables are buffered whole), so say nothing.
+            Some(path) => {
+                let table = lookup(text, &path)?;
+                (!table.values().any(|v| v.is_table())).then(|| join(&path, key))
+            }
+            None if at == 0 => Some(key.to_owned()),
+            None => key_line(text, line_start, line).map(|k| format!("{k}.{key}")),
+        };
+    }
+    match header {
+        Some(path) => {
+            let table = lookup(text, &path)?;
+            let rel = find_in_table(&table, message)?;
+            Some(join(&path, &rel))
+        }
+        None => key_line(text, line_start, line),
+    }
+}
+
+/// `[a.b]` → (["a", "b"], false), `[[obstacles]]` → (["obstacles"], true).
+fn table_header(line: &str) -> Option<(Vec<String>, bool)> {
+    let line = line.split('#').next().unwrap_or("").trim();
+    let (inner, array) = if let Some(s) = line.strip_prefix("[[") {
+        (s.strip_suffix("]]")?, true)
+    } else {
+        (line.strip_prefix('[')?.strip_suffix(']')?, false)
+    };
+    let ok = |c: char| c.is_ascii_alphanumeric() || "_-. \"'".contains(c);
+    if inner.trim().is_empty() || !inner.chars().all(ok) {
+        return None;
+    }
+    let parts = inner
+        .split('.')
+        .map(|p| p.trim().trim_matches(|c| c == '"' || c == '\'').to_owned())
+        .collect();
+    Some((parts, array))
+}
+
+/// A header's dotted path, with the index of an array-of-tables entry (`obstacles[1]`).
+fn resolve_header(text: &str, line_start: usize, path: Vec<String>, array: bool) -> String {
+    let mut s = path.join(".");
+    if array {
+        let index = text[..line_start]
+            .lines()
+            .filter(|l| table_header(l.trim()) == Some((path.clone(), true)))
+            .count();
+        s = format!("{s}[{index}]");
+    }
+    s
+}
+
+/// For a `key = value` line, the key's dotted path under the nearest table header above it.
+fn key_line(text: &str, line_start: usize, line: &str) -> Option<String> {
+    if line.starts_with('#') {
+        return None;
+    }
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim().trim_matches(|c| c == '"' || c == '\'');
+    let bare = |c: char| c.is_ascii_alphanumeric() || "_-.".contains(c);
+    if key.is_empty() || !key.chars().all(bare) {
+        return None;
+    }
+    // The starts of the lines above (each just after a `\n`, so char boundaries), searched
+    // nearest first.
+    let starts = std::iter::once(0)
+        .chain(text[..line_start].match_indices('\n').map(|(i, _)| i + 1))
+        .filter(|&s| s < line_start)
+        .collect::<Vec<_>>();
+    for &start in starts.iter().rev() {
+        let l = text[start..].lines().next().unwrap_or("");
+        if let Some((path, array)) = table_header(l.trim()) {
+            let table = resolve_header(text, start, path, array);
+            return Some(join(&table, key));
+        }
+    }
+    Some(key.to_owned())
+}
+
+fn join(table: &str, key: &str) -> String {
+    if table.is_empty() {
+        key.to_owned()
+    } else {
+        format!("{table}.{key}")
+    }
+}
+
+/// The untyped table at a dotted header path (arrays of tables by their `[i]`).
+fn lookup(text: &str, path: &str) -> Option<toml::Table> {
+    let doc: toml::Table = toml::from_str(text).ok()?;
+    let mut t = doc;
+    for seg in path.split('.') {
+        let (name, index) = match seg.strip_suffix(']').and_then(|s| s.split_once('[')) {
+            Some((n, i)) => (n, Some(i.parse::<usize>().ok()?)),
+            None => (seg, None),
+        };
+        let v = t.remove(name)?;
+        t = match (v, index) {
+            (toml::Value::Table(t), None) => t,
+            (toml::Value::Array(mut a), Some(i)) if i < a.len() => match a.swap_remove(i) {
+                toml::Value::Table(t) => t,
+                _ => return None,
+            },
+            _ => return None,
+        };
+    }
+    Some(t)
+}
+
+/// The text between `prefix` and the next backtick of `message`.
+fn backticked<'m>(message: &'m str, prefix: &str) -> Option<&'m str> {
+    let rest = &message[message.find(prefix)? + prefix.len()..];
+    Some(&rest[..rest.find('`')?])
+}
+
+/// Inside a table reported as a whole, the one key (dotted, relative) the serde message is about:
+/// the unknown field, or the one value of the unexpected type and value.
+fn find_in_table(table: &toml::Table, message: &str) -> Option<String> {
+    let mut hits = Vec::new();
+    if let Some(key) = backticked(message, "unknown field `") {
+        walk(table, "", &mut |path, k, _| {
+            if k == key {
+                hits.push(path.to_owned());
+            }
+        });
+    } else if let Some(variant) = backticked(message, "unknown variant `") {
+        walk(table, "", &mut |path, _, v| {
+            if v.as_str() == Some(variant) {
+                hits.push(path.to_owned());
+            }
+        });
+    } else {
+        let unexpected = message
+            .strip_prefix("invalid type: ")
+            .or_else(|| message.strip_prefix("invalid value: "))?;
+        let unexpected = unexpected.split(", expected").next()?;
+        let number = |prefix: &str| {
+            unexpected
+                .strip_prefix(prefix)
+                .and_then(|s| s.strip_prefix('`')?.strip_suffix('`'))
+                .map(str::to_owned)
+        };
+        walk(table, "", &mut |path, _, v| {
+            let matches = match v {
+                toml::Value::String(s) => unexpected == format!("string {s:?}"),
+                toml::Value::Float(f) => number("floating point ")
+                    .and_then(|x| x.parse::<f64>().ok())
+                    .is_some_and(|x| x == *f || (x.is_nan() && f.is_nan())),
+                toml::Value::Integer(i) => number("integer ").is_some_and(|x| x == i.to_string()),
+                toml::Value::Boolean(b) => number("boolean ").is_some_and(|x| x == b.to_string()),
+                toml::Value::Array(_) => unexpected == "sequence",
+                toml::Value::Table(_) => unexpected == "map",
+                toml::Value::Datetime(_) => false,
+            };
+            if matches {
+                hits.push(path.to_owned());
+            }
+        });
+    }
+    match hits.as_slice() {
+        [one] => Some(one.clone()),
+        _ => None,
+    }
+}
+
+/// Calls `f(dotted path, key, value)` for every key of `table` and of its sub-tables.
+fn walk(table: &toml::Table, prefix: &str, f: &mut dyn FnMut(&str, &str, &toml::Value)) {
+    for (k, v) in table {
+        let path = join(prefix, k);
+        f(&path, k, v);
+        if let toml::Value::Table(t) = v {
+            walk(t, &path, f);
+        }
+    }
 }

@@ -3,8 +3,10 @@
 //! command line over this library.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod run;
 pub mod setup;
+pub mod study;
 pub mod trajectory;
 
 use std::path::{Path, PathBuf};

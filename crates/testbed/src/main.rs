@@ -66,6 +66,73 @@ enum Viewer {
 enum Command {
     /// List the scenarios, one line each.
     List,
+    /// Reproduce Table 5: IBUVS-A vs IBUVS-AAG vs IBUVS-F over the study's gain groups, in parallel.
+    Table5(Table5Args),
+    /// Grid and/or Monte Carlo sweep over one scenario's parameters, in parallel.
+    Sweep(SweepArgs),
+    /// Time the loop's parts (plant, camera, controllers, trace) and the closed loop.
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct Table5Args {
+    /// Study file: scenarios/NAME.toml or a path.
+    #[arg(long, default_value = "table5")]
+    study: String,
+    /// Worker threads (default: the available cores).
+    #[arg(long, short, value_name = "N")]
+    jobs: Option<usize>,
+    /// Override the study's duration of each run (s).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// CSV output (default: out/table5.csv under the repository root).
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct SweepArgs {
+    /// Scenario name (scenarios/NAME.toml) or path.
+    #[arg(long, short)]
+    scenario: String,
+    /// A grid parameter, KEY=V1,V2,... (repeat for a Cartesian product). Keys: lambda, k_y,
+    /// k_s_scale, alpha1, noise_px, latency_frames, drop_probability, psi_k_inv, psi_z_inv,
+    /// psi_d_inv, image_scale, dynamics_scale, substeps.
+    #[arg(long = "param", value_name = "KEY=V1,V2,...")]
+    params: Vec<String>,
+    /// Monte Carlo runs per grid point: the TRUE camera pose is perturbed, run k seeded with the
+    /// scenario seed + k (the same draws at every grid point).
+    #[arg(long, value_name = "N")]
+    monte_carlo: Option<usize>,
+    /// σ of each camera position component (m), in the base frame (eye-to-hand) or tool frame
+    /// (eye-in-hand).
+    #[arg(long, value_name = "S", requires = "monte_carlo")]
+    camera_sigma_m: Option<f64>,
+    /// σ of each component of a rotation vector about the camera's own axes (rad).
+    #[arg(long, value_name = "R", requires = "monte_carlo")]
+    camera_sigma_rad: Option<f64>,
+    /// Pixel noise σ (px) for every run (sensor.noise_sigma_px).
+    #[arg(long, value_name = "P")]
+    noise_px: Option<f64>,
+    /// θ̂_d(0) = F × θ_d of the URDF for every run (controller.prior.dynamics_scale).
+    #[arg(long, value_name = "F")]
+    prior_scale: Option<f64>,
+    /// Worker threads (default: the available cores).
+    #[arg(long, short, value_name = "N")]
+    jobs: Option<usize>,
+    /// Override the scenario's duration (s).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// CSV output (default: out/sweep_NAME.csv under the repository root).
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// Wall-clock seconds per measurement.
+    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    seconds: f64,
 }
 
 fn main() {
@@ -86,6 +153,12 @@ fn real_main() -> Result<()> {
                     Err(e) => println!("{name:<12} (unreadable: {e})"),
                 }
             }
+            Ok(())
+        }
+        Some(Command::Table5(args)) => table5(&args, &root),
+        Some(Command::Sweep(args)) => sweep(&args, &root),
+        Some(Command::Bench(args)) => {
+            print!("{}", testbed::bench::run_bench(&root, args.seconds)?);
             Ok(())
         }
         None => {
@@ -131,5 +204,119 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<()> {
     if let Some(p) = &args.summary_json {
         std::fs::write(p, serde_json::to_string_pretty(&result.summary)?)?;
     }
+    Ok(())
+}
+
+fn stop_flag() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let _ = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed));
+    stop
+}
+
+fn check_jobs_duration(jobs: Option<usize>, duration: Option<f64>) -> Result<()> {
+    if jobs == Some(0) {
+        bail!("--jobs: must be at least 1");
+    }
+    if let Some(d) = duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration: must be a positive number of seconds, got {d}");
+    }
+    Ok(())
+}
+
+fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
+    use testbed::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
+    check_jobs_duration(args.jobs, args.duration)?;
+    let t = Table5::load(&args.study, root)?;
+    let duration = args.duration.unwrap_or(t.study.duration);
+    let jobs = t.jobs();
+    let opts = ParallelOptions {
+        threads: args.jobs,
+        duration: Some(duration),
+        threshold_px: t.study.threshold_px,
+        progress: true,
+        stop: stop_flag(),
+    };
+    eprintln!(
+        "table5: {} runs of {duration} s on {} threads ({} from {})",
+        jobs.len(),
+        testbed::study::thread_count(args.jobs),
+        t.study.base,
+        t.path.display()
+    );
+    let batch = run_parallel(jobs, &opts)?;
+    let (wall, threads, rate) = (batch.wall_s, batch.threads, batch.runs_per_second());
+    let report = Table5Report::new(&t, duration, batch.outcomes);
+    print!("{}", report.render_table());
+    println!();
+    print!("{}", report.render_claims());
+    let csv = args
+        .csv
+        .clone()
+        .unwrap_or_else(|| root.join("out").join("table5.csv"));
+    write_file(&csv, &report.csv())?;
+    println!(
+        "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
+        report.rows.len() * 3,
+        csv.display()
+    );
+    Ok(())
+}
+
+fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
+    use testbed::study::{
+        GridParam, MonteCarlo, ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report,
+        write_file,
+    };
+    check_jobs_duration(args.jobs, args.duration)?;
+    let path = vs_scenario::resolve(&args.scenario, root)?;
+    let base = vs_scenario::load(&path, root)?;
+    let grid = args
+        .params
+        .iter()
+        .map(|p| GridParam::parse(p))
+        .collect::<Result<Vec<_>>>()?;
+    let spec = SweepSpec {
+        grid,
+        monte_carlo: args.monte_carlo.map(|runs| MonteCarlo {
+            runs,
+            camera_sigma_m: args.camera_sigma_m.unwrap_or(0.0),
+            camera_sigma_rad: args.camera_sigma_rad.unwrap_or(0.0),
+        }),
+        noise_px: args.noise_px,
+        prior_scale: args.prior_scale,
+    };
+    let (runs, jobs) = spec.prepare(&base)?;
+    let opts = ParallelOptions {
+        threads: args.jobs,
+        duration: args.duration,
+        threshold_px: testbed::run::CONVERGENCE_PX,
+        progress: true,
+        stop: stop_flag(),
+    };
+    let name = path
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    eprintln!(
+        "sweep {name}: {} runs of {} s on {} threads",
+        jobs.len(),
+        args.duration.unwrap_or(base.scenario.duration),
+        testbed::study::thread_count(args.jobs)
+    );
+    let batch = run_parallel(jobs, &opts)?;
+    let csv = args
+        .csv
+        .clone()
+        .unwrap_or_else(|| root.join("out").join(format!("sweep_{name}.csv")));
+    write_file(&csv, &sweep_csv(&spec, &runs, &batch.outcomes))?;
+    println!(
+        "sweep of {name} ({} runs; success = converged, ran to the end, final average error < {} px):",
+        runs.len(),
+        testbed::run::CONVERGENCE_PX
+    );
+    print!("{}", sweep_report(&runs, &batch.outcomes, &batch));
+    println!("  CSV: {}", csv.display());
     Ok(())
 }

@@ -1,0 +1,781 @@
+//! Benchmarks of the loop's parts on the eth_cam2 scenario: the fixtures here are shared by
+//! `testbed bench` (a quick table timed with [`Instant`]) and the Criterion benches in
+//! `benches/`.
+//!
+//! [`instrumented_loop`] is a copy of the work [`crate::run`] does per physics step with the
+//! trace and Rerun off (camera rays and sensor, truth projection, controller update, torque,
+//! Lyapunov check (52), samples, plant step), with a timer around each stage. It has to follow
+//! run.rs by hand: if the run loop gains a stage, add it here.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow};
+use nalgebra::{DMatrix, DVector};
+use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig, JointLoopConfig};
+use vs_control::{ControlInput, Controller, DesiredSample, IbuvsConfig, LyapunovTruth};
+use vs_plant::Plant;
+use vs_recorder::{RerunSink, TraceWriter};
+use vs_scenario::{LoadedScenario, Scenario, SchemeSpec};
+use vs_vision::{CameraSensor, OcclusionScene};
+
+use crate::run::{RunOptions, Summary, run};
+use crate::setup::World;
+
+/// The scenario every benchmark runs.
+pub const BENCH_SCENARIO: &str = "eth_cam2";
+
+/// Loads the benchmark scenario.
+pub fn base_scenario(root: &Path) -> Result<LoadedScenario> {
+    let path = vs_scenario::resolve(BENCH_SCENARIO, root)?;
+    Ok(vs_scenario::load(&path, root)?)
+}
+
+/// Builds a world from `loaded` after `edit` changes its scenario.
+pub fn world_with(loaded: &LoadedScenario, edit: impl FnOnce(&mut Scenario)) -> Result<World> {
+    let mut l = loaded.clone();
+    edit(&mut l.scenario);
+    World::build(l)
+}
+
+/// Run options for a benchmark run: Rerun off, the trace where asked.
+pub fn bench_run_options(duration: f64, trace: Option<PathBuf>, lyapunov: bool) -> RunOptions {
+    RunOptions {
+        trace,
+        trace_every: 1,
+        rerun: RerunSink::Disabled,
+        rerun_fallback: std::env::temp_dir().join("ibuvs_bench_unused.rrd"),
+        duration: Some(duration),
+        lyapunov,
+        ..RunOptions::default()
+    }
+}
+
+/// Runs `world` closed-loop for `duration` s with Rerun off.
+pub fn closed_loop(
+    world: World,
+    duration: f64,
+    trace: Option<PathBuf>,
+    lyapunov: bool,
+) -> Result<Summary> {
+    Ok(run(world, &bench_run_options(duration, trace, lyapunov))?.summary)
+}
+
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A fresh temporary CSV path (removed by [`remove_trace_files`]).
+pub fn temp_trace_path() -> PathBuf {
+    let k = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+    std::env::temp_dir().join(format!("ibuvs_bench_{}_{k}.csv", std::process::id()))
+}
+
+/// Removes a trace, its partial file and its JSON.
+pub fn remove_trace_files(path: &Path) {
+    let _ = std::fs::remove_file(path);
+    let _ = std::fs::remove_file(path.with_extension("json"));
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let _ = std::fs::remove_file(PathBuf::from(partial));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Recorded controller inputs.
+
+/// One control input, owned, recorded from a closed-loop run.
+#[derive(Clone, Debug)]
+pub struct RecordedInput {
+    /// Time (s).
+    pub t: f64,
+    /// Time since the previous update (s).
+    pub dt: f64,
+    /// q.
+    pub q: Vec<f64>,
+    /// q̇.
+    pub dq: Vec<f64>,
+    /// Measured pixels.
+    pub pixels: Vec<Option<[f64; 2]>>,
+    /// Age of the pixels (s).
+    pub pixel_age: f64,
+    /// New frame since the previous update.
+    pub new_frame: bool,
+    /// Desired trajectory.
+    pub desired: DesiredSample,
+}
+
+impl RecordedInput {
+    /// As the controller sees it.
+    pub fn input(&self) -> ControlInput<'_> {
+        ControlInput {
+            t: self.t,
+            dt: self.dt,
+            q: &self.q,
+            dq: &self.dq,
+            pixels: &self.pixels,
+            pixel_age: self.pixel_age,
+            new_frame: self.new_frame,
+            desired: &self.desired,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The instrumented loop.
+
+/// Stages of a closed-loop step, in [`StageTimes::ns`] order.
+pub const STAGES: [&str; 9] = [
+    "plant state read (q, q̇)",
+    "camera: occlusion rays + sensor, poll",
+    "truth: y_d(t) + true projection",
+    "controller update",
+    "torque apply + clamp",
+    "Lyapunov check (52)",
+    "samples (camera, tool FK)",
+    "plant step (rapier)",
+    "other (loop, bookkeeping)",
+];
+
+/// Time spent per stage over an instrumented run.
+#[derive(Clone, Debug, Default)]
+pub struct StageTimes {
+    /// Nanoseconds per stage (see [`STAGES`]); the last is the rest of the wall time.
+    pub ns: [f64; 9],
+    /// Calls per stage.
+    pub calls: [u64; 9],
+    /// Physics steps.
+    pub steps: u64,
+    /// Simulated time (s).
+    pub simulated_s: f64,
+    /// Wall time of the loop (s).
+    pub wall_s: f64,
+}
+
+fn average_error(true_px: &[Option<[f64; 2]>], desired: &DesiredSample) -> f64 {
+    let n = true_px.len().max(1) as f64;
+    true_px
+        .iter()
+        .zip(&desired.y)
+        .map(|(p, d)| match p {
+            Some(p) => ((p[0] - d[0]).powi(2) + (p[1] - d[1]).powi(2)).sqrt(),
+            None => f64::NAN,
+        })
+        .sum::<f64>()
+        / n
+}
+
+struct Timer(Instant);
+
+impl Timer {
+    fn reset(&mut self) {
+        self.0 = Instant::now();
+    }
+    /// Adds the time since the last mark to stage `k`, counting a call if `count`.
+    fn lap(&mut self, st: &mut StageTimes, k: usize, count: bool) {
+        let now = Instant::now();
+        st.ns[k] += (now - self.0).as_nanos() as f64;
+        st.calls[k] += u64::from(count);
+        self.0 = now;
+    }
+}
+
+/// Runs `world` for `seconds` simulated seconds doing what [`crate::run`] does with the trace
+/// and Rerun off, timing each stage; records the controller inputs when `record`.
+pub fn instrumented_loop(
+    world: &mut World,
+    seconds: f64,
+    lyapunov: bool,
+    record: bool,
+) -> Result<(StageTimes, Vec<RecordedInput>)> {
+    let sc = world.loaded.scenario.clone();
+    let dt = sc.plant.dt;
+    let n_steps = (seconds / dt).round() as u64;
+    let nf = world.rig().feature_count();
+    let every_control = world.steps_per_control as u64;
+    let armature = DMatrix::from_diagonal(&DVector::from_column_slice(&sc.plant.armature));
+    let mut st = StageTimes::default();
+    let mut recorded = Vec::new();
+    let mut pixels: Vec<Option<[f64; 2]>> = vec![None; nf];
+    let mut pixel_time = 0.0;
+    let mut new_frame = false;
+    let mut true_px: Vec<Option<[f64; 2]>> = vec![None; nf];
+    let mut depths = vec![f64::NAN; nf];
+    let mut err_sum = 0.0;
+    let mut samples: Vec<(f64, f64, [f64; 3], [f64; 3])> = Vec::new();
+    let start = Instant::now();
+    let mut timer = Timer(Instant::now());
+    for step in 0..n_steps {
+        let t = step as f64 * dt;
+        timer.reset();
+        let q = world.plant.q();
+        let dq = world.plant.dq();
+        timer.lap(&mut st, 0, true);
+        let control_due = step.is_multiple_of(every_control);
+        let frame_due = if world.continuous_camera {
+            control_due
+        } else {
+            world.sensor.due(t)
+        };
+        if frame_due {
+            let vis = world.scene.visibility(&q).map_err(|e| anyhow!("{e}"))?;
+            world.sensor.capture(t, world.scene.rig().camera(), &vis);
+        }
+        let polled = world.sensor.poll(t);
+        if let Some(frame) = polled {
+            pixels = frame.pixels;
+            pixel_time = frame.t_capture;
+            new_frame = true;
+        }
+        timer.lap(&mut st, 1, frame_due);
+        if control_due {
+            let desired = world.trajectory.sample(world.rig(), t);
+            let proj = world.rig().project(&q).map_err(|e| anyhow!("{e}"))?;
+            for (i, p) in proj.iter().enumerate() {
+                true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
+                depths[i] = p.depth;
+            }
+            err_sum += average_error(&true_px, &desired);
+            timer.lap(&mut st, 2, true);
+            let input = ControlInput {
+                t,
+                dt: dt * every_control as f64,
+                q: &q,
+                dq: &dq,
+                pixels: &pixels,
+                pixel_age: t - pixel_time,
+                new_frame,
+                desired: &desired,
+            };
+            let out = world
+                .controller
+                .update(&input)
+                .map_err(|e| anyhow!("controller failure at t = {t:.3} s: {e}"))?;
+            timer.lap(&mut st, 3, true);
+            if record {
+                recorded.push(RecordedInput {
+                    t,
+                    dt: input.dt,
+                    q: q.clone(),
+                    dq: dq.clone(),
+                    pixels: pixels.clone(),
+                    pixel_age: input.pixel_age,
+                    new_frame,
+                    desired: desired.clone(),
+                });
+            }
+            new_frame = false;
+            timer.reset();
+            world.plant.apply_torque(&out.tau)?;
+            timer.lap(&mut st, 4, true);
+            if lyapunov {
+                let h = world.model.mass_matrix(&q, &world.truth.theta_d)? + &armature;
+                let truth = LyapunovTruth {
+                    mass_matrix: &h,
+                    theta_d: &world.truth.theta_d,
+                    theta_k: &world.truth.theta_k,
+                    theta_z: &world.truth.theta_z,
+                    depths: &depths,
+                };
+                std::hint::black_box(world.controller.lyapunov(&truth));
+                timer.lap(&mut st, 5, true);
+            }
+            let cam = world
+                .rig()
+                .base_from_camera(&q)
+                .map_err(|e| anyhow!("{e}"))?;
+            let tool = world.model.tool_pose(&q)?;
+            samples.push((
+                t,
+                err_sum,
+                cam.translation.vector.into(),
+                tool.translation.vector.into(),
+            ));
+            timer.lap(&mut st, 6, true);
+        }
+        world.plant.step()?;
+        timer.lap(&mut st, 7, true);
+    }
+    st.wall_s = start.elapsed().as_secs_f64();
+    st.steps = n_steps;
+    st.simulated_s = n_steps as f64 * dt;
+    let staged: f64 = st.ns[..8].iter().sum();
+    st.ns[8] = (st.wall_s * 1e9 - staged).max(0.0);
+    st.calls[8] = n_steps;
+    std::hint::black_box(&samples);
+    Ok((st, recorded))
+}
+
+/// One second of eth_cam2's closed loop, recorded (the inputs the controller benches replay).
+pub fn record_inputs(loaded: &LoadedScenario, seconds: f64) -> Result<Vec<RecordedInput>> {
+    let mut world = World::build(loaded.clone())?;
+    Ok(instrumented_loop(&mut world, seconds, false, true)?.1)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fixtures.
+
+/// The plant alone under gravity compensation, reset to q(0) every 1000 steps.
+pub struct PlantBench {
+    plant: Plant,
+    q0: Vec<f64>,
+    dq0: Vec<f64>,
+    tau: Vec<f64>,
+    steps: u64,
+}
+
+impl PlantBench {
+    /// The benchmark scenario's plant with `substeps`.
+    pub fn new(loaded: &LoadedScenario, substeps: usize) -> Result<Self> {
+        let world = world_with(loaded, |s| s.plant.substeps = substeps)?;
+        let q0 = world.loaded.scenario.robot.initial_q.clone();
+        let dq0 = vec![0.0; q0.len()];
+        let tau = world
+            .model
+            .gravity_torques(&q0, &world.truth.theta_d)?
+            .iter()
+            .copied()
+            .collect();
+        Ok(Self {
+            plant: world.plant,
+            q0,
+            dq0,
+            tau,
+            steps: 0,
+        })
+    }
+
+    /// One physics step (every 1000th also resets the state, a negligible share).
+    pub fn step(&mut self) -> Result<()> {
+        if self.steps.is_multiple_of(1000) {
+            self.plant.set_state(&self.q0, &self.dq0)?;
+            self.plant.apply_torque(&self.tau)?;
+        }
+        self.steps += 1;
+        self.plant.step()?;
+        Ok(())
+    }
+}
+
+/// One camera frame: occlusion rays for every feature, then the sensor (noise, queue), at the
+/// recorded joint angles.
+pub struct CameraBench {
+    scene: OcclusionScene,
+    sensor: CameraSensor,
+    qs: Vec<Vec<f64>>,
+    i: usize,
+    t: f64,
+    period: f64,
+}
+
+impl CameraBench {
+    /// The benchmark scenario's camera over the recorded configurations.
+    pub fn new(loaded: &LoadedScenario, inputs: &[RecordedInput]) -> Result<Self> {
+        let world = World::build(loaded.clone())?;
+        let period = 1.0 / world.sensor.config().frame_rate_hz;
+        let mut qs: Vec<Vec<f64>> = inputs.iter().map(|r| r.q.clone()).collect();
+        if qs.is_empty() {
+            qs.push(world.loaded.scenario.robot.initial_q.clone());
+        }
+        Ok(Self {
+            scene: world.scene,
+            sensor: world.sensor,
+            qs,
+            i: 0,
+            t: 0.0,
+            period,
+        })
+    }
+
+    /// One frame; returns the number of visible features.
+    pub fn frame(&mut self) -> Result<usize> {
+        let q = &self.qs[self.i];
+        self.i = (self.i + 1) % self.qs.len();
+        let vis = self.scene.visibility(q).map_err(|e| anyhow!("{e}"))?;
+        self.sensor.capture(self.t, self.scene.rig().camera(), &vis);
+        let frame = self.sensor.poll(self.t);
+        self.t += self.period;
+        Ok(frame.map_or(0, |f| f.pixels.iter().flatten().count()))
+    }
+}
+
+/// The controllers the update bench times.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BenchController {
+    /// The scenario's IBUVS-F.
+    IbuvsF,
+    /// The same with α1 = 1.
+    IbuvsA,
+    /// Calibrated IBVS baseline.
+    Calibrated,
+    /// Broyden baseline.
+    Broyden,
+}
+
+impl BenchController {
+    /// All, in table order.
+    pub const ALL: [Self; 4] = [Self::IbuvsF, Self::IbuvsA, Self::Calibrated, Self::Broyden];
+
+    /// Display name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::IbuvsF => "IBUVS-F",
+            Self::IbuvsA => "IBUVS-A",
+            Self::Calibrated => "calibrated IBVS",
+            Self::Broyden => "Broyden IBVS",
+        }
+    }
+
+    /// The benchmark scenario with this controller (the baselines get nominal gains: only
+    /// their cost is measured here).
+    pub fn scenario(self, base: &LoadedScenario) -> Result<LoadedScenario> {
+        let mut l = base.clone();
+        let ibuvs: IbuvsConfig = match &l.scenario.controller.scheme {
+            SchemeSpec::Ibuvs(c) => c.clone(),
+            _ => {
+                return Err(anyhow!(
+                    "{}: field `controller.scheme`: the benchmarks need an IBUVS scheme",
+                    l.path.display()
+                ));
+            }
+        };
+        let joint_loop = JointLoopConfig {
+            k_v: ibuvs.k_s.clone(),
+            ddq_filter_tau: ibuvs.ddq_r_filter_tau.max(1e-3),
+        };
+        l.scenario.controller.scheme = match self {
+            Self::IbuvsF => SchemeSpec::Ibuvs(ibuvs),
+            Self::IbuvsA => SchemeSpec::Ibuvs(IbuvsConfig {
+                name: "IBUVS-A".into(),
+                alpha1: 1.0,
+                ..ibuvs
+            }),
+            Self::Calibrated => SchemeSpec::CalibratedIbvs(CalibratedIbvsConfig {
+                lambda: 0.5,
+                depth_estimate: 0.9,
+                sigma_threshold: 5.0,
+                mu_max: 20.0,
+                joint_loop,
+            }),
+            Self::Broyden => SchemeSpec::Broyden(BroydenConfig {
+                lambda: 0.5,
+                beta: 0.1,
+                min_motion: 1e-4,
+                sigma_threshold: 5.0,
+                mu_max: 20.0,
+                joint_loop,
+            }),
+        };
+        Ok(l)
+    }
+}
+
+/// Replays recorded inputs to a controller; a fresh controller every time the inputs wrap.
+pub struct ControllerBench {
+    loaded: LoadedScenario,
+    controller: Box<dyn Controller>,
+    inputs: std::sync::Arc<Vec<RecordedInput>>,
+    i: usize,
+}
+
+impl ControllerBench {
+    /// A controller of `kind` over `inputs` (must not be empty).
+    pub fn new(
+        base: &LoadedScenario,
+        kind: BenchController,
+        inputs: std::sync::Arc<Vec<RecordedInput>>,
+    ) -> Result<Self> {
+        if inputs.is_empty() {
+            return Err(anyhow!("no recorded inputs to replay"));
+        }
+        let loaded = kind.scenario(base)?;
+        let controller = World::build(loaded.clone())?.controller;
+        Ok(Self {
+            loaded,
+            controller,
+            inputs,
+            i: 0,
+        })
+    }
+
+    /// Whether the next update needs [`Self::restart`] first (the recording has wrapped).
+    pub fn needs_restart(&self) -> bool {
+        self.i >= self.inputs.len()
+    }
+
+    /// A fresh controller at the start of the recording (not part of the timed work).
+    pub fn restart(&mut self) -> Result<()> {
+        self.controller = World::build(self.loaded.clone())?.controller;
+        self.i = 0;
+        Ok(())
+    }
+
+    /// One update with the next recorded input.
+    pub fn update(&mut self) -> Result<()> {
+        let out = self
+            .controller
+            .update(&self.inputs[self.i].input())
+            .map_err(|e| anyhow!("{e}"))?;
+        std::hint::black_box(out);
+        self.i += 1;
+        Ok(())
+    }
+}
+
+/// One trace row as run.rs writes it (controller telemetry, then the CSV line).
+pub struct TraceBench {
+    world: World,
+    writer: Option<TraceWriter>,
+    path: PathBuf,
+    input: RecordedInput,
+}
+
+impl TraceBench {
+    /// A trace in a temporary file (removed on drop) fed from the last recorded input.
+    pub fn new(loaded: &LoadedScenario, inputs: &[RecordedInput]) -> Result<Self> {
+        let mut world = World::build(loaded.clone())?;
+        let input = inputs
+            .last()
+            .cloned()
+            .ok_or_else(|| anyhow!("no recorded inputs"))?;
+        world
+            .controller
+            .update(&input.input())
+            .map_err(|e| anyhow!("{e}"))?;
+        let nf = world.rig().feature_count();
+        let mut cols = vec!["t".to_string()];
+        for p in ["q", "dq", "tau"] {
+            for j in 1..=6 {
+                cols.push(format!("{p}{j}"));
+            }
+        }
+        for i in 1..=nf {
+            for s in [
+                "u", "v", "u_true", "v_true", "u_des", "v_des", "z", "z_hat", "visible",
+            ] {
+                let (a, b) = s.split_at(1);
+                cols.push(format!("{a}{i}{b}"));
+            }
+        }
+        cols.push("err_avg_px".into());
+        let path = temp_trace_path();
+        let writer = TraceWriter::create(&path, cols).context("creating the bench trace")?;
+        Ok(Self {
+            world,
+            writer: Some(writer),
+            path,
+            input,
+        })
+    }
+
+    /// Builds and writes one row.
+    pub fn row(&mut self) -> Result<()> {
+        let Some(tw) = self.writer.as_mut() else {
+            return Ok(());
+        };
+        let tel = self.world.controller.telemetry();
+        let r = &self.input;
+        let mut row: Vec<Option<f64>> = Vec::with_capacity(tw.num_columns());
+        row.push(Some(r.t));
+        row.extend(r.q.iter().map(|v| Some(*v)));
+        row.extend(r.dq.iter().map(|v| Some(*v)));
+        row.extend(self.world.plant.applied_torque().iter().map(|v| Some(*v)));
+        for i in 0..r.pixels.len() {
+            let p = r.pixels[i];
+            row.push(p.map(|p| p[0]));
+            row.push(p.map(|p| p[1]));
+            row.push(p.map(|p| p[0]));
+            row.push(p.map(|p| p[1]));
+            row.push(Some(r.desired.y[i][0]));
+            row.push(Some(r.desired.y[i][1]));
+            row.push(Some(1.0));
+            row.push(tel.depth_estimates.get(i).copied());
+            row.push(Some(if p.is_some() { 1.0 } else { 0.0 }));
+        }
+        row.push(Some(0.0));
+        tw.write_row(&row)?;
+        Ok(())
+    }
+}
+
+impl Drop for TraceBench {
+    fn drop(&mut self) {
+        if let Some(w) = self.writer.take() {
+            let _ = w.finish(false);
+        }
+        remove_trace_files(&self.path);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// `testbed bench`.
+
+/// Calls `f` (which returns the time of its timed part) until `seconds` of wall time have
+/// passed, at least `min_calls` times; returns (calls, timed total).
+pub fn time_for(
+    seconds: f64,
+    min_calls: u64,
+    mut f: impl FnMut() -> Result<Duration>,
+) -> Result<(u64, Duration)> {
+    let start = Instant::now();
+    let mut n = 0;
+    let mut total = Duration::ZERO;
+    while n < min_calls || start.elapsed().as_secs_f64() < seconds {
+        total += f()?;
+        n += 1;
+    }
+    Ok((n, total))
+}
+
+/// CPU model and core count from /proc/cpuinfo.
+pub fn machine_info() -> String {
+    let text = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = text
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split_once(':'))
+        .map_or("unknown CPU".to_string(), |(_, m)| m.trim().to_string());
+    let cores = text.lines().filter(|l| l.starts_with("processor")).count();
+    let avail = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{model}, {cores} logical cores in /proc/cpuinfo ({avail} available to this process)")
+}
+
+fn timed(f: impl FnOnce() -> Result<()>) -> Result<Duration> {
+    let t0 = Instant::now();
+    f()?;
+    Ok(t0.elapsed())
+}
+
+/// Runs every measurement for about `seconds` of wall time each and renders the table.
+pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
+    let seconds = if seconds.is_finite() && seconds > 0.0 {
+        seconds
+    } else {
+        return Err(anyhow!(
+            "--seconds: must be a positive number, got {seconds}"
+        ));
+    };
+    let base = base_scenario(root)?;
+    let sc = &base.scenario;
+    let mut out = String::new();
+    let _ = writeln!(out, "machine: {}", machine_info());
+    let _ = writeln!(
+        out,
+        "scenario {BENCH_SCENARIO}: physics {} Hz ({} substeps), control {} Hz, camera {} Hz, 4 features; ~{seconds} s per measurement",
+        1.0 / sc.plant.dt,
+        sc.plant.substeps,
+        sc.controller.rate_hz,
+        sc.sensor.frame_rate_hz
+    );
+    let _ = writeln!(out, "{:<58} {:>12} {:>12}", "item", "µs per call", "calls");
+    let line = |out: &mut String, name: &str, (n, d): (u64, Duration)| {
+        let _ = writeln!(
+            out,
+            "{name:<58} {:>12.2} {n:>12}",
+            d.as_secs_f64() * 1e6 / n.max(1) as f64
+        );
+    };
+    eprintln!("bench: recording 1 s of closed-loop inputs");
+    let inputs = std::sync::Arc::new(record_inputs(&base, 1.0)?);
+    for substeps in [1, 2, 4] {
+        eprintln!("bench: plant step, substeps {substeps}");
+        let mut b = PlantBench::new(&base, substeps)?;
+        let r = time_for(seconds, 100, || timed(|| b.step()))?;
+        line(&mut out, &format!("plant step, substeps {substeps}"), r);
+    }
+    eprintln!("bench: camera frame");
+    let mut cam = CameraBench::new(&base, &inputs)?;
+    let r = time_for(seconds, 100, || timed(|| cam.frame().map(|_| ())))?;
+    line(&mut out, "camera frame with occlusion rays (4 features)", r);
+    for kind in BenchController::ALL {
+        eprintln!("bench: controller {}", kind.name());
+        let mut b = ControllerBench::new(&base, kind, inputs.clone())?;
+        let r = time_for(seconds, 100, || {
+            if b.needs_restart() {
+                b.restart()?;
+            }
+            timed(|| b.update())
+        })?;
+        line(
+            &mut out,
+            &format!("controller update, {} (4 features)", kind.name()),
+            r,
+        );
+    }
+    eprintln!("bench: trace row");
+    {
+        let mut tb = TraceBench::new(&base, &inputs)?;
+        let r = time_for(seconds, 100, || timed(|| tb.row()))?;
+        line(&mut out, "trace row (telemetry + CSV line, 57 columns)", r);
+    }
+
+    // Closed loop through run() itself.
+    let rtf = |trace: bool, lyapunov: bool| -> Result<(f64, f64)> {
+        let start = Instant::now();
+        let (mut sim, mut wall) = (0.0, 0.0);
+        while sim == 0.0 || start.elapsed().as_secs_f64() < seconds {
+            let world = World::build(base.clone())?;
+            let path = trace.then(temp_trace_path);
+            let s = closed_loop(world, 1.0, path.clone(), lyapunov)?;
+            if let Some(p) = &path {
+                remove_trace_files(p);
+            }
+            sim += s.simulated_s;
+            wall += s.wall_s;
+        }
+        Ok((sim / wall, sim))
+    };
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "{:<58} {:>12} {:>12}",
+        "closed loop through testbed::run (Rerun off)", "real-time ×", "sim. s"
+    );
+    for (name, trace, lyap) in [
+        (
+            "eth_cam2, trace off, Lyapunov check on (CLI default)",
+            false,
+            true,
+        ),
+        (
+            "eth_cam2, trace off, Lyapunov check off (as studies run)",
+            false,
+            false,
+        ),
+        ("eth_cam2, trace every step, Lyapunov check on", true, true),
+    ] {
+        eprintln!("bench: closed loop, {name}");
+        let (f, sim) = rtf(trace, lyap)?;
+        let _ = writeln!(out, "{name:<58} {f:>12.2} {sim:>12.1}");
+    }
+
+    // Stage shares.
+    eprintln!("bench: stage shares");
+    let mut world = World::build(base.clone())?;
+    let sim_s = seconds.max(1.0);
+    let (st, _) = instrumented_loop(&mut world, sim_s, true, false)?;
+    let _ = writeln!(out);
+    let _ = writeln!(
+        out,
+        "share of a closed-loop second (instrumented copy of run.rs's loop, {:.1} s simulated in {:.2} s, real-time × {:.2})",
+        st.simulated_s,
+        st.wall_s,
+        st.simulated_s / st.wall_s.max(1e-9)
+    );
+    let _ = writeln!(
+        out,
+        "{:<40} {:>10} {:>12} {:>14} {:>8}",
+        "stage", "calls/s", "µs per call", "ms per sim. s", "share"
+    );
+    let total: f64 = st.ns.iter().sum();
+    for (k, name) in STAGES.iter().enumerate() {
+        let per_s = st.calls[k] as f64 / st.simulated_s;
+        let _ = writeln!(
+            out,
+            "{name:<40} {per_s:>10.0} {:>12.2} {:>14.2} {:>7.1} %",
+            st.ns[k] / 1e3 / st.calls[k].max(1) as f64,
+            st.ns[k] / 1e6 / st.simulated_s,
+            100.0 * st.ns[k] / total.max(1.0)
+        );
+    }
+    Ok(out)
+}
