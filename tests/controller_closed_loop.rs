@@ -13,7 +13,10 @@ fn world(alpha1: f64, lambda: f64) -> World {
     let root = common::repo();
     let mut loaded = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
     let sc = &mut loaded.scenario;
-    sc.board.file = root.join("tests/data/one_feature_board.toml").display().to_string();
+    sc.board.file = root
+        .join("tests/data/one_feature_board.toml")
+        .display()
+        .to_string();
     sc.sensor.continuous = true;
     sc.plant.dt = 5e-4;
     sc.controller.rate_hz = 2000.0;
@@ -26,7 +29,11 @@ fn world(alpha1: f64, lambda: f64) -> World {
     sc.controller.prior.dynamics_scale = 1.0;
     if let SchemeSpec::Ibuvs(cfg) = &mut sc.controller.scheme {
         cfg.alpha1 = alpha1;
-        cfg.name = if alpha1 < 1.0 { "IBUVS-F".into() } else { "IBUVS-A".into() };
+        cfg.name = if alpha1 < 1.0 {
+            "IBUVS-F".into()
+        } else {
+            "IBUVS-A".into()
+        };
         cfg.gain = GainSchedule::Constant { lambda };
         cfg.sigma_threshold = 1e-6;
         cfg.k_y = 1e-3;
@@ -52,7 +59,10 @@ fn lyapunov_function_does_not_increase_and_the_error_converges() {
         let s = &r.summary;
         let v: Vec<f64> = r.samples.iter().filter_map(|x| x.lyapunov).collect();
         let v0 = v[0];
-        let worst = v.windows(2).map(|w| w[1] - w[0]).fold(f64::NEG_INFINITY, f64::max);
+        let worst = v
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .fold(f64::NEG_INFINITY, f64::max);
         let ups = v.windows(2).filter(|w| w[1] > w[0]).count();
         println!(
             "{label}: V {:.4e} → {:.4e}; largest step increase {worst:.3e} ({:.2e} of V0), {ups} of {} steps up; error {:.2} → {:.4} px",
@@ -64,7 +74,11 @@ fn lyapunov_function_does_not_increase_and_the_error_converges() {
             s.final_error_px
         );
         assert!(s.stopped_early.is_none(), "{:?}", s.stopped_early);
-        assert!(s.final_error_px < 0.5, "{label}: final error {} px", s.final_error_px);
+        assert!(
+            s.final_error_px < 0.5,
+            "{label}: final error {} px",
+            s.final_error_px
+        );
         // V may settle above zero (the estimates need not converge to the truth), but it must
         // not rise: the bound is rounding (1e-9 of V0), far below one step's decrease.
         assert!(v[v.len() - 1] < 0.5 * v0, "{label}: V did not decrease");
@@ -91,8 +105,14 @@ fn finite_time_versus_exponential_decay() {
     let mut rates = Vec::new();
     for (label, r) in [("IBUVS-F", &f), ("IBUVS-A", &a)] {
         let levels = [10.0, 1.0, 0.1, 0.01];
-        let times: Vec<f64> = levels.iter().map(|l| first_below(r, *l).unwrap_or_else(|| panic!("{label} reaches {l} px"))).collect();
-        let r_d: Vec<f64> = times.windows(2).map(|w| std::f64::consts::LN_10 / (w[1] - w[0])).collect();
+        let times: Vec<f64> = levels
+            .iter()
+            .map(|l| first_below(r, *l).unwrap_or_else(|| panic!("{label} reaches {l} px")))
+            .collect();
+        let r_d: Vec<f64> = times
+            .windows(2)
+            .map(|w| std::f64::consts::LN_10 / (w[1] - w[0]))
+            .collect();
         println!(
             "{label}: below 10/1/0.1/0.01 px at {:.3}/{:.3}/{:.3}/{:.3} s; decade rates {:.2}, {:.2}, {:.2} 1/s",
             times[0], times[1], times[2], times[3], r_d[0], r_d[1], r_d[2]
@@ -100,8 +120,17 @@ fn finite_time_versus_exponential_decay() {
         rates.push(r_d);
     }
     let (fr, ar) = (&rates[0], &rates[1]);
-    assert!(fr[2] / fr[0] > 1.5, "IBUVS-F does not speed up near the equilibrium: {fr:?}");
-    let (amax, amin) = (ar.iter().copied().fold(0.0, f64::max), ar.iter().copied().fold(f64::INFINITY, f64::min));
+    assert!(
+        fr[2] / fr[0] > 1.5,
+        "IBUVS-F does not speed up near the equilibrium: {fr:?}"
+    );
+    let (amax, amin) = (
+        ar.iter().copied().fold(0.0, f64::max),
+        ar.iter().copied().fold(f64::INFINITY, f64::min),
+    );
     assert!(amax / amin < 1.6, "IBUVS-A's rate is not constant: {ar:?}");
-    assert!(amin >= lambda, "IBUVS-A decays slower than λ = {lambda}: {ar:?}");
+    assert!(
+        amin >= lambda,
+        "IBUVS-A decays slower than λ = {lambda}: {ar:?}"
+    );
 }

@@ -210,7 +210,7 @@ fn gravity_compensation_holds_the_arm_in_three_configurations() {
     let model = common::mico();
     let theta = model.inertial_parameters();
     for q0 in [
-        [0.0, 3.14, 3.14, 0.0, 0.0, 0.0],
+        [0.0, 3.0, 3.3, 0.0, 0.0, 0.0],
         [0.5, 2.4, 1.2, 0.3, 1.2, -0.4],
         [-1.0, 3.8, 4.5, 2.0, -0.8, 1.0],
     ] {

@@ -28,7 +28,10 @@ fn fit_circle(points: &[Point3<f64>]) -> Circle {
     let mut idx = [0, 1, 2];
     idx.sort_by(|a, b| eig.eigenvalues[*a].total_cmp(&eig.eigenvalues[*b]));
     let normal = eig.eigenvectors.column(idx[0]).into_owned();
-    let (e1, e2) = (eig.eigenvectors.column(idx[2]).into_owned(), eig.eigenvectors.column(idx[1]).into_owned());
+    let (e1, e2) = (
+        eig.eigenvectors.column(idx[2]).into_owned(),
+        eig.eigenvectors.column(idx[1]).into_owned(),
+    );
     // Kåsa fit: x² + y² + D x + E y + F = 0.
     let mut a = nalgebra::DMatrix::zeros(points.len(), 3);
     let mut b = nalgebra::DVector::zeros(points.len());
@@ -44,8 +47,18 @@ fn fit_circle(points: &[Point3<f64>]) -> Circle {
     let (cx, cy) = (-sol[0] / 2.0, -sol[1] / 2.0);
     let radius = (cx * cx + cy * cy - sol[2]).sqrt();
     let centre = Point3::from(mean + e1 * cx + e2 * cy);
-    let out_of_plane_rms = (points.iter().map(|p| (p.coords - mean).dot(&normal).powi(2)).sum::<f64>() / n).sqrt();
-    let radius_rms = (points.iter().map(|p| ((p - centre).norm() - radius).powi(2)).sum::<f64>() / n).sqrt();
+    let out_of_plane_rms = (points
+        .iter()
+        .map(|p| (p.coords - mean).dot(&normal).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let radius_rms = (points
+        .iter()
+        .map(|p| ((p - centre).norm() - radius).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     Circle {
         centre,
         radius,
@@ -69,13 +82,26 @@ fn check(name: &str, eye_in_hand: bool) -> Point3<f64> {
     let s = &r.summary;
     print!("{}", s.render());
     assert!(s.stopped_early.is_none(), "{name}: {:?}", s.stopped_early);
-    let t_conv = s.convergent_time_s.unwrap_or_else(|| panic!("{name}: never below 10 px"));
-    assert!(t_conv < SECONDS / 2.0, "{name}: converged only at {t_conv} s");
+    let t_conv = s
+        .convergent_time_s
+        .unwrap_or_else(|| panic!("{name}: never below 10 px"));
+    assert!(
+        t_conv < SECONDS / 2.0,
+        "{name}: converged only at {t_conv} s"
+    );
     // After the transient the average error stays below the paper's 10 px.
-    let late: Vec<f64> = r.samples.iter().filter(|x| x.t > 5.0).map(|x| x.err_avg_px).collect();
+    let late: Vec<f64> = r
+        .samples
+        .iter()
+        .filter(|x| x.t > 5.0)
+        .map(|x| x.err_avg_px)
+        .collect();
     let worst_late = late.iter().copied().fold(0.0, f64::max);
     println!("{name}: worst average error after 5 s: {worst_late:.2} px");
-    assert!(worst_late < 10.0, "{name}: error back above 10 px after 5 s ({worst_late:.2} px)");
+    assert!(
+        worst_late < 10.0,
+        "{name}: error back above 10 px after 5 s ({worst_late:.2} px)"
+    );
     // The Cartesian path of the camera (eye-in-hand) or end-effector (eye-to-hand) after 5 s:
     // 15 s of a 20 s period, a 270° arc.
     let path: Vec<Point3<f64>> = r
@@ -83,12 +109,22 @@ fn check(name: &str, eye_in_hand: bool) -> Point3<f64> {
         .iter()
         .filter(|x| x.t > 5.0)
         .step_by(10)
-        .map(|x| if eye_in_hand { x.camera_position } else { x.tool_position })
+        .map(|x| {
+            if eye_in_hand {
+                x.camera_position
+            } else {
+                x.tool_position
+            }
+        })
         .collect();
     let c = fit_circle(&path);
     println!(
         "{name}: {} path circle: centre ({:.3}, {:.3}, {:.3}) m, radius {:.4} m (desired {radius}), out-of-plane RMS {:.2} mm, radial RMS {:.2} mm",
-        if eye_in_hand { "camera" } else { "end-effector" },
+        if eye_in_hand {
+            "camera"
+        } else {
+            "end-effector"
+        },
         c.centre.x,
         c.centre.y,
         c.centre.z,
@@ -96,20 +132,44 @@ fn check(name: &str, eye_in_hand: bool) -> Point3<f64> {
         1e3 * c.out_of_plane_rms,
         1e3 * c.radius_rms
     );
-    assert!((c.radius - radius).abs() < 0.25 * radius, "{name}: radius {} vs {radius}", c.radius);
-    assert!(c.out_of_plane_rms < 0.005, "{name}: not planar ({} m)", c.out_of_plane_rms);
-    assert!(c.radius_rms < 0.005, "{name}: not round ({} m)", c.radius_rms);
+    assert!(
+        (c.radius - radius).abs() < 0.25 * radius,
+        "{name}: radius {} vs {radius}",
+        c.radius
+    );
+    assert!(
+        c.out_of_plane_rms < 0.005,
+        "{name}: not planar ({} m)",
+        c.out_of_plane_rms
+    );
+    assert!(
+        c.radius_rms < 0.005,
+        "{name}: not round ({} m)",
+        c.radius_rms
+    );
     c.centre
 }
 
 #[test]
 fn experiment_1_eye_in_hand_camera_circles_differ_between_board_poses() {
-    let centres: Vec<Point3<f64>> = ["eih_pose1", "eih_pose2", "eih_pose3"].iter().map(|n| check(n, true)).collect();
+    let centres: Vec<Point3<f64>> = ["eih_pose1", "eih_pose2", "eih_pose3"]
+        .iter()
+        .map(|n| check(n, true))
+        .collect();
     for i in 0..3 {
         for j in i + 1..3 {
             let d = (centres[i] - centres[j]).norm();
-            println!("camera circle centres of poses {} and {}: {d:.3} m apart", i + 1, j + 1);
-            assert!(d > 0.05, "poses {} and {} give the same camera circle", i + 1, j + 1);
+            println!(
+                "camera circle centres of poses {} and {}: {d:.3} m apart",
+                i + 1,
+                j + 1
+            );
+            assert!(
+                d > 0.05,
+                "poses {} and {} give the same camera circle",
+                i + 1,
+                j + 1
+            );
         }
     }
 }

@@ -187,7 +187,8 @@ impl CalibratedIbvs {
 fn validate_loop(l: &JointLoopConfig, dof: usize) -> Result<(), ControlError> {
     if l.k_v.len() != dof
         || l.k_v.iter().any(|k| !(k.is_finite() && *k > 0.0))
-        || !(l.ddq_filter_tau >= 0.0)
+        || l.ddq_filter_tau.is_nan()
+        || l.ddq_filter_tau < 0.0
     {
         return Err(ControlError::BadConfig {
             field: "joint_loop".into(),
@@ -197,6 +198,12 @@ fn validate_loop(l: &JointLoopConfig, dof: usize) -> Result<(), ControlError> {
     Ok(())
 }
 
+/// (J, ẏ_d − λe, e) of the visible features.
+type Stacked = (DMatrix<f64>, DVector<f64>, Vec<f64>);
+
+/// The pixels and joint angles of the last frame.
+type FrameRecord = (Vec<Option<[f64; 2]>>, Vec<f64>);
+
 /// Stacks the visible features' rows, returns (J, ẏ_d − λe, e) and warnings.
 fn stack(
     input: &ControlInput<'_>,
@@ -204,7 +211,7 @@ fn stack(
     rows_of: &mut dyn FnMut(usize, [f64; 2]) -> Result<DMatrix<f64>, String>,
     n: usize,
     warnings: &mut Vec<Warning>,
-) -> Result<(DMatrix<f64>, DVector<f64>, Vec<f64>), String> {
+) -> Result<Stacked, String> {
     let nf = input.pixels.len();
     let mut j_rows = Vec::new();
     let mut rhs = Vec::new();
@@ -346,7 +353,7 @@ pub struct BroydenIbvs {
     model: RobotModel,
     cfg: BroydenConfig,
     jacobian: DMatrix<f64>,
-    last_frame: Option<(Vec<Option<[f64; 2]>>, Vec<f64>)>,
+    last_frame: Option<FrameRecord>,
     joint: JointLoop,
     telemetry: Telemetry,
 }
@@ -361,7 +368,7 @@ impl BroydenIbvs {
     ) -> Result<Self, ControlError> {
         validate_loop(&cfg.joint_loop, model.dof())?;
         if initial_jacobian.ncols() != model.dof()
-            || initial_jacobian.nrows() % 2 != 0
+            || !initial_jacobian.nrows().is_multiple_of(2)
             || initial_jacobian.iter().any(|v| !v.is_finite())
         {
             return Err(ControlError::BadConfig {

@@ -15,6 +15,8 @@
 //! To add a scheme, implement [`Controller`] in one file and register it in the testbed's
 //! controller factory.
 #![warn(missing_docs)]
+// Index loops mirror the paper's component-wise definitions (m_ra x_b, rows r of M).
+#![allow(clippy::needless_range_loop)]
 
 pub mod baselines;
 mod error;

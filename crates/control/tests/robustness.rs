@@ -3,11 +3,18 @@
 
 use nalgebra::{DVector, Matrix3, Matrix3x4, Vector3};
 use vs_control::regressor::{depth_parameters, kinematic_parameters};
-use vs_control::{ControlInput, Controller, DesiredSample, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, WarningKind};
+use vs_control::{
+    ControlInput, Controller, DesiredSample, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates,
+    WarningKind,
+};
 use vs_robot::{CameraMounting, RobotModel};
 
 fn mico() -> RobotModel {
-    RobotModel::from_urdf_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/robots/mico/m1n6s200.urdf")).unwrap()
+    RobotModel::from_urdf_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/robots/mico/m1n6s200.urdf"
+    ))
+    .unwrap()
 }
 
 fn config() -> IbuvsConfig {
@@ -37,7 +44,8 @@ fn m_bar() -> Matrix3x4<f64> {
     let r = Matrix3::new(0.34, 0.94, 0.0, 0.0, 0.0, -1.0, -0.94, 0.34, 0.0);
     let mut m = Matrix3x4::zeros();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(omega * r));
-    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&(omega * Vector3::new(-0.12, 0.55, 1.4)));
+    m.fixed_view_mut::<3, 1>(0, 3)
+        .copy_from(&(omega * Vector3::new(-0.12, 0.55, 1.4)));
     m
 }
 
@@ -88,7 +96,11 @@ fn step(c: &mut Ibuvs, pixels: &[Option<[f64; 2]>]) -> vs_control::ControlOutput
         desired: &desired,
     };
     let out = c.update(&input).expect("the controller keeps running");
-    assert!(out.tau.iter().all(|t| t.is_finite()), "torque not finite: {:?}", out.tau);
+    assert!(
+        out.tau.iter().all(|t| t.is_finite()),
+        "torque not finite: {:?}",
+        out.tau
+    );
     out
 }
 
@@ -99,13 +111,22 @@ fn has(out: &vs_control::ControlOutput, kind: WarningKind) -> bool {
 #[test]
 fn a_feature_that_disappears_is_left_out_with_a_warning() {
     let mut c = controller(&features(), 0.0);
-    let px = vec![Some([310.0, 250.0]), Some([330.0, 250.0]), Some([330.0, 270.0]), Some([310.0, 270.0])];
+    let px = vec![
+        Some([310.0, 250.0]),
+        Some([330.0, 250.0]),
+        Some([330.0, 270.0]),
+        Some([310.0, 270.0]),
+    ];
     let out = step(&mut c, &px);
     assert!(!has(&out, WarningKind::FeatureLost));
     let mut lost = px.clone();
     lost[2] = None;
     let out = step(&mut c, &lost);
-    let w: Vec<_> = out.warnings.iter().filter(|w| w.kind == WarningKind::FeatureLost).collect();
+    let w: Vec<_> = out
+        .warnings
+        .iter()
+        .filter(|w| w.kind == WarningKind::FeatureLost)
+        .collect();
     println!("warnings with feature 2 hidden: {:?}", out.warnings);
     assert_eq!(w.len(), 1);
     assert_eq!(w[0].feature, Some(2));
@@ -123,7 +144,11 @@ fn a_near_singular_q_hat_is_damped_with_a_warning() {
     let mut c = controller(&xs, 0.0);
     let px = vec![Some([310.0, 250.0]); 4];
     let out = step(&mut c, &px);
-    println!("warnings: {:?}; 1/cond = {:.3e}", out.warnings, c.telemetry().jacobian_inverse_condition);
+    println!(
+        "warnings: {:?}; 1/cond = {:.3e}",
+        out.warnings,
+        c.telemetry().jacobian_inverse_condition
+    );
     assert!(has(&out, WarningKind::NearSingularJacobian));
     assert!(c.telemetry().dq_r.iter().all(|v| v.is_finite()));
 }
@@ -132,7 +157,12 @@ fn a_near_singular_q_hat_is_damped_with_a_warning() {
 fn a_depth_estimate_driven_below_its_bound_is_projected_with_a_warning() {
     // θ̂_z offset so that ẑ is about −1 m: projected onto depth_min.
     let mut c = controller(&features(), -2.0);
-    let px = vec![Some([310.0, 250.0]), Some([330.0, 250.0]), Some([330.0, 270.0]), Some([310.0, 270.0])];
+    let px = vec![
+        Some([310.0, 250.0]),
+        Some([330.0, 250.0]),
+        Some([330.0, 270.0]),
+        Some([310.0, 270.0]),
+    ];
     let out = step(&mut c, &px);
     assert!(has(&out, WarningKind::DepthAtBound), "{:?}", out.warnings);
     let depths = c.telemetry().depth_estimates;
@@ -140,7 +170,12 @@ fn a_depth_estimate_driven_below_its_bound_is_projected_with_a_warning() {
     assert!(depths.iter().all(|z| (*z - 0.2).abs() < 1e-9), "{depths:?}");
     // The projection moved θ̂_z: the next update sees ẑ at the bound without a new projection.
     let out = step(&mut c, &px);
-    assert!(c.telemetry().depth_estimates.iter().all(|z| *z >= 0.2 - 1e-9));
+    assert!(
+        c.telemetry()
+            .depth_estimates
+            .iter()
+            .all(|z| *z >= 0.2 - 1e-9)
+    );
     let _ = out;
     let _ = DVector::<f64>::zeros(1);
 }
@@ -156,12 +191,39 @@ fn bad_gains_and_estimates_are_refused_with_the_field_named() {
         theta_z: xs.iter().map(|x| depth_parameters(&m, x)).collect(),
     };
     for (field, cfg) in [
-        ("alpha1", IbuvsConfig { alpha1: 1.5, ..config() }),
-        ("k_y", IbuvsConfig { k_y: f64::NAN, ..config() }),
-        ("k_s", IbuvsConfig { k_s: vec![1.0; 5], ..config() }),
-        ("lambda", IbuvsConfig { gain: GainSchedule::Constant { lambda: -1.0 }, ..config() }),
+        (
+            "alpha1",
+            IbuvsConfig {
+                alpha1: 1.5,
+                ..config()
+            },
+        ),
+        (
+            "k_y",
+            IbuvsConfig {
+                k_y: f64::NAN,
+                ..config()
+            },
+        ),
+        (
+            "k_s",
+            IbuvsConfig {
+                k_s: vec![1.0; 5],
+                ..config()
+            },
+        ),
+        (
+            "lambda",
+            IbuvsConfig {
+                gain: GainSchedule::Constant { lambda: -1.0 },
+                ..config()
+            },
+        ),
     ] {
-        let err = Ibuvs::new(model.clone(), CameraMounting::EyeToHand, cfg, init.clone()).err().expect("refused").to_string();
+        let err = Ibuvs::new(model.clone(), CameraMounting::EyeToHand, cfg, init.clone())
+            .err()
+            .expect("refused")
+            .to_string();
         assert!(err.contains(field), "{field}: {err}");
     }
 }

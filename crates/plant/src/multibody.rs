@@ -236,9 +236,11 @@ impl Plant {
             axes.push(Vector::new(a.x, a.y, a.z));
         }
 
-        let mut params = IntegrationParameters::default();
-        params.dt = config.dt;
-        params.num_solver_iterations = config.substeps;
+        let params = IntegrationParameters {
+            dt: config.dt,
+            num_solver_iterations: config.substeps,
+            ..IntegrationParameters::default()
+        };
 
         let mut plant = Self {
             pipeline: PhysicsPipeline::new(),

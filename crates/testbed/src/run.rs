@@ -336,7 +336,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
         let t = step as f64 * dt;
         let q = world.plant.q();
         let dq = world.plant.dq();
-        let control_due = step % every_control == 0;
+        let control_due = step.is_multiple_of(every_control);
         // Camera: ray checks only when a frame is taken.
         let frame_due = if world.continuous_camera {
             control_due
@@ -362,7 +362,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
         let need_truth = control_due
             || trace
                 .as_ref()
-                .is_some_and(|_| step % options.trace_every as u64 == 0);
+                .is_some_and(|_| step.is_multiple_of(options.trace_every as u64));
         if need_truth {
             desired = world.trajectory.sample(world.rig(), t);
             let proj = world
@@ -456,7 +456,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 tool_position: Point3::from(tool.translation.vector),
                 lyapunov: v,
             });
-            if rec.is_enabled() && step % series_every == 0 {
+            if rec.is_enabled() && step.is_multiple_of(series_every) {
                 let tel = world.controller.telemetry();
                 let per: Vec<f64> = true_px
                     .iter()
@@ -494,7 +494,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 })?;
             }
         }
-        if rec.is_enabled() && step % scene_every == 0 {
+        if rec.is_enabled() && step.is_multiple_of(scene_every) {
             let link_poses = world.plant.link_poses();
             let cam = world
                 .rig()
@@ -525,28 +525,29 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 features,
             })?;
         }
-        if let Some(tw) = trace.as_mut() {
-            if step % options.trace_every as u64 == 0 {
-                let tel = world.controller.telemetry();
-                let mut row: Vec<Option<f64>> = Vec::with_capacity(tw.num_columns());
-                row.push(Some(t));
-                row.extend(q.iter().map(|v| Some(*v)));
-                row.extend(dq.iter().map(|v| Some(*v)));
-                row.extend(world.plant.applied_torque().iter().map(|v| Some(*v)));
-                for i in 0..nf {
-                    row.push(pixels[i].map(|p| p[0]));
-                    row.push(pixels[i].map(|p| p[1]));
-                    row.push(true_px[i].map(|p| p[0]));
-                    row.push(true_px[i].map(|p| p[1]));
-                    row.push(Some(desired.y[i][0]));
-                    row.push(Some(desired.y[i][1]));
-                    row.push(Some(depths[i]));
-                    row.push(tel.depth_estimates.get(i).copied());
-                    row.push(Some(if pixels[i].is_some() { 1.0 } else { 0.0 }));
-                }
-                row.push(Some(err_avg));
-                tw.write_row(&row)?;
+        if let Some(tw) = trace
+            .as_mut()
+            .filter(|_| step.is_multiple_of(options.trace_every as u64))
+        {
+            let tel = world.controller.telemetry();
+            let mut row: Vec<Option<f64>> = Vec::with_capacity(tw.num_columns());
+            row.push(Some(t));
+            row.extend(q.iter().map(|v| Some(*v)));
+            row.extend(dq.iter().map(|v| Some(*v)));
+            row.extend(world.plant.applied_torque().iter().map(|v| Some(*v)));
+            for i in 0..nf {
+                row.push(pixels[i].map(|p| p[0]));
+                row.push(pixels[i].map(|p| p[1]));
+                row.push(true_px[i].map(|p| p[0]));
+                row.push(true_px[i].map(|p| p[1]));
+                row.push(Some(desired.y[i][0]));
+                row.push(Some(desired.y[i][1]));
+                row.push(Some(depths[i]));
+                row.push(tel.depth_estimates.get(i).copied());
+                row.push(Some(if pixels[i].is_some() { 1.0 } else { 0.0 }));
             }
+            row.push(Some(err_avg));
+            tw.write_row(&row)?;
         }
         if let Err(e) = world.plant.step() {
             summary.stopped_early = Some(format!("plant failure: {e}"));

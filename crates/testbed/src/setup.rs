@@ -198,7 +198,7 @@ impl World {
             quantise: sc.sensor.quantise,
             drop_probability: sc.sensor.drop_probability,
         };
-        let sensor = CameraSensor::new(sensor_cfg.clone(), sc.seed)
+        let sensor = CameraSensor::new(sensor_cfg, sc.seed)
             .with_context(|| format!("{file}: field `sensor`"))?;
 
         // The desired trajectory: a Cartesian circle of the tool about its pose at centre_q.

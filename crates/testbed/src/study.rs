@@ -1393,3 +1393,205 @@ pub fn sweep_report(runs: &[SweepRun], outcomes: &[Outcome], batch: &Batch) -> S
     );
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(t: Option<f64>, e0: f64) -> Outcome {
+        Outcome {
+            label: "x".into(),
+            result: Ok(RunStats {
+                summary: Summary {
+                    initial_error_px: e0,
+                    final_error_px: 1.0,
+                    ..Summary::default()
+                },
+                convergent_time_s: t,
+                settled_time_s: t,
+                threshold_px: 10.0,
+            }),
+        }
+    }
+
+    #[test]
+    fn quartiles_interpolate() {
+        assert_eq!(quartiles(&[]), None);
+        assert_eq!(quartiles(&[2.0]), Some([2.0, 2.0, 2.0]));
+        assert_eq!(quartiles(&[4.0, 1.0, 3.0, 2.0, 5.0]), Some([2.0, 3.0, 4.0]));
+        assert_eq!(quartiles(&[1.0, 2.0]), Some([1.25, 1.5, 1.75]));
+    }
+
+    #[test]
+    fn fit_through_origin_recovers_slope() {
+        let x = [1.0, 2.0, 4.0];
+        let y = [2.0, 4.0, 8.0];
+        let (c, r2) = fit_through_origin(&x, &y).unwrap();
+        assert!((c - 2.0).abs() < 1e-12 && (r2 - 1.0).abs() < 1e-12);
+        assert!(fit_through_origin(&[], &[]).is_none());
+    }
+
+    #[test]
+    fn grid_params_parse_and_refuse() {
+        let g = GridParam::parse("lambda=0.1, 0.2,0.3").unwrap();
+        assert_eq!(g.key, ParamKey::Lambda);
+        assert_eq!(g.values, vec![0.1, 0.2, 0.3]);
+        for bad in ["lambda", "nope=1", "k_y=", "k_y=1,x", "k_y=inf"] {
+            let e = GridParam::parse(bad).unwrap_err().to_string();
+            assert!(e.contains(bad), "{bad}: {e}");
+        }
+        let e = format!("{:#}", GridParam::parse("nope=1").unwrap_err());
+        assert!(e.contains("psi_k_inv"), "{e}");
+    }
+
+    #[test]
+    fn convergence_from_samples() {
+        let s = |t: f64, e: f64| Sample {
+            t,
+            err_avg_px: e,
+            ..Sample::default()
+        };
+        let samples = [
+            s(0.0, 50.0),
+            s(1.0, 9.0),
+            s(2.0, 11.0),
+            s(3.0, 8.0),
+            s(4.0, f64::NAN),
+        ];
+        assert_eq!(convergence(&samples, 10.0), (Some(1.0), None));
+        assert_eq!(convergence(&samples[..4], 10.0), (Some(1.0), Some(3.0)));
+        assert_eq!(convergence(&samples[..1], 10.0), (None, None));
+    }
+
+    #[test]
+    fn camera_perturbation_keeps_a_rotation() {
+        let mc = MonteCarlo {
+            runs: 1,
+            camera_sigma_m: 0.01,
+            camera_sigma_rad: 0.02,
+        };
+        let p = draw_perturbation(&mc, 7).unwrap();
+        assert_eq!(p, draw_perturbation(&mc, 7).unwrap(), "deterministic");
+        assert_ne!(p, draw_perturbation(&mc, 8).unwrap());
+        let root = crate::repo_root();
+        let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
+        let mut l = vs_scenario::load(&path, &root).unwrap();
+        let before =
+            isometry_of(l.scenario.mounting.camera_from_base.as_ref().unwrap(), "x").unwrap();
+        perturb_camera(&mut l.scenario, &p, "eth_cam2").unwrap();
+        let after =
+            isometry_of(l.scenario.mounting.camera_from_base.as_ref().unwrap(), "x").unwrap();
+        let moved = after.inverse().translation.vector - before.inverse().translation.vector;
+        assert!((moved - Vector3::from(p.translation_m)).norm() < 1e-9);
+        let angle = (before.rotation.inverse() * after.rotation).angle();
+        assert!((angle - Vector3::from(p.rotation_rad).norm()).abs() < 1e-9);
+        check(&l).unwrap();
+    }
+
+    #[test]
+    fn table5_file_loads_and_claims_count() {
+        let root = crate::repo_root();
+        let t = Table5::load("table5", &root).unwrap();
+        assert_eq!(t.study.groups.len(), 7);
+        let jobs = t.jobs();
+        assert_eq!(jobs.len(), 21);
+        match &jobs[1].scenario.scenario.controller.scheme {
+            SchemeSpec::Ibuvs(c) => assert!(matches!(
+                c.gain,
+                GainSchedule::Adaptive { lambda_inf, .. } if lambda_inf == 0.6
+            )),
+            _ => panic!("not IBUVS"),
+        }
+        // Synthetic outcomes: F fastest except in group 2 where it never converges.
+        let mut outs = Vec::new();
+        for (g, grp) in t.study.groups.iter().enumerate() {
+            let ta = (100.0f64 / 10.0).ln() / grp.a_lambda;
+            outs.push(outcome(Some(ta), 100.0));
+            outs.push(outcome(Some(0.8 * ta), 100.0));
+            outs.push(outcome((g != 1).then_some(0.5 * ta), 100.0));
+        }
+        let r = Table5Report::new(&t, 49.5, outs);
+        let c = r.claims();
+        assert_eq!(c[0].ours, (6, 7));
+        assert_eq!(c[0].failing_groups, vec![2]);
+        assert_eq!(
+            c[0].paper,
+            (6, 7),
+            "the paper's own group 1 has F slower than A"
+        );
+        assert!(c[1].holds());
+        assert_eq!(c[2].ours, (5, 5));
+        assert!(c[3].holds(), "{}", c[3].detail);
+        assert!(r.render_table().contains('—'));
+        assert_eq!(r.csv().lines().count(), 22);
+    }
+
+    #[test]
+    fn sweep_prepares_grid_times_monte_carlo_and_refuses_bad_input() {
+        let root = crate::repo_root();
+        let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
+        let base = vs_scenario::load(&path, &root).unwrap();
+        let spec = SweepSpec {
+            grid: vec![GridParam::parse("k_y=1e-3,2e-3").unwrap()],
+            monte_carlo: Some(MonteCarlo {
+                runs: 3,
+                camera_sigma_m: 0.01,
+                camera_sigma_rad: 0.01,
+            }),
+            noise_px: Some(0.5),
+            prior_scale: None,
+        };
+        let (runs, jobs) = spec.prepare(&base).unwrap();
+        assert_eq!(runs.len(), 6);
+        assert_eq!(runs[4].grid_point, 1);
+        assert_eq!(runs[4].seed, base.scenario.seed + 1);
+        assert_eq!(
+            runs[1].perturbation, runs[4].perturbation,
+            "common random numbers"
+        );
+        assert_eq!(jobs[3].scenario.scenario.sensor.noise_sigma_px, 0.5);
+        let bad = SweepSpec {
+            grid: vec![GridParam::parse("k_y=-1").unwrap()],
+            ..SweepSpec::default()
+        };
+        let e = format!("{:#}", bad.prepare(&base).unwrap_err());
+        assert!(e.contains("controller.scheme.k_y"), "{e}");
+        let bad = SweepSpec {
+            grid: vec![GridParam::parse("substeps=1.5").unwrap()],
+            ..SweepSpec::default()
+        };
+        assert!(format!("{:#}", bad.prepare(&base).unwrap_err()).contains("integer"));
+    }
+
+    #[test]
+    fn parallel_runs_do_not_depend_on_thread_count() {
+        let root = crate::repo_root();
+        let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
+        let base = vs_scenario::load(&path, &root).unwrap();
+        let spec = SweepSpec {
+            monte_carlo: Some(MonteCarlo {
+                runs: 3,
+                camera_sigma_m: 0.01,
+                camera_sigma_rad: 0.01,
+            }),
+            noise_px: Some(0.5),
+            ..SweepSpec::default()
+        };
+        let (_, jobs) = spec.prepare(&base).unwrap();
+        let opts = |threads| ParallelOptions {
+            threads: Some(threads),
+            duration: Some(0.05),
+            ..ParallelOptions::default()
+        };
+        let a = run_parallel(jobs.clone(), &opts(1)).unwrap();
+        let b = run_parallel(jobs, &opts(2)).unwrap();
+        let key = |o: &Outcome| {
+            let s = &o.result.as_ref().unwrap().summary;
+            (s.steps, s.final_error_px.to_bits(), s.peak_torque.clone())
+        };
+        for (x, y) in a.outcomes.iter().zip(&b.outcomes) {
+            assert_eq!(key(x), key(y));
+        }
+        assert_ne!(key(&a.outcomes[0]).1, key(&a.outcomes[1]).1, "runs differ");
+    }
+}
