@@ -82,6 +82,15 @@ pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
         file: path.to_path_buf(),
         reason: e.to_string(),
     })?;
+    if let Ok(table) = toml::from_str::<toml::Table>(&text)
+        && let Some(study) = table.get("study").and_then(|v| v.as_str())
+    {
+        return Err(ScenarioError::Invalid {
+            file: path.to_path_buf(),
+            field: "study".into(),
+            reason: format!("this file is a study, not a single run: run it with `testbed {study}`"),
+        });
+    }
     parse(&text, path, root)
 }
 
