@@ -88,7 +88,9 @@ pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
         return Err(ScenarioError::Invalid {
             file: path.to_path_buf(),
             field: "study".into(),
-            reason: format!("this file is a study, not a single run: run it with `testbed {study}`"),
+            reason: format!(
+                "this file is a study, not a single run: run it with `testbed {study}`"
+            ),
         });
     }
     parse(&text, path, root)

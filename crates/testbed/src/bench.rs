@@ -750,9 +750,20 @@ pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
 
     // Stage shares.
     eprintln!("bench: stage shares");
-    let mut world = World::build(base.clone())?;
-    let sim_s = seconds.max(1.0);
-    let (st, _) = instrumented_loop(&mut world, sim_s, true, false)?;
+    // 1 s chunks from a fresh world (the first second of eth_cam2, transient included) until
+    // `seconds` of wall time have passed.
+    let mut st = StageTimes::default();
+    while st.wall_s < seconds {
+        let mut world = World::build(base.clone())?;
+        let (chunk, _) = instrumented_loop(&mut world, 1.0, true, false)?;
+        for k in 0..STAGES.len() {
+            st.ns[k] += chunk.ns[k];
+            st.calls[k] += chunk.calls[k];
+        }
+        st.steps += chunk.steps;
+        st.simulated_s += chunk.simulated_s;
+        st.wall_s += chunk.wall_s;
+    }
     let _ = writeln!(out);
     let _ = writeln!(
         out,

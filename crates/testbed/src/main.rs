@@ -83,11 +83,14 @@ struct Table5Args {
     #[arg(long, short, value_name = "N")]
     jobs: Option<usize>,
     /// Override the study's duration of each run (s).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
     /// CSV output (default: out/table5.csv under the repository root).
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Wall-clock limit per run (s); 0 for none (default: 60 s + 10 × the duration).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    run_timeout: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -106,32 +109,50 @@ struct SweepArgs {
     monte_carlo: Option<usize>,
     /// σ of each camera position component (m), in the base frame (eye-to-hand) or tool frame
     /// (eye-in-hand).
-    #[arg(long, value_name = "S", requires = "monte_carlo")]
+    #[arg(
+        long,
+        value_name = "S",
+        requires = "monte_carlo",
+        allow_negative_numbers = true
+    )]
     camera_sigma_m: Option<f64>,
     /// σ of each component of a rotation vector about the camera's own axes (rad).
-    #[arg(long, value_name = "R", requires = "monte_carlo")]
+    #[arg(
+        long,
+        value_name = "R",
+        requires = "monte_carlo",
+        allow_negative_numbers = true
+    )]
     camera_sigma_rad: Option<f64>,
     /// Pixel noise σ (px) for every run (sensor.noise_sigma_px).
-    #[arg(long, value_name = "P")]
+    #[arg(long, value_name = "P", allow_negative_numbers = true)]
     noise_px: Option<f64>,
     /// θ̂_d(0) = F × θ_d of the URDF for every run (controller.prior.dynamics_scale).
-    #[arg(long, value_name = "F")]
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
     prior_scale: Option<f64>,
     /// Worker threads (default: the available cores).
     #[arg(long, short, value_name = "N")]
     jobs: Option<usize>,
     /// Override the scenario's duration (s).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
     /// CSV output (default: out/sweep_NAME.csv under the repository root).
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Wall-clock limit per run (s); 0 for none (default: 60 s + 10 × the duration).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    run_timeout: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
 struct BenchArgs {
     /// Wall-clock seconds per measurement.
-    #[arg(long, default_value_t = 1.0, value_name = "S")]
+    #[arg(
+        long,
+        default_value_t = 1.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
     seconds: f64,
 }
 
@@ -226,11 +247,28 @@ fn check_jobs_duration(jobs: Option<usize>, duration: Option<f64>) -> Result<()>
     Ok(())
 }
 
+/// The per-run wall-clock limit: given (0 = none), else 60 s + 10 × the simulated duration.
+fn run_timeout(given: Option<f64>, duration: f64) -> Result<Option<std::time::Duration>> {
+    match given {
+        Some(t) if !(t.is_finite() && t >= 0.0) => {
+            bail!("--run-timeout: must be a non-negative number of seconds, got {t}")
+        }
+        Some(0.0) => Ok(None),
+        Some(t) => Ok(Some(std::time::Duration::from_secs_f64(t))),
+        None => Ok(Some(std::time::Duration::from_secs_f64(
+            60.0 + 10.0 * duration,
+        ))),
+    }
+}
+
 fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
     use testbed::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
     check_jobs_duration(args.jobs, args.duration)?;
     let t = Table5::load(&args.study, root)?;
     let duration = args.duration.unwrap_or(t.study.duration);
+    for n in &t.notes {
+        eprintln!("note: {n}");
+    }
     let jobs = t.jobs();
     let opts = ParallelOptions {
         threads: args.jobs,
@@ -238,6 +276,7 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
         threshold_px: t.study.threshold_px,
         progress: true,
         stop: stop_flag(),
+        run_timeout: run_timeout(args.run_timeout, duration)?,
     };
     eprintln!(
         "table5: {} runs of {duration} s on {} threads ({} from {})",
@@ -295,6 +334,10 @@ fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
         threshold_px: testbed::run::CONVERGENCE_PX,
         progress: true,
         stop: stop_flag(),
+        run_timeout: run_timeout(
+            args.run_timeout,
+            args.duration.unwrap_or(base.scenario.duration),
+        )?,
     };
     let name = path
         .file_stem()

@@ -9,8 +9,8 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -18,7 +18,9 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use vs_control::{GainSchedule, IbuvsConfig};
+use vs_control::{
+    ControlError, ControlInput, ControlOutput, Controller, GainSchedule, IbuvsConfig,
+};
 use vs_scenario::{
     LoadedScenario, MountingKind, SchemeSpec, Table5Group, Table5Study, Transform3x4,
 };
@@ -51,7 +53,15 @@ pub struct ParallelOptions {
     pub progress: bool,
     /// Set to stop every run early (Ctrl-C); the data so far is kept.
     pub stop: Arc<AtomicBool>,
+    /// Wall-clock limit per run. A run past it is asked to stop (its data so far is kept and
+    /// marked); one that does not return within [`TIMEOUT_GRACE`] more (a controller stuck in
+    /// one update) is abandoned as an error, its thread left running until the process exits.
+    /// `None`: no limit.
+    pub run_timeout: Option<Duration>,
 }
+
+/// How long a run past its timeout gets to return after being asked to stop.
+pub const TIMEOUT_GRACE: Duration = Duration::from_secs(5);
 
 impl Default for ParallelOptions {
     fn default() -> Self {
@@ -61,6 +71,7 @@ impl Default for ParallelOptions {
             threshold_px: CONVERGENCE_PX,
             progress: false,
             stop: Arc::new(AtomicBool::new(false)),
+            run_timeout: None,
         }
     }
 }
@@ -153,28 +164,85 @@ pub fn convergence(samples: &[Sample], threshold_px: f64) -> (Option<f64>, Optio
     (first, since)
 }
 
-fn run_job(job: Job, opts: &ParallelOptions) -> Result<RunStats, String> {
-    let label = job.label.clone();
-    let work = move || -> Result<RunStats> {
-        let world = World::build(job.scenario)?;
-        let options = RunOptions {
-            trace: None,
-            trace_every: 1,
-            rerun: vs_recorder::RerunSink::Disabled,
-            rerun_fallback: std::env::temp_dir().join("ibuvs_study_unused.rrd"),
-            duration: opts.duration,
-            stop: opts.stop.clone(),
-            lyapunov: false,
+/// Wraps a controller so that a run whose state has gone non-finite stops with an error instead
+/// of reaching the next update: a NaN in Q̂ would otherwise enter an SVD (nalgebra's `svd` has
+/// no iteration limit and does not return on NaN input), and a study would hang on that run.
+/// Checks the inputs, the torque and the estimates θ̂ after every update.
+pub struct FiniteGuard {
+    inner: Box<dyn Controller>,
+}
+
+impl FiniteGuard {
+    /// Guards `inner`.
+    pub fn new(inner: Box<dyn Controller>) -> Self {
+        Self { inner }
+    }
+}
+
+impl Controller for FiniteGuard {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        let fail = |quantity: &'static str, t: f64, name: &str| ControlError::NotFinite {
+            controller: name.to_string(),
+            t,
+            quantity,
+            diagnosis: "stopped by the study's finiteness guard".into(),
         };
-        let result = run(world, &options)?;
-        let (c, s) = convergence(&result.samples, opts.threshold_px);
-        Ok(RunStats {
-            summary: result.summary,
-            convergent_time_s: c,
-            settled_time_s: s,
-            threshold_px: opts.threshold_px,
-        })
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !finite(input.q) || !finite(input.dq) {
+            return Err(fail("q or q̇ (plant state)", input.t, self.inner.name()));
+        }
+        let out = self.inner.update(input)?;
+        if !finite(&out.tau) {
+            return Err(fail("τ", input.t, self.inner.name()));
+        }
+        let (d, k, z) = self.inner.estimates();
+        if !(finite(&d) && finite(&k) && finite(&z)) {
+            return Err(fail("θ̂ (estimates)", input.t, self.inner.name()));
+        }
+        Ok(out)
+    }
+
+    fn telemetry(&self) -> vs_control::Telemetry {
+        self.inner.telemetry()
+    }
+
+    fn estimates(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        self.inner.estimates()
+    }
+
+    fn lyapunov(&self, truth: &vs_control::LyapunovTruth<'_>) -> Option<f64> {
+        self.inner.lyapunov(truth)
+    }
+}
+
+fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<RunStats> {
+    let mut world = World::build(job.scenario)?;
+    let inner = std::mem::replace(&mut world.controller, Box::new(Placeholder));
+    world.controller = Box::new(FiniteGuard::new(inner));
+    let options = RunOptions {
+        trace: None,
+        trace_every: 1,
+        rerun: vs_recorder::RerunSink::Disabled,
+        rerun_fallback: std::env::temp_dir().join("ibuvs_study_unused.rrd"),
+        duration: opts.duration,
+        stop,
+        lyapunov: false,
     };
+    let result = run(world, &options)?;
+    let (c, s) = convergence(&result.samples, opts.threshold_px);
+    Ok(RunStats {
+        summary: result.summary,
+        convergent_time_s: c,
+        settled_time_s: s,
+        threshold_px: opts.threshold_px,
+    })
+}
+
+fn catch(label: &str, work: impl FnOnce() -> Result<RunStats>) -> Result<RunStats, String> {
     match std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)) {
         Ok(Ok(s)) => Ok(s),
         Ok(Err(e)) => Err(format!("{label}: {e:#}")),
@@ -185,6 +253,64 @@ fn run_job(job: Job, opts: &ParallelOptions) -> Result<RunStats, String> {
                 .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
                 .unwrap_or_else(|| "unknown panic".into());
             Err(format!("{label}: panicked: {msg}"))
+        }
+    }
+}
+
+fn run_job(job: Job, opts: &ParallelOptions) -> Result<RunStats, String> {
+    let label = job.label.clone();
+    let Some(limit) = opts.run_timeout else {
+        return catch(&label, || simulate(job, opts, opts.stop.clone()));
+    };
+    // Watchdog: the run goes on its own thread with its own stop flag, which this worker sets
+    // on Ctrl-C or at the deadline.
+    let stop = Arc::new(AtomicBool::new(false));
+    let (tx, rx) = std::sync::mpsc::channel();
+    let thread_opts = opts.clone();
+    let thread_stop = stop.clone();
+    let thread_label = label.clone();
+    let spawned = std::thread::Builder::new()
+        .name(format!("run {label}"))
+        .spawn(move || {
+            let r = catch(&thread_label, || simulate(job, &thread_opts, thread_stop));
+            let _ = tx.send(r);
+        });
+    if let Err(e) = spawned {
+        return Err(format!("{label}: cannot start its thread: {e}"));
+    }
+    let start = Instant::now();
+    let mut timed_out = false;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(mut r) => {
+                if timed_out && let Ok(st) = &mut r {
+                    st.summary.stopped_early = Some(format!(
+                        "run timeout: {:.0} s of wall time (at t = {:.3} s)",
+                        limit.as_secs_f64(),
+                        st.summary.simulated_s
+                    ));
+                }
+                return r;
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(format!("{label}: its thread ended without a result"));
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if opts.stop.load(Ordering::Relaxed) {
+            stop.store(true, Ordering::Relaxed);
+        }
+        let elapsed = start.elapsed();
+        if !timed_out && elapsed >= limit {
+            timed_out = true;
+            stop.store(true, Ordering::Relaxed);
+        }
+        if timed_out && elapsed >= limit + TIMEOUT_GRACE {
+            return Err(format!(
+                "{label}: no result {:.0} s after its {:.0} s run timeout: abandoned (stuck inside one step, e.g. a controller update that never returns; its thread keeps a core busy until the process exits)",
+                TIMEOUT_GRACE.as_secs_f64(),
+                limit.as_secs_f64()
+            ));
         }
     }
 }
@@ -234,6 +360,24 @@ pub fn run_parallel(jobs: Vec<Job>, opts: &ParallelOptions) -> Result<Batch> {
         wall_s: start.elapsed().as_secs_f64(),
         threads,
     })
+}
+
+/// Stands in for a controller while it is being wrapped.
+struct Placeholder;
+
+impl Controller for Placeholder {
+    fn name(&self) -> &str {
+        "placeholder"
+    }
+    fn update(&mut self, _: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        Err(ControlError::BadInput {
+            controller: "placeholder".into(),
+            reason: "not a controller".into(),
+        })
+    }
+    fn telemetry(&self) -> vs_control::Telemetry {
+        vs_control::Telemetry::default()
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -332,6 +476,88 @@ pub struct Table5 {
     pub path: PathBuf,
     /// The base scenario.
     pub base: LoadedScenario,
+    /// Shared gains of the templates that differ from the base scenario's scheme (the file
+    /// copies them; the base may have been tuned since).
+    pub notes: Vec<String>,
+}
+
+/// Notes for every field other than name, α1 and λ where `template` differs from `base`.
+fn template_drift(
+    field: &str,
+    template: &IbuvsConfig,
+    base: &IbuvsConfig,
+    base_name: &str,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cmp = |name: &str, a: String, b: String| {
+        if a != b {
+            out.push(format!(
+                "{field}.{name} = {a} differs from {base_name}'s controller.scheme.{name} = {b}"
+            ));
+        }
+    };
+    cmp("k_y", format!("{}", template.k_y), format!("{}", base.k_y));
+    cmp(
+        "k_s",
+        format!("{:?}", template.k_s),
+        format!("{:?}", base.k_s),
+    );
+    cmp(
+        "psi_d_inv",
+        format!("{}", template.psi_d_inv),
+        format!("{}", base.psi_d_inv),
+    );
+    cmp(
+        "psi_k_inv",
+        format!("{}", template.psi_k_inv),
+        format!("{}", base.psi_k_inv),
+    );
+    cmp(
+        "psi_z_inv",
+        format!("{}", template.psi_z_inv),
+        format!("{}", base.psi_z_inv),
+    );
+    cmp(
+        "image_scale",
+        format!("{}", template.image_scale),
+        format!("{}", base.image_scale),
+    );
+    cmp(
+        "depth_min",
+        format!("{}", template.depth_min),
+        format!("{}", base.depth_min),
+    );
+    cmp(
+        "depth_max",
+        format!("{}", template.depth_max),
+        format!("{}", base.depth_max),
+    );
+    cmp(
+        "sigma_threshold",
+        format!("{}", template.sigma_threshold),
+        format!("{}", base.sigma_threshold),
+    );
+    cmp(
+        "mu_max",
+        format!("{}", template.mu_max),
+        format!("{}", base.mu_max),
+    );
+    cmp(
+        "ddq_r_filter_tau",
+        format!("{}", template.ddq_r_filter_tau),
+        format!("{}", base.ddq_r_filter_tau),
+    );
+    cmp(
+        "predict_pixels",
+        format!("{}", template.predict_pixels),
+        format!("{}", base.predict_pixels),
+    );
+    cmp(
+        "residual_warning",
+        format!("{}", template.residual_warning),
+        format!("{}", base.residual_warning),
+    );
+    out
 }
 
 impl Table5 {
@@ -340,7 +566,14 @@ impl Table5 {
         let path = vs_scenario::resolve(name_or_path, root)?;
         let file = path.display().to_string();
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {file}"))?;
-        let study: Table5Study = toml::from_str(&text).map_err(|e| anyhow!("{file}: {e}"))?;
+        let study: Table5Study = toml::from_str(&text).map_err(|e| {
+            let hint = if text.lines().any(|l| l.trim_start().starts_with("study")) {
+                ""
+            } else {
+                " (not a study file: a Table 5 study starts with study = \"table5\")"
+            };
+            anyhow!("{file}{hint}: {e}")
+        })?;
         let bad = |field: &str, reason: String| anyhow!("{file}: field `{field}`: {reason}");
         if study.study != "table5" {
             return Err(bad(
@@ -392,7 +625,22 @@ impl Table5 {
             .with_context(|| format!("{file}: field `base`"))?;
         let base =
             vs_scenario::load(&base_path, root).with_context(|| format!("{file}: field `base`"))?;
-        let t = Self { study, path, base };
+        let mut notes = Vec::new();
+        if let SchemeSpec::Ibuvs(b) = &base.scenario.controller.scheme {
+            for (field, tpl) in [
+                ("ibuvs_a", &study.ibuvs_a),
+                ("ibuvs_aag", &study.ibuvs_aag),
+                ("ibuvs_f", &study.ibuvs_f),
+            ] {
+                notes.extend(template_drift(field, tpl, b, &study.base));
+            }
+        }
+        let t = Self {
+            study,
+            path,
+            base,
+            notes,
+        };
         // Every template must make a valid scenario.
         for (scheme, field) in [
             (Table5Scheme::A, "ibuvs_a"),
@@ -568,7 +816,7 @@ impl Table5Report {
         );
         let _ = writeln!(
             s,
-            "{:>5} | {:>5} {:>8} {:>8} | {:>16} {:>8} {:>8} | {:>5} {:>8} {:>8} | {:>7}",
+            "{:>5} | {:>5} {:>8} {:>8} | {:>20} {:>8} {:>8} | {:>5} {:>8} {:>8} | {:>7}",
             "",
             "A: λ",
             "ours",
@@ -581,7 +829,7 @@ impl Table5Report {
             "paper",
             "e0 (px)"
         );
-        let _ = writeln!(s, "{}", "-".repeat(108));
+        let _ = writeln!(s, "{}", "-".repeat(112));
         for (i, (row, g)) in self.rows.iter().zip(&self.study.groups).enumerate() {
             let e0 = row[0]
                 .outcome
@@ -590,7 +838,7 @@ impl Table5Report {
                 .map_or(f64::NAN, |r| r.summary.initial_error_px);
             let _ = writeln!(
                 s,
-                "{:>5} | {:>5.2} {:>8} {:>8.3} | {:>16} {:>8} {:>8.3} | {:>5.2} {:>8} {:>8.3} | {:>7.1}",
+                "{:>5} | {:>5.2} {:>8} {:>8.3} | {:>20} {:>8} {:>8.3} | {:>5.2} {:>8} {:>8.3} | {:>7.1}",
                 i + 1,
                 g.a_lambda,
                 fmt_opt(row[0].ours_s, 3),
@@ -1233,6 +1481,8 @@ pub struct Aggregate {
     pub successes: usize,
     /// Runs that converged at some point.
     pub converged: usize,
+    /// Runs that stopped before their duration (controller or plant failure, Ctrl-C).
+    pub stopped_early: usize,
     /// Convergent time Q1, median, Q3 over converged runs (s).
     pub convergent_time_quartiles: Option<[f64; 3]>,
     /// Final error Q1, median, Q3 over runs that ran (px).
@@ -1247,6 +1497,7 @@ impl Aggregate {
             errors: 0,
             successes: 0,
             converged: 0,
+            stopped_early: 0,
             convergent_time_quartiles: None,
             final_error_quartiles: None,
         };
@@ -1258,6 +1509,7 @@ impl Aggregate {
                 Err(_) => a.errors += 1,
                 Ok(r) => {
                     finals.push(r.summary.final_error_px);
+                    a.stopped_early += usize::from(r.summary.stopped_early.is_some());
                     if let Some(t) = r.convergent_time_s {
                         times.push(t);
                         a.converged += 1;
@@ -1281,11 +1533,12 @@ impl Aggregate {
             })
         };
         format!(
-            "success {}/{} ({:.0} %), converged {}, failed to run {}; convergent time median [Q1, Q3] {}; final error {}",
+            "success {}/{} ({:.0} %), converged {}, stopped early {}, failed to run {}; convergent time median [Q1, Q3] {}; final error {}",
             self.successes,
             self.runs,
             100.0 * self.successes as f64 / self.runs.max(1) as f64,
             self.converged,
+            self.stopped_early,
             self.errors,
             q(self.convergent_time_quartiles, "s"),
             q(self.final_error_quartiles, "px"),
@@ -1379,8 +1632,15 @@ pub fn sweep_report(runs: &[SweepRun], outcomes: &[Outcome], batch: &Batch) -> S
     let agg = Aggregate::of(outcomes);
     let _ = writeln!(s, "  {:<32} {}", "all runs", agg.render());
     for o in outcomes {
-        if let Err(e) = &o.result {
-            let _ = writeln!(s, "  FAILED {e}");
+        match &o.result {
+            Err(e) => {
+                let _ = writeln!(s, "  FAILED {e}");
+            }
+            Ok(r) => {
+                if let Some(e) = &r.summary.stopped_early {
+                    let _ = writeln!(s, "  stopped early, {}: {e}", o.label);
+                }
+            }
         }
     }
     let _ = writeln!(
