@@ -756,6 +756,20 @@ impl Claim {
     }
 }
 
+/// "—" for never, "fail" for a run that failed or stopped early, else the time.
+fn cell_text(c: &Table5Cell) -> String {
+    let ran = c
+        .outcome
+        .result
+        .as_ref()
+        .is_ok_and(|r| r.summary.stopped_early.is_none());
+    if ran {
+        fmt_opt(c.ours_s, 3)
+    } else {
+        "fail".into()
+    }
+}
+
 /// Least-squares fit of y = c·x through the origin: (c, R² about the mean of y).
 pub fn fit_through_origin(x: &[f64], y: &[f64]) -> Option<(f64, f64)> {
     let sxx: f64 = x.iter().map(|a| a * a).sum();
@@ -791,8 +805,13 @@ impl Table5Report {
                         label: "missing".into(),
                         result: Err("no outcome".into()),
                     });
+                    // A run that failed or stopped early has no convergent time.
+                    let ran = outcome
+                        .result
+                        .as_ref()
+                        .is_ok_and(|r| r.summary.stopped_early.is_none());
                     Table5Cell {
-                        ours_s: outcome.convergent_time(),
+                        ours_s: outcome.convergent_time().filter(|_| ran),
                         paper_s: g.paper_s[k],
                         outcome,
                     }
@@ -811,7 +830,7 @@ impl Table5Report {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Table 5 on {} ({} s per run, convergent time = first t with average error < {} px; — = never)",
+            "Table 5 on {} ({} s per run, convergent time = first t with average error < {} px; — = never; fail = the run failed or stopped early, see below)",
             self.study.base, self.duration, self.study.threshold_px
         );
         let _ = writeln!(
@@ -831,23 +850,22 @@ impl Table5Report {
         );
         let _ = writeln!(s, "{}", "-".repeat(112));
         for (i, (row, g)) in self.rows.iter().zip(&self.study.groups).enumerate() {
-            let e0 = row[0]
-                .outcome
-                .result
-                .as_ref()
+            let e0 = row
+                .iter()
+                .find_map(|c| c.outcome.result.as_ref().ok())
                 .map_or(f64::NAN, |r| r.summary.initial_error_px);
             let _ = writeln!(
                 s,
                 "{:>5} | {:>5.2} {:>8} {:>8.3} | {:>20} {:>8} {:>8.3} | {:>5.2} {:>8} {:>8.3} | {:>7.1}",
                 i + 1,
                 g.a_lambda,
-                fmt_opt(row[0].ours_s, 3),
+                cell_text(&row[0]),
                 row[0].paper_s,
                 format!("{:.2}, {:.2}, {:.2}", g.aag[0], g.aag[1], g.aag[2]),
-                fmt_opt(row[1].ours_s, 3),
+                cell_text(&row[1]),
                 row[1].paper_s,
                 g.f_lambda,
-                fmt_opt(row[2].ours_s, 3),
+                cell_text(&row[2]),
                 row[2].paper_s,
                 e0
             );
