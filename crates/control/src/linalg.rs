@@ -22,7 +22,12 @@ pub fn damped_pseudo_inverse(
     sigma_threshold: f64,
     mu_max: f64,
 ) -> Option<DampedPseudoInverse> {
-    let svd = a.clone().svd(true, true);
+    // nalgebra's plain `svd` iterates without a limit and was seen to hang on finite inputs
+    // (eth_cam2 with α1 = 1, λ = 0.6 at t ≈ 0.36 s): bound the iterations, report failure.
+    if a.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let svd = a.clone().try_svd(true, true, f64::EPSILON, 500)?;
     let u = svd.u.as_ref()?;
     let v_t = svd.v_t.as_ref()?;
     let mut sv: Vec<f64> = svd.singular_values.iter().copied().collect();

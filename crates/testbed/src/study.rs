@@ -873,7 +873,7 @@ impl Table5Report {
         for cell in self.rows.iter().flatten() {
             match &cell.outcome.result {
                 Err(e) => {
-                    let _ = writeln!(s, "  FAILED {}: {e}", cell.outcome.label);
+                    let _ = writeln!(s, "  FAILED {e}");
                 }
                 Ok(r) => {
                     if let Some(e) = &r.summary.stopped_early {
