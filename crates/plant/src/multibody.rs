@@ -302,20 +302,27 @@ impl Plant {
         self.clamp_events
     }
 
-    /// The multibody and, per joint, its generalised-coordinate index.
-    fn multibody_and_dofs(&mut self) -> (&mut rapier3d_f64::prelude::Multibody, Vec<usize>) {
-        let mut ids = Vec::with_capacity(self.joint_handles.len());
-        for h in &self.joint_handles {
-            let (mb, link) = self
-                .multibody_joints
-                .get(*h)
-                .expect("joint handles are kept valid");
-            ids.push(
+    /// Per joint, its index in the multibody's generalised coordinates. Looked up on every call:
+    /// rapier renumbers the coordinates after construction (the fixed root's six coordinates go
+    /// away at the first forward kinematics), so a cached list goes stale.
+    fn dof_ids(&self) -> Vec<usize> {
+        self.joint_handles
+            .iter()
+            .map(|h| {
+                let (mb, link) = self
+                    .multibody_joints
+                    .get(*h)
+                    .expect("joint handles are kept valid");
                 mb.link(link)
                     .expect("link id from the handle")
-                    .assembly_id(),
-            );
-        }
+                    .assembly_id()
+            })
+            .collect()
+    }
+
+    /// The multibody and, per joint, its generalised-coordinate index.
+    fn multibody_and_dofs(&mut self) -> (&mut rapier3d_f64::prelude::Multibody, Vec<usize>) {
+        let ids = self.dof_ids();
         let (mb, _) = self
             .multibody_joints
             .get_mut(self.joint_handles[0])
@@ -324,21 +331,11 @@ impl Plant {
     }
 
     fn multibody(&self) -> (&rapier3d_f64::prelude::Multibody, Vec<usize>) {
-        let mut ids = Vec::with_capacity(self.joint_handles.len());
-        let mut out = None;
-        for h in &self.joint_handles {
-            let (mb, link) = self
-                .multibody_joints
-                .get(*h)
-                .expect("joint handles are kept valid");
-            ids.push(
-                mb.link(link)
-                    .expect("link id from the handle")
-                    .assembly_id(),
-            );
-            out = Some(mb);
-        }
-        (out.expect("at least one joint"), ids)
+        let (mb, _) = self
+            .multibody_joints
+            .get(self.joint_handles[self.joint_handles.len() - 1])
+            .expect("joint handles are kept valid");
+        (mb, self.dof_ids())
     }
 
     /// Joint positions from the encoders (rad).
