@@ -153,6 +153,10 @@ fn energy_drift(model: &RobotModel, armature: f64, seconds: f64) -> Vec<(f64, f6
             let mut c = PlantConfig::ideal(6);
             c.substeps = substeps;
             c.armature = vec![armature; 6];
+            // The free fall from Q0 under gravity drives joint 2 into its URDF limit within
+            // 5 s (tests/plant_limits.rs); rapier's limit stops it inelastically, which takes
+            // energy out. This test measures the integrator, so the limits are off.
+            c.enforce_position_limits = false;
             let mut p = Plant::new(model, &c).unwrap();
             p.set_state(&Q0, &DQ0).unwrap();
             let mut worst = 0.0_f64;
@@ -332,6 +336,9 @@ fn trajectory_error_against_rk4_shrinks_with_substeps() {
             let mut c = PlantConfig::ideal(6);
             c.substeps = substeps;
             c.armature = arm.clone();
+            // The RK4 reference knows no joint limits, and the free fall from Q0 reaches one
+            // (tests/plant_limits.rs): compare the integrators without them.
+            c.enforce_position_limits = false;
             let mut p = Plant::new(&model, &c).unwrap();
             p.set_state(&Q0, &DQ0).unwrap();
             for _ in 0..(seconds / c.dt).round() as usize {

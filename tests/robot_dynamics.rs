@@ -51,6 +51,32 @@ fn regressor_with_reference_velocity_is_h_ddq_r_plus_c_dq_r_plus_g() {
 }
 
 #[test]
+fn products_without_the_matrix_equal_the_regressor_products() {
+    // What the controllers use for (36) and (44): Y_d θ̂ and Y_dᵀ s in O(n).
+    let model = common::mico();
+    let mut rng = common::rng(13);
+    let (mut worst_tau, mut worst_grad) = (0.0_f64, 0.0_f64);
+    for _ in 0..100 {
+        let q = common::random_q(&model, &mut rng);
+        let dq = common::random_vec(6, 2.0, &mut rng);
+        let dq_r = common::random_vec(6, 2.0, &mut rng);
+        let ddq_r = common::random_vec(6, 5.0, &mut rng);
+        let s = common::random_vec(6, 1.0, &mut rng);
+        // Any θ: the identities are linear in it, physical or not.
+        let theta = DVector::from_vec(common::random_vec(60, 1.0, &mut rng));
+        let y = model.dynamics_regressor(&q, &dq, &dq_r, &ddq_r).unwrap();
+        let (tau, grad) = model
+            .slotine_li_products(&q, &dq, &dq_r, &ddq_r, &theta, &s)
+            .unwrap();
+        let s = DVector::from_vec(s);
+        worst_tau = worst_tau.max((&y * &theta - tau).abs().max());
+        worst_grad = worst_grad.max((y.transpose() * &s - grad).abs().max());
+    }
+    println!("max |Y_d θ − product| = {worst_tau:.3e}, max |Y_dᵀ s − product| = {worst_grad:.3e}");
+    assert!(worst_tau < 1e-10 && worst_grad < 1e-10);
+}
+
+#[test]
 fn hdot_minus_two_c_is_skew_symmetric() {
     let model = common::mico();
     let theta = model.inertial_parameters();

@@ -50,10 +50,18 @@ impl JointLoop {
             self.ddq = &self.ddq + (raw - &self.ddq) * w;
         }
         self.prev = Some(dq_ref.clone());
-        let y = model
-            .dynamics_regressor(input.q, input.dq, dq_ref.as_slice(), self.ddq.as_slice())
+        // Only Y_d θ is needed (no adaptation here); s = 0 skips nothing costly.
+        let zero = vec![0.0; input.dq.len()];
+        let (mut tau, _) = model
+            .slotine_li_products(
+                input.q,
+                input.dq,
+                dq_ref.as_slice(),
+                self.ddq.as_slice(),
+                &self.theta,
+                &zero,
+            )
             .map_err(|e| e.to_string())?;
-        let mut tau = y * &self.theta;
         for j in 0..tau.len() {
             tau[j] -= self.cfg.k_v[j] * (input.dq[j] - dq_ref[j]);
         }
@@ -218,11 +226,7 @@ fn stack(
     let mut err = vec![0.0; 2 * nf];
     for i in 0..nf {
         let Some(p) = input.pixels[i] else {
-            warnings.push(Warning {
-                kind: WarningKind::FeatureLost,
-                feature: Some(i),
-                detail: format!("feature {i} not visible"),
-            });
+            warnings.push(Warning::new(WarningKind::FeatureLost, Some(i)));
             continue;
         };
         let yd = input.desired.y[i];
@@ -250,21 +254,18 @@ fn reference_velocity(
     warnings: &mut Vec<Warning>,
 ) -> (DVector<f64>, f64) {
     if j.nrows() == 0 {
-        warnings.push(Warning {
-            kind: WarningKind::NoFeatures,
-            feature: None,
-            detail: "no feature visible".into(),
-        });
+        warnings.push(Warning::new(WarningKind::NoFeatures, None));
         return (DVector::zeros(n), 0.0);
     }
     match damped_pseudo_inverse(j, sigma, mu) {
         Some(p) => {
             if p.damping > 0.0 {
-                warnings.push(Warning {
-                    kind: WarningKind::NearSingularJacobian,
-                    feature: None,
-                    detail: format!("damping μ² = {:.3e}", p.damping),
-                });
+                let smin = p.singular_values.last().copied().unwrap_or(0.0);
+                warnings.push(Warning::with_values(
+                    WarningKind::NearSingularJacobian,
+                    None,
+                    [smin, sigma, p.damping],
+                ));
             }
             let smax = p.singular_values.first().copied().unwrap_or(0.0);
             let smin = p.singular_values.last().copied().unwrap_or(0.0);

@@ -4,7 +4,7 @@
 //! Choices the paper leaves open (NOTES §1-2), made here and documented in the scenario files:
 //! - Several features are stacked: Δy ∈ R^{2N}, Q̂ ∈ R^{2N×n}, one ẑ_i per feature, and
 //!   q̇_r = Q̂⁺ Ẑ ẏ_r (33) with Ẑ = diag(ẑ_i I₂). For 2N > n the right inverse (34) does not exist;
-//!   Q̂⁺ is the damped least-squares pseudo-inverse ([`crate::damped_pseudo_inverse`]), exact (34)
+//!   Q̂⁺ is the damped least-squares pseudo-inverse ([`crate::damped_least_squares`]), exact (34)
 //!   for 2N ≤ n and well-conditioned Q̂, least squares otherwise; the residual ‖Q̂q̇_r − Ẑẏ_r‖ is
 //!   reported in [`Telemetry::residual`].
 //! - q̈_r = d/dt q̇_r is a first-order-filtered finite difference of q̇_r over the control period
@@ -14,15 +14,18 @@
 //! - ẑ_i is kept in [z_min, z_max] by projecting θ̂_z,i onto the half-space where the bound holds.
 //! - A hidden feature's rows leave the law and its estimates stop adapting until it returns.
 
-use nalgebra::{DMatrix, DVector, SVector};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
 use crate::regressor::{self, P1, P2};
 use crate::{
     ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
-    damped_pseudo_inverse, sig, sig_scalar,
+    damped_least_squares, sig, sig_scalar,
 };
+
+/// Joints a Q̂ row block holds without allocating (the MICO has 6).
+const MAX_DOF: usize = 8;
 
 /// How λ of (31) is chosen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -237,6 +240,16 @@ pub struct Ibuvs {
     /// Last image error per feature in controller units (0 for hidden ones), for V.
     error_units: Vec<[f64; 2]>,
     visible: Vec<bool>,
+    /// Q̂ of the last update (visible features' rows), for the condition number on demand.
+    last_q_stack: DMatrix<f64>,
+}
+
+/// σ_min/σ_max of Q̂ (0 for an empty or non-finite one).
+fn inverse_condition(q: &DMatrix<f64>) -> f64 {
+    match crate::singular_values_via_gram(q) {
+        Some(sv) if sv.first().is_some_and(|&m| m > 0.0) => sv[sv.len() - 1] / sv[0],
+        _ => 0.0,
+    }
 }
 
 /// θ_k in pixels → controller units: rows 1-2 of M̄ scale by 1/image_scale.
@@ -264,6 +277,12 @@ impl Ibuvs {
     ) -> Result<Self, ControlError> {
         let dof = model.dof();
         cfg.validate(dof)?;
+        if dof > MAX_DOF {
+            return Err(ControlError::BadConfig {
+                field: "robot".into(),
+                reason: format!("IBUVS supports up to {MAX_DOF} joints, the robot has {dof}"),
+            });
+        }
         let n_features = init.theta_k.len();
         if n_features == 0 || init.theta_z.len() != n_features {
             return Err(ControlError::BadConfig {
@@ -304,6 +323,7 @@ impl Ibuvs {
             telemetry: Telemetry::default(),
             error_units: vec![[0.0; 2]; n_features],
             visible: vec![false; n_features],
+            last_q_stack: DMatrix::zeros(0, dof),
             cfg,
             model,
             mounting,
@@ -384,7 +404,10 @@ impl Controller for Ibuvs {
     }
 
     fn telemetry(&self) -> Telemetry {
-        self.telemetry.clone()
+        // The condition number is diagnostics only: computed when asked, not every update.
+        let mut t = self.telemetry.clone();
+        t.jacobian_inverse_condition = inverse_condition(&self.last_q_stack);
+        t
     }
 
     fn lyapunov(&self, truth: &LyapunovTruth<'_>) -> Option<f64> {
@@ -431,7 +454,7 @@ impl Controller for Ibuvs {
             err: [f64; 2],
             dy_r: [f64; 2],
             z_hat: f64,
-            q_hat: DMatrix<f64>,
+            q_hat: SMatrix<f64, 2, MAX_DOF>,
         }
         let mut rows: Vec<Row> = Vec::with_capacity(nf);
         let mut err_inf_px = 0.0_f64;
@@ -447,11 +470,7 @@ impl Controller for Ibuvs {
             let Some(p) = input.pixels[i] else {
                 self.visible[i] = false;
                 self.error_units[i] = [0.0; 2];
-                warnings.push(Warning {
-                    kind: WarningKind::FeatureLost,
-                    feature: Some(i),
-                    detail: format!("feature {i} not visible: left out of the law"),
-                });
+                warnings.push(Warning::new(WarningKind::FeatureLost, Some(i)));
                 continue;
             };
             self.visible[i] = true;
@@ -468,37 +487,37 @@ impl Controller for Ibuvs {
                 let nrm = depth_row.norm_squared();
                 self.theta_z[i] += depth_row.transpose() * ((zb - z_hat) / nrm);
                 z_hat = zb;
-                warnings.push(Warning {
-                    kind: WarningKind::DepthAtBound,
-                    feature: Some(i),
-                    detail: format!("ẑ{i} projected onto {zb} m"),
-                });
+                warnings.push(Warning::with_values(
+                    WarningKind::DepthAtBound,
+                    Some(i),
+                    [zb, 0.0, 0.0],
+                ));
             }
             let mut y = [p[0] / s, p[1] / s];
-            let (d_hat, d_vec) = regressor::jacobians(&t_q, y, &self.theta_k[i]);
+            let parts = regressor::JacobianParts::new(&t_q, &self.theta_k[i]);
             if self.cfg.predict_pixels && input.pixel_age > 0.0 {
-                let dy = &d_hat * DVector::from_column_slice(input.dq) / z_hat;
+                // ŷ̇ = D̂(y) q̇ / ẑ (22) at the measured pixel.
+                let (mut du, mut dv) = (0.0, 0.0);
+                for (pj, &w) in parts.per_joint.iter().zip(input.dq) {
+                    du += (pj[0] - y[0] * pj[2]) * w;
+                    dv += (pj[1] - y[1] * pj[2]) * w;
+                }
                 y = [
-                    y[0] + dy[0] * input.pixel_age,
-                    y[1] + dy[1] * input.pixel_age,
+                    y[0] + du / z_hat * input.pixel_age,
+                    y[1] + dv / z_hat * input.pixel_age,
                 ];
             }
             let yd = input.desired.y[i];
             let dyd = input.desired.dy[i];
             let err = [y[0] - yd[0] / s, y[1] - yd[1] / s];
             let dy_r = [dyd[0] / s - lambda * err[0], dyd[1] / s - lambda * err[1]];
-            // (32): Q̂ = D̂ + Δy d̂ᵀ/(1 + α1), re-evaluated at the extrapolated pixel when predicting.
-            let (d_hat, d_vec) = if self.cfg.predict_pixels && input.pixel_age > 0.0 {
-                regressor::jacobians(&t_q, y, &self.theta_k[i])
-            } else {
-                (d_hat, d_vec)
-            };
-            let mut q_hat = d_hat;
-            for r in 0..2 {
-                for j in 0..n {
-                    q_hat[(r, j)] += err[r] * d_vec[j] / (1.0 + a1);
-                }
-            }
+            // (32): Q̂ = D̂(y) + Δy d̂ᵀ/(1 + α1), at the extrapolated pixel when predicting.
+            let q_hat = SMatrix::<f64, 2, MAX_DOF>::from_fn(|r, j| {
+                parts
+                    .per_joint
+                    .get(j)
+                    .map_or(0.0, |pj| pj[r] - y[r] * pj[2] + err[r] * pj[2] / (1.0 + a1))
+            });
             self.error_units[i] = err;
             rows.push(Row {
                 i,
@@ -516,59 +535,58 @@ impl Controller for Ibuvs {
         let mut rhs = DVector::zeros(m);
         let mut err_stack = DVector::zeros(m);
         for (k, r) in rows.iter().enumerate() {
-            q_stack.view_mut((2 * k, 0), (2, n)).copy_from(&r.q_hat);
+            q_stack
+                .view_mut((2 * k, 0), (2, n))
+                .copy_from(&r.q_hat.columns(0, n));
             rhs[2 * k] = r.z_hat * r.dy_r[0];
             rhs[2 * k + 1] = r.z_hat * r.dy_r[1];
             err_stack[2 * k] = r.err[0];
             err_stack[2 * k + 1] = r.err[1];
         }
-        let (dq_r, inv_cond, residual) = if rows.is_empty() {
-            warnings.push(Warning {
-                kind: WarningKind::NoFeatures,
-                feature: None,
-                detail: "no feature visible: q̇_r = 0, holding with the dynamics term".into(),
-            });
-            (DVector::zeros(n), 0.0, 0.0)
+        let (dq_r, residual) = if rows.is_empty() {
+            warnings.push(Warning::new(WarningKind::NoFeatures, None));
+            (DVector::zeros(n), 0.0)
         } else {
-            let pinv = damped_pseudo_inverse(&q_stack, self.cfg.sigma_threshold, self.cfg.mu_max)
-                .ok_or_else(|| {
-                self.fail(
-                    input.t,
-                    "Q̂",
-                    format!("SVD failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
-                )
-            })?;
-            let dq_r = &pinv.inverse * &rhs;
-            let smax = pinv.singular_values.first().copied().unwrap_or(0.0);
-            let smin = pinv.singular_values.last().copied().unwrap_or(0.0);
-            if pinv.damping > 0.0 {
-                warnings.push(Warning {
-                    kind: WarningKind::NearSingularJacobian,
-                    feature: None,
-                    detail: format!(
-                        "σ_min(Q̂) = {smin:.3e} < {:.3e}: damping μ² = {:.3e}",
-                        self.cfg.sigma_threshold, pinv.damping
-                    ),
-                });
+            let sol =
+                damped_least_squares(&q_stack, &rhs, self.cfg.sigma_threshold, self.cfg.mu_max)
+                    .ok_or_else(|| {
+                        self.fail(
+                            input.t,
+                            "Q̂",
+                            format!("eigen decomposition failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
+                        )
+                    })?;
+            let dq_r = sol.x;
+            if sol.damping > 0.0 {
+                warnings.push(Warning::with_values(
+                    WarningKind::NearSingularJacobian,
+                    None,
+                    [
+                        sol.sigma_min.unwrap_or(0.0),
+                        self.cfg.sigma_threshold,
+                        sol.damping,
+                    ],
+                ));
             }
             let residual = (&q_stack * &dq_r - &rhs).norm();
             if residual > self.cfg.residual_warning * rhs.norm().max(1e-12) {
-                warnings.push(Warning {
-                    kind: WarningKind::LargeResidual,
-                    feature: None,
-                    detail: format!(
-                        "‖Q̂q̇_r − Ẑẏ_r‖ = {residual:.3e} of ‖Ẑẏ_r‖ = {:.3e}",
-                        rhs.norm()
-                    ),
-                });
+                warnings.push(Warning::with_values(
+                    WarningKind::LargeResidual,
+                    None,
+                    [residual, rhs.norm(), 0.0],
+                ));
             }
-            (dq_r, if smax > 0.0 { smin / smax } else { 0.0 }, residual)
+            (dq_r, residual)
         };
         if dq_r.iter().any(|v| !v.is_finite()) {
             return Err(self.fail(
                 input.t,
                 "q̇_r",
-                format!("‖Ẑẏ_r‖ = {:.3e}, 1/cond(Q̂) = {inv_cond:.3e}", rhs.norm()),
+                format!(
+                    "‖Ẑẏ_r‖ = {:.3e}, 1/cond(Q̂) = {:.3e}",
+                    rhs.norm(),
+                    inverse_condition(&q_stack)
+                ),
             ));
         }
 
@@ -586,14 +604,22 @@ impl Controller for Ibuvs {
 
         let dq = DVector::from_column_slice(input.dq);
         let s_q = &dq - &dq_r;
-        let y_d = self
+        // Y_d θ̂_d for (36) and Y_dᵀ s_q for (44), without forming Y_d.
+        let (y_d_theta, y_d_t_s) = self
             .model
-            .dynamics_regressor(input.q, input.dq, dq_r.as_slice(), self.ddq_r.as_slice())
+            .slotine_li_products(
+                input.q,
+                input.dq,
+                dq_r.as_slice(),
+                self.ddq_r.as_slice(),
+                &self.theta_d,
+                s_q.as_slice(),
+            )
             .map_err(|e| bad_input(e.to_string()))?;
 
         // (36): τ = Y_d θ̂_d − Q̂ᵀ K_y sig(Δy)^α1 − K_s sig(s_q)^α2.
         let sig_e = DVector::from_vec(sig(err_stack.as_slice(), a1));
-        let mut tau = &y_d * &self.theta_d;
+        let mut tau = y_d_theta;
         if m > 0 {
             tau -= q_stack.transpose() * (&sig_e * self.cfg.k_y);
         }
@@ -605,31 +631,27 @@ impl Controller for Ibuvs {
                 input.t,
                 "τ",
                 format!(
-                    "joint {j}; ‖Δy‖ = {:.3e}, ‖s_q‖ = {:.3e}, ‖θ̂_d‖ = {:.3e}, 1/cond(Q̂) = {inv_cond:.3e}",
+                    "joint {j}; ‖Δy‖ = {:.3e}, ‖s_q‖ = {:.3e}, ‖θ̂_d‖ = {:.3e}, 1/cond(Q̂) = {:.3e}",
                     err_stack.norm(),
                     s_q.norm(),
-                    self.theta_d.norm()
+                    self.theta_d.norm(),
+                    inverse_condition(&q_stack)
                 ),
             ));
         }
 
         // Adaptive laws (44)-(46), explicit Euler over the control period.
         if self.cfg.psi_d_inv > 0.0 {
-            self.theta_d -= y_d.transpose() * &s_q * (self.cfg.psi_d_inv * dt);
+            self.theta_d -= y_d_t_s * (self.cfg.psi_d_inv * dt);
         }
-        for r in &rows {
-            let ky_sig = [
-                self.cfg.k_y * sig_scalar(r.err[0], a1),
-                self.cfg.k_y * sig_scalar(r.err[1], a1),
-            ];
+        for (k, r) in rows.iter().enumerate() {
+            let ky_sig = [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]];
             if self.cfg.psi_k_inv > 0.0 {
-                let yk = regressor::y_k(r.y, r.err, a1, &a_dq, &b_dq);
-                let g = yk.row(0).transpose() * ky_sig[0] + yk.row(1).transpose() * ky_sig[1];
+                let g = regressor::y_k_transpose_times(r.y, r.err, a1, &a_dq, &b_dq, ky_sig);
                 self.theta_k[r.i] += g * (self.cfg.psi_k_inv * dt);
             }
             if self.cfg.psi_z_inv > 0.0 {
-                let yz = regressor::y_z(r.dy_r, &t_q.r, &t_q.p);
-                let g = yz.row(0).transpose() * ky_sig[0] + yz.row(1).transpose() * ky_sig[1];
+                let g = regressor::y_z_transpose_times(r.dy_r, &t_q.r, &t_q.p, ky_sig);
                 self.theta_z[r.i] -= g * (self.cfg.psi_z_inv * dt);
             }
         }
@@ -640,42 +662,34 @@ impl Controller for Ibuvs {
             return Err(self.fail(input.t, "θ̂", "an adaptive law diverged".into()));
         }
 
-        let mut image_error = vec![0.0; 2 * nf];
-        let mut depths = vec![f64::NAN; nf];
+        // Telemetry in place: its buffers keep their allocations between updates.
+        let tel = &mut self.telemetry;
+        tel.image_error.clear();
+        tel.image_error.resize(2 * nf, 0.0);
+        tel.depth_estimates.clear();
+        tel.depth_estimates.resize(nf, f64::NAN);
         for r in &rows {
-            image_error[2 * r.i] = r.err[0] * s;
-            image_error[2 * r.i + 1] = r.err[1] * s;
-            depths[r.i] = r.z_hat;
+            tel.image_error[2 * r.i] = r.err[0] * s;
+            tel.image_error[2 * r.i + 1] = r.err[1] * s;
+            tel.depth_estimates[r.i] = r.z_hat;
         }
-        for (i, d) in depths.iter_mut().enumerate() {
+        for (d, th) in tel.depth_estimates.iter_mut().zip(&self.theta_z) {
             if d.is_nan() {
-                *d = (depth_row * self.theta_z[i])[0];
+                *d = (depth_row * th)[0];
             }
         }
-        self.telemetry = Telemetry {
-            depth_estimates: depths,
-            theta_d_norm: Some(self.theta_d.norm()),
-            theta_k_norm: Some(
-                self.theta_k
-                    .iter()
-                    .map(|t| t.norm_squared())
-                    .sum::<f64>()
-                    .sqrt(),
-            ),
-            theta_z_norm: Some(
-                self.theta_z
-                    .iter()
-                    .map(|t| t.norm_squared())
-                    .sum::<f64>()
-                    .sqrt(),
-            ),
-            image_error,
-            s_q: s_q.iter().copied().collect(),
-            dq_r: dq_r.iter().copied().collect(),
-            jacobian_inverse_condition: inv_cond,
-            residual,
-            lambda,
-        };
+        let norm = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>().sqrt();
+        tel.theta_d_norm = Some(self.theta_d.norm());
+        tel.theta_k_norm = Some(norm(&mut self.theta_k.iter().map(|t| t.norm_squared())));
+        tel.theta_z_norm = Some(norm(&mut self.theta_z.iter().map(|t| t.norm_squared())));
+        tel.s_q.clear();
+        tel.s_q.extend(s_q.iter());
+        tel.dq_r.clear();
+        tel.dq_r.extend(dq_r.iter());
+        tel.jacobian_inverse_condition = f64::NAN;
+        tel.residual = residual;
+        tel.lambda = lambda;
+        self.last_q_stack = q_stack;
         Ok(ControlOutput {
             tau: tau.iter().copied().collect(),
             warnings,

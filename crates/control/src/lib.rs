@@ -28,7 +28,10 @@ mod types;
 
 pub use error::ControlError;
 pub use ibuvs::{GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LyapunovTruth};
-pub use linalg::{DampedPseudoInverse, damped_pseudo_inverse};
+pub use linalg::{
+    DampedPseudoInverse, DampedSolve, damped_least_squares, damped_pseudo_inverse,
+    singular_values_via_gram,
+};
 pub use sig::{sig, sig_scalar};
 pub use types::{
     ControlInput, ControlOutput, Controller, DesiredSample, Telemetry, Warning, WarningKind,

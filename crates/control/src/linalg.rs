@@ -1,6 +1,6 @@
 //! The damped least-squares pseudo-inverse used for the tall stacked Q̂ (NOTES §2).
 
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 /// A pseudo-inverse with its diagnostics.
 #[derive(Clone, Debug)]
@@ -59,5 +59,177 @@ pub fn damped_pseudo_inverse(
         inverse,
         singular_values: sv,
         damping,
+    })
+}
+
+/// A damped least-squares solution.
+#[derive(Clone, Debug)]
+pub struct DampedSolve {
+    /// x = A⁺ b with A⁺ of [`damped_pseudo_inverse`].
+    pub x: DVector<f64>,
+    /// Damping μ² actually used.
+    pub damping: f64,
+    /// σ_min(A), when it was needed (below the threshold); `None` when σ_min ≥ threshold was
+    /// established without computing it.
+    pub sigma_min: Option<f64>,
+}
+
+/// x = A⁺ b with the damping schedule of [`damped_pseudo_inverse`], from the smaller Gram matrix
+/// G (AᵀA for a tall A, AAᵀ for a wide one) instead of an SVD.
+///
+/// σ_min ≥ threshold ⟺ G − threshold²·I is positive definite, so the common undamped case costs
+/// two small Cholesky factorisations; only below the threshold is G decomposed (symmetric eigen)
+/// for σ_min and the damped solve V diag(1/(σ² + μ²)) Vᵀ Aᵀ b (= V diag(σ/(σ² + μ²)) Uᵀ b).
+/// Squaring σ costs accuracy only far below the threshold (σ_min/σ_max ≲ 1e-7), where μ > 0
+/// dominates; directions with σ² below k·ε·σ_max² count as null when μ = 0.
+pub fn damped_least_squares(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    sigma_threshold: f64,
+    mu_max: f64,
+) -> Option<DampedSolve> {
+    if a.nrows() != b.len() || a.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+        return None;
+    }
+    let tall = a.nrows() >= a.ncols();
+    if tall && a.ncols() == 6 {
+        return solve_tall_6(a, b, sigma_threshold, mu_max);
+    }
+    let gram = if tall { a.tr_mul(a) } else { a * a.transpose() };
+    let rhs = if tall { a.tr_mul(b) } else { b.clone() };
+    let back = |y: DVector<f64>| if tall { y } else { a.tr_mul(&y) };
+    let k = gram.nrows();
+    let mut shifted = gram.clone();
+    for i in 0..k {
+        shifted[(i, i)] -= sigma_threshold * sigma_threshold;
+    }
+    if shifted.cholesky().is_some()
+        && let Some(ch) = gram.clone().cholesky()
+    {
+        let x = back(ch.solve(&rhs));
+        if x.iter().all(|v| v.is_finite()) {
+            return Some(DampedSolve {
+                x,
+                damping: 0.0,
+                sigma_min: None,
+            });
+        }
+    }
+    let eig = symmetric_eigen(gram)?;
+    let lambda_max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
+    let smin = eig
+        .eigenvalues
+        .iter()
+        .map(|l| l.max(0.0).sqrt())
+        .fold(f64::INFINITY, f64::min);
+    if !smin.is_finite() {
+        return None;
+    }
+    let damping = damping_for(smin, sigma_threshold, mu_max);
+    let null = k as f64 * f64::EPSILON * lambda_max;
+    let mut c = eig.eigenvectors.tr_mul(&rhs);
+    for (ci, &l) in c.iter_mut().zip(eig.eigenvalues.iter()) {
+        let den = l.max(0.0) + damping;
+        *ci = if den > null && den > 0.0 {
+            *ci / den
+        } else {
+            0.0
+        };
+    }
+    Some(DampedSolve {
+        x: back(&eig.eigenvectors * c),
+        damping,
+        sigma_min: Some(smin),
+    })
+}
+
+/// Singular values of A, largest first, from the eigenvalues of its smaller Gram matrix (for
+/// diagnostics: accurate to ε·σ_max²/σ).
+pub fn singular_values_via_gram(a: &DMatrix<f64>) -> Option<Vec<f64>> {
+    if a.is_empty() || a.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let gram = if a.nrows() >= a.ncols() {
+        a.tr_mul(a)
+    } else {
+        a * a.transpose()
+    };
+    let eig = symmetric_eigen(gram)?;
+    let mut sv: Vec<f64> = eig.eigenvalues.iter().map(|l| l.max(0.0).sqrt()).collect();
+    sv.sort_by(|a, b| b.total_cmp(a));
+    Some(sv)
+}
+
+/// Symmetric eigen decomposition with bounded iterations (nalgebra's unbounded variants can
+/// hang), on the stack for the 6 × 6 Gram matrix of a 6-joint arm.
+fn symmetric_eigen(gram: DMatrix<f64>) -> Option<nalgebra::SymmetricEigen<f64, nalgebra::Dyn>> {
+    if gram.nrows() == 6 {
+        let fixed = nalgebra::Matrix6::from_iterator(gram.iter().copied());
+        let e = nalgebra::SymmetricEigen::try_new(fixed, f64::EPSILON, 500)?;
+        Some(nalgebra::SymmetricEigen {
+            eigenvectors: DMatrix::from_iterator(6, 6, e.eigenvectors.iter().copied()),
+            eigenvalues: DVector::from_iterator(6, e.eigenvalues.iter().copied()),
+        })
+    } else {
+        nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)
+    }
+}
+
+/// μ² of the schedule of [`damped_pseudo_inverse`].
+fn damping_for(smin: f64, sigma_threshold: f64, mu_max: f64) -> f64 {
+    if smin >= sigma_threshold {
+        0.0
+    } else {
+        (1.0 - (smin / sigma_threshold).powi(2)) * mu_max * mu_max
+    }
+}
+
+/// [`damped_least_squares`] for a tall A with 6 columns (a 6-joint arm), on the stack.
+fn solve_tall_6(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    sigma_threshold: f64,
+    mu_max: f64,
+) -> Option<DampedSolve> {
+    use nalgebra::{Matrix6, Vector6};
+    let gram = Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j)));
+    let rhs = Vector6::from_fn(|i, _| a.column(i).dot(b));
+    let to_dyn = |x: Vector6<f64>| DVector::from_column_slice(x.as_slice());
+    let shifted = gram - Matrix6::identity() * (sigma_threshold * sigma_threshold);
+    if shifted.cholesky().is_some()
+        && let Some(x) = gram.cholesky().map(|c| c.solve(&rhs))
+        && x.iter().all(|v| v.is_finite())
+    {
+        return Some(DampedSolve {
+            x: to_dyn(x),
+            damping: 0.0,
+            sigma_min: None,
+        });
+    }
+    let eig = nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)?;
+    let lambda_max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
+    let smin = eig
+        .eigenvalues
+        .iter()
+        .map(|l| l.max(0.0).sqrt())
+        .fold(f64::INFINITY, f64::min);
+    if !smin.is_finite() {
+        return None;
+    }
+    let damping = damping_for(smin, sigma_threshold, mu_max);
+    let null = 6.0 * f64::EPSILON * lambda_max;
+    let mut c = eig.eigenvectors.tr_mul(&rhs);
+    for (ci, &l) in c.iter_mut().zip(eig.eigenvalues.iter()) {
+        let den = l.max(0.0) + damping;
+        *ci = if den > null && den > 0.0 {
+            *ci / den
+        } else {
+            0.0
+        };
+    }
+    Some(DampedSolve {
+        x: to_dyn(eig.eigenvectors * c),
+        damping,
+        sigma_min: Some(smin),
     })
 }

@@ -103,6 +103,44 @@ pub fn y_k(
     y
 }
 
+/// Y_kᵀ w (the direction of the kinematic law (45) for weights w = K_y sig(Δy)^α1), without
+/// forming Y_k: φ_r(A, b) is non-zero only in block r, so Y_kᵀ w = Σ_r c_r φ_rᵀ with
+/// c₁ = w₁, c₂ = w₂ and c₃ = −(w₁u + w₂v) + (w₁Δu + w₂Δv)/(1 + α1).
+pub fn y_k_transpose_times(
+    pixel: [f64; 2],
+    error: [f64; 2],
+    alpha1: f64,
+    a: &Matrix3<f64>,
+    b: &Vector3<f64>,
+    w: [f64; 2],
+) -> SVector<f64, P1> {
+    let c = [
+        w[0],
+        w[1],
+        -(w[0] * pixel[0] + w[1] * pixel[1]) + (w[0] * error[0] + w[1] * error[1]) / (1.0 + alpha1),
+    ];
+    let mut g = SVector::<f64, P1>::zeros();
+    for (r, &cr) in c.iter().enumerate() {
+        for i in 0..3 {
+            g[3 * r + i] = cr * b[i];
+            for k in 0..3 {
+                g[9 + 9 * r + 3 * i + k] = cr * a[(i, k)];
+            }
+        }
+    }
+    g
+}
+
+/// Y_zᵀ w of (42) for the law (46): (w₁ẏ_r1 + w₂ẏ_r2) [vec R, P, 1]ᵀ.
+pub fn y_z_transpose_times(
+    dy_r: [f64; 2],
+    r: &Matrix3<f64>,
+    p: &Vector3<f64>,
+    w: [f64; 2],
+) -> SVector<f64, P2> {
+    depth_row(r, p).transpose() * (w[0] * dy_r[0] + w[1] * dy_r[1])
+}
+
 /// Y_z(q) of (28): z = Y_z θ_z, the row [vec R, P, 1].
 pub fn depth_row(r: &Matrix3<f64>, p: &Vector3<f64>) -> RowSVector<f64, P2> {
     let mut row = RowSVector::<f64, P2>::zeros();
@@ -125,6 +163,52 @@ pub fn y_z(dy_r: [f64; 2], r: &Matrix3<f64>, p: &Vector3<f64>) -> SMatrix<f64, 2
     y
 }
 
+/// φ_r(A, b) θ_k = m_rᵀ(A x + b) without forming φ_r (12 products).
+fn phi_theta(r: usize, a: &Matrix3<f64>, b: &Vector3<f64>, theta_k: &SVector<f64, P1>) -> f64 {
+    let mut acc = 0.0;
+    for i in 0..3 {
+        acc += b[i] * theta_k[3 * r + i];
+        for k in 0..3 {
+            acc += a[(i, k)] * theta_k[9 + 9 * r + 3 * i + k];
+        }
+    }
+    acc
+}
+
+/// The pixel-free parts of one feature's image Jacobian, per joint j: [m₁ᵀ, m₂ᵀ, m₃ᵀ] applied to
+/// (∂R/∂q_j x + ∂P/∂q_j). D(y) = [p₁ − u p₃; p₂ − v p₃] (26) is affine in the pixel y and
+/// dᵀ = p₃ (27) does not depend on it, so one evaluation serves every pixel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JacobianParts {
+    /// Per joint, [φ₁θ_k, φ₂θ_k, φ₃θ_k].
+    pub per_joint: Vec<[f64; 3]>,
+}
+
+impl JacobianParts {
+    /// The parts for pose derivatives `t` and kinematic parameters `theta_k`.
+    pub fn new(t: &PoseDerivatives, theta_k: &SVector<f64, P1>) -> Self {
+        let per_joint =
+            t.dr.iter()
+                .zip(&t.dp)
+                .map(|(a, b)| std::array::from_fn(|r| phi_theta(r, a, b, theta_k)))
+                .collect();
+        Self { per_joint }
+    }
+
+    /// D (2 × n, (23)/(26)) at `pixel`.
+    pub fn d_at(&self, pixel: [f64; 2]) -> DMatrix<f64> {
+        DMatrix::from_fn(2, self.per_joint.len(), |r, j| {
+            let p = &self.per_joint[j];
+            p[r] - pixel[r] * p[2]
+        })
+    }
+
+    /// dᵀ (n, (25)/(27)).
+    pub fn d_vec(&self) -> DVector<f64> {
+        DVector::from_iterator(self.per_joint.len(), self.per_joint.iter().map(|p| p[2]))
+    }
+}
+
 /// The image Jacobian blocks of one feature from θ_k: D (2 × n, (23)) and dᵀ (1 × n, (25)), one
 /// column per joint (η = e_j).
 pub fn jacobians(
@@ -132,15 +216,6 @@ pub fn jacobians(
     pixel: [f64; 2],
     theta_k: &SVector<f64, P1>,
 ) -> (DMatrix<f64>, DVector<f64>) {
-    let n = t.dr.len();
-    let mut d = DMatrix::zeros(2, n);
-    let mut dt = DVector::zeros(n);
-    for j in 0..n {
-        let (a, b) = (t.dr[j], t.dp[j]);
-        let col = y_k1(pixel, &a, &b) * theta_k;
-        d[(0, j)] = col[0];
-        d[(1, j)] = col[1];
-        dt[j] = (y_k2(&a, &b) * theta_k)[0];
-    }
-    (d, dt)
+    let parts = JacobianParts::new(t, theta_k);
+    (parts.d_at(pixel), parts.d_vec())
 }

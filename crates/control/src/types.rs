@@ -49,15 +49,58 @@ pub enum WarningKind {
     NoFeatures,
 }
 
-/// A warning with its context.
+/// A warning with its context. Numbers, not text: some are raised at every update, and the
+/// text is built only when asked ([`Warning::detail`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Warning {
     /// Kind.
     pub kind: WarningKind,
     /// Feature index where it applies.
     pub feature: Option<usize>,
+    /// The quantities behind it: NearSingularJacobian [σ_min, threshold, μ²]; DepthAtBound
+    /// [bound (m), 0, 0]; LargeResidual [‖Q̂q̇_r − Ẑẏ_r‖, ‖Ẑẏ_r‖, 0]; others unused.
+    pub values: [f64; 3],
+}
+
+impl Warning {
+    /// A warning without numbers.
+    pub fn new(kind: WarningKind, feature: Option<usize>) -> Self {
+        Self::with_values(kind, feature, [0.0; 3])
+    }
+
+    /// A warning with its quantities (see [`Warning::values`]).
+    pub fn with_values(kind: WarningKind, feature: Option<usize>, values: [f64; 3]) -> Self {
+        Self {
+            kind,
+            feature,
+            values,
+        }
+    }
+
     /// Human-readable detail.
-    pub detail: String,
+    pub fn detail(&self) -> String {
+        let [a, b, c] = self.values;
+        let f = self.feature.map_or("?".to_string(), |i| i.to_string());
+        match self.kind {
+            WarningKind::NearSingularJacobian => {
+                format!("σ_min = {a:.3e} < {b:.3e}: damped pseudo-inverse, μ² = {c:.3e}")
+            }
+            WarningKind::FeatureLost => format!("feature {f} not visible: left out of the law"),
+            WarningKind::DepthAtBound => format!("ẑ{f} projected onto {a} m"),
+            WarningKind::LargeResidual => {
+                format!("‖Q̂q̇_r − Ẑẏ_r‖ = {a:.3e} of ‖Ẑẏ_r‖ = {b:.3e}")
+            }
+            WarningKind::NoFeatures => {
+                "no feature visible: q̇_r = 0, holding with the dynamics term".to_string()
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:?}: {}", self.kind, self.detail())
+    }
 }
 
 /// What a controller returns.

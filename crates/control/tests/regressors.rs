@@ -114,6 +114,14 @@ fn y_k_is_q_hat_times_eta() {
         let (a, b) = regressor::directional(&t, &eta);
         let yk = regressor::y_k(y, e, alpha1, &a, &b) * th;
         assert!((yk[0] - q_eta[0]).abs() + (yk[1] - q_eta[1]).abs() < 1e-9 * q_eta.norm().max(1.0));
+        // The laws (45)-(46) use Y_kᵀw and Y_zᵀw without forming Y_k, Y_z.
+        let w = [rng.next(), rng.next()];
+        let full = regressor::y_k(y, e, alpha1, &a, &b).transpose() * nalgebra::Vector2::from(w);
+        let direct = regressor::y_k_transpose_times(y, e, alpha1, &a, &b, w);
+        assert!((full - direct).norm() < 1e-12 * full.norm().max(1.0));
+        let full_z = regressor::y_z(e, &t.r, &t.p).transpose() * nalgebra::Vector2::from(w);
+        let direct_z = regressor::y_z_transpose_times(e, &t.r, &t.p, w);
+        assert!((full_z - direct_z).norm() < 1e-12 * full_z.norm().max(1.0));
     }
 }
 

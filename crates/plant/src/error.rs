@@ -31,6 +31,22 @@ pub enum PlantError {
         /// Why.
         reason: String,
     },
+    /// `set_state` would put a joint outside its enforced position limits (by more than
+    /// [`crate::SET_STATE_LIMIT_MARGIN`]), where rapier's limit constraint would fling it back.
+    #[error(
+        "plant: joint {joint} set to q = {q} rad, outside its position limits [{lower}, {upper}] \
+         rad, which the plant enforces"
+    )]
+    OutsidePositionLimits {
+        /// Joint index.
+        joint: usize,
+        /// The position asked for (rad).
+        q: f64,
+        /// Lower limit (rad).
+        lower: f64,
+        /// Upper limit (rad).
+        upper: f64,
+    },
     /// The multibody state left the finite numbers (the simulation diverged).
     #[error("plant: the multibody state is no longer finite at t = {t} s (joint {joint})")]
     Diverged {

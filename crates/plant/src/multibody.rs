@@ -5,13 +5,19 @@ use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::prelude::SoftBodySet;
 use rapier3d_f64::prelude::{
     BroadPhaseBvh, CCDSolver, ColliderSet, GenericJointBuilder, ImpulseJointSet,
-    IntegrationParameters, IslandManager, JointAxesMask, MassProperties, MultibodyJointHandle,
-    MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle,
-    RigidBodySet,
+    IntegrationParameters, IslandManager, JointAxesMask, JointAxis, MassProperties,
+    MultibodyJointHandle, MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder,
+    RigidBodyHandle, RigidBodySet,
 };
-use vs_robot::RobotModel;
+use vs_robot::{JointKind, RobotModel};
 
 use crate::PlantError;
+use crate::limits::{JointLimitState, LimitMonitor, LimitReport};
+
+/// How far outside its position limits (rad) [`Plant::set_state`] may put a joint when the limits
+/// are enforced: rapier's limit constraint removes an excursion within one step, so a joint set
+/// further out would be flung back at excursion / dt.
+pub const SET_STATE_LIMIT_MARGIN: f64 = 1e-2;
 
 /// Physical parameters of the simulation that the URDF does not hold.
 #[derive(Clone, Debug, PartialEq)]
@@ -29,6 +35,10 @@ pub struct PlantConfig {
     pub armature: Vec<f64>,
     /// Whether torques above the URDF effort limits are clamped.
     pub clamp_to_effort_limits: bool,
+    /// Whether rapier enforces the URDF position limits of the revolute joints (a unilateral
+    /// velocity constraint on each limited joint coordinate; continuous joints have none). The
+    /// limits and the URDF velocity limits are monitored either way ([`Plant::limit_report`]).
+    pub enforce_position_limits: bool,
 }
 
 impl PlantConfig {
@@ -41,6 +51,7 @@ impl PlantConfig {
             friction: Some(vec![0.0; dof]),
             armature: vec![0.0; dof],
             clamp_to_effort_limits: true,
+            enforce_position_limits: true,
         }
     }
 }
@@ -87,6 +98,8 @@ pub struct Plant {
     steps: u64,
     clamp_events: u64,
     clamped_now: usize,
+    enforce_position_limits: bool,
+    limits: LimitMonitor,
 }
 
 pub(crate) fn to_pose(t: &Isometry3<f64>) -> Pose {
@@ -142,7 +155,8 @@ impl std::fmt::Debug for Plant {
 
 impl Plant {
     /// Builds the multibody from `model`: a fixed base, one dynamic body per moving link with the
-    /// URDF inertial, one revolute multibody joint per model joint.
+    /// URDF inertial, one revolute multibody joint per model joint, limited to the URDF's
+    /// position limits when `config.enforce_position_limits` (continuous joints stay unlimited).
     pub fn new(model: &RobotModel, config: &PlantConfig) -> Result<Self, PlantError> {
         let dof = model.dof();
         if !(config.dt.is_finite() && config.dt > 0.0) {
@@ -222,10 +236,17 @@ impl Plant {
                 * Isometry3::from_parts(Translation3::identity(), x_to_axis);
             let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
             let locked = JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y | JointAxesMask::ANG_Z;
-            let data = GenericJointBuilder::new(locked)
+            let mut builder = GenericJointBuilder::new(locked)
                 .local_frame1(to_pose(&frame1))
-                .local_frame2(to_pose(&frame2))
-                .build();
+                .local_frame2(to_pose(&frame2));
+            if let (true, JointKind::Revolute { lower, upper }) =
+                (config.enforce_position_limits, joint.kind)
+            {
+                // The joint coordinate is the angle about the frame's x axis, which is q itself
+                // (not wrapped: `coords()[3]` accumulates), so the URDF limits apply unchanged.
+                builder = builder.limits(JointAxis::AngX, [lower, upper]);
+            }
+            let data = builder.build();
             let handle = multibody_joints
                 .insert(link_bodies[i], link_bodies[i + 1], data, true)
                 .ok_or_else(|| PlantError::BadConfig {
@@ -265,6 +286,8 @@ impl Plant {
             steps: 0,
             clamp_events: 0,
             clamped_now: 0,
+            enforce_position_limits: config.enforce_position_limits,
+            limits: LimitMonitor::new(model, config.enforce_position_limits),
         };
         {
             let (mb, ids) = plant.multibody_and_dofs();
@@ -300,6 +323,36 @@ impl Plant {
     /// Joint-steps on which a torque was clamped, since the start.
     pub fn clamp_events(&self) -> u64 {
         self.clamp_events
+    }
+
+    /// Whether rapier enforces the URDF position limits ([`PlantConfig::enforce_position_limits`]).
+    pub fn position_limits_enforced(&self) -> bool {
+        self.enforce_position_limits
+    }
+
+    /// Per joint, whether it is at a position limit or over its velocity limit after the last
+    /// step (or `set_state`). A borrow of state kept up to date by [`Self::step`]: no allocation.
+    pub fn limit_state(&self) -> &[JointLimitState] {
+        self.limits.state()
+    }
+
+    /// Per joint, the steps spent at a position limit and over the velocity limit since the plant
+    /// was built, when each first happened, the largest excursion and the peak speed.
+    pub fn limit_report(&self) -> &LimitReport {
+        self.limits.report()
+    }
+
+    /// Joint `j`'s position (rad) and velocity (rad/s), read without allocating.
+    fn joint_state(&self, j: usize) -> (f64, f64) {
+        let (mb, link) = self
+            .multibody_joints
+            .get(self.joint_handles[j])
+            .expect("joint handles are kept valid");
+        let link = mb.link(link).expect("link id from the handle");
+        (
+            link.joint.coords()[3],
+            mb.generalized_velocity()[link.assembly_id()],
+        )
     }
 
     /// Per joint, its index in the multibody's generalised coordinates. Looked up on every call:
@@ -373,6 +426,21 @@ impl Plant {
     pub fn set_state(&mut self, q: &[f64], dq: &[f64]) -> Result<(), PlantError> {
         per_joint("q", q, self.dof())?;
         per_joint("dq", dq, self.dof())?;
+        if self.enforce_position_limits {
+            for (j, &qj) in q.iter().enumerate() {
+                if let Some([lower, upper]) = self.limits.position_limits(j)
+                    && !(lower - SET_STATE_LIMIT_MARGIN..=upper + SET_STATE_LIMIT_MARGIN)
+                        .contains(&qj)
+                {
+                    return Err(PlantError::OutsidePositionLimits {
+                        joint: j,
+                        q: qj,
+                        lower,
+                        upper,
+                    });
+                }
+            }
+        }
         let current = self.q();
         let (mb, ids) = self.multibody_and_dofs();
         let mut disp = vec![0.0; mb.ndofs()];
@@ -390,6 +458,10 @@ impl Plant {
             .expect("joint handles are kept valid");
         mb.forward_kinematics(&self.bodies, true);
         mb.update_rigid_bodies(&mut self.bodies, false);
+        for j in 0..self.dof() {
+            let (qj, dqj) = self.joint_state(j);
+            self.limits.refresh(j, qj, dqj);
+        }
         Ok(())
     }
 
@@ -454,9 +526,17 @@ impl Plant {
         self.steps += 1;
         self.time = self.steps as f64 * self.params.dt;
         self.clamp_events += self.clamped_now as u64;
-        let q = self.q();
-        let dq = self.dq();
-        if let Some(joint) = (0..q.len()).find(|&j| !(q[j].is_finite() && dq[j].is_finite())) {
+        // Divergence and limit checks, allocation-free: a few comparisons per joint.
+        let mut diverged = None;
+        for j in 0..self.dof() {
+            let (q, dq) = self.joint_state(j);
+            if !(q.is_finite() && dq.is_finite()) {
+                diverged = diverged.or(Some(j));
+            }
+            self.limits.observe(j, q, dq, self.time);
+        }
+        self.limits.end_step();
+        if let Some(joint) = diverged {
             return Err(PlantError::Diverged {
                 t: self.time,
                 joint,

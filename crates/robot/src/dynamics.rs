@@ -55,12 +55,16 @@ struct ChainState {
 
 type Wrench6x10 = SMatrix<f64, 6, PARAMS_PER_LINK>;
 
-fn sym_basis(k: usize) -> Matrix3<f64> {
-    let mut e = Matrix3::zeros();
-    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][k];
-    e[(r, c)] = 1.0;
-    e[(c, r)] = 1.0;
-    e
+/// E_k x for the symmetric basis E_k of the inertia entries (xx, xy, xz, yy, yz, zz).
+fn sym_apply(k: usize, x: &Vector3<f64>) -> Vector3<f64> {
+    match k {
+        0 => Vector3::new(x[0], 0.0, 0.0),
+        1 => Vector3::new(x[1], x[0], 0.0),
+        2 => Vector3::new(x[2], 0.0, x[0]),
+        3 => Vector3::new(0.0, x[1], 0.0),
+        4 => Vector3::new(0.0, x[2], x[1]),
+        _ => Vector3::new(0.0, 0.0, x[2]),
+    }
 }
 
 impl RobotModel {
@@ -123,23 +127,7 @@ impl RobotModel {
     /// Newton-Euler wrench (force; moment about the link origin) of link `i` as a linear map of its
     /// 10 parameters: rows 0-2 force, rows 3-5 moment, base frame.
     fn wrench_regressor(rot: &Matrix3<f64>, m: &LinkMotion) -> Wrench6x10 {
-        let mut w = Wrench6x10::zeros();
-        w.fixed_view_mut::<3, 1>(0, 0).copy_from(&m.a);
-        for k in 0..3 {
-            let rk = rot.column(k).into_owned();
-            let f = m.dw.cross(&rk) + m.w.cross(&m.w.cross(&rk));
-            let n = rk.cross(&m.a);
-            w.fixed_view_mut::<3, 1>(0, 1 + k).copy_from(&f);
-            w.fixed_view_mut::<3, 1>(3, 1 + k).copy_from(&n);
-        }
-        let wl = rot.transpose() * m.w;
-        let dwl = rot.transpose() * m.dw;
-        for k in 0..6 {
-            let e = sym_basis(k);
-            let n = rot * (e * dwl + wl.cross(&(e * wl)));
-            w.fixed_view_mut::<3, 1>(3, 4 + k).copy_from(&n);
-        }
-        w
+        Self::wrench_regressor_bilinear(rot, &m.a, &m.dw, &m.w, &m.w)
     }
 
     /// Joint torques from per-link wrenches by the backward recursion.
@@ -291,15 +279,20 @@ impl RobotModel {
         Ok(h.cholesky().map(|c| c.solve(&rhs)))
     }
 
-    /// The Slotine-Li regressor Y_d(q, q̇, q̇_r, q̈_r) of (30)/(37), n × 10n, with
-    /// Y_d θ = H q̈_r + C(q, q̇) q̇_r + g for every θ.
-    pub fn dynamics_regressor(
+    /// Per-link Slotine-Li wrench regressors W_l (6 × 10, base frame) with
+    /// W_l θ_l = the link's share of H q̈_r + C(q, q̇) q̇_r + g, and the chain's kinematics.
+    ///
+    /// W is linear in a link's origin acceleration a and angular acceleration ω̇ and quadratic in
+    /// its angular velocity ω, so the polarisation C(q, q̇)q̇_r = [c(q̇ + q̇_r) − c(q̇ − q̇_r)]/4 of the
+    /// module doc needs one W per link: the linear parts add, and the quadratic part of the two
+    /// passes is the symmetrised bilinear form in u = ω(q̇), v = ω(q̇_r).
+    fn slotine_li_wrenches(
         &self,
         q: &[f64],
         dq: &[f64],
         dq_r: &[f64],
         ddq_r: &[f64],
-    ) -> Result<DMatrix<f64>, RobotModelError> {
+    ) -> Result<(ChainState, Vec<Wrench6x10>), RobotModelError> {
         self.check_len("dq", dq.len())?;
         self.check_len("dq_r", dq_r.len())?;
         self.check_len("ddq_r", ddq_r.len())?;
@@ -312,26 +305,115 @@ impl RobotModel {
         let m_acc = self.motion(&s, &zero, ddq_r, true);
         let m_plus = self.motion(&s, &plus, &zero, false);
         let m_minus = self.motion(&s, &minus, &zero, false);
+        let w = (0..n)
+            .map(|l| {
+                let a = m_acc[l].a + (m_plus[l].a - m_minus[l].a) * 0.25;
+                let dw = m_acc[l].dw + (m_plus[l].dw - m_minus[l].dw) * 0.25;
+                let u = (m_plus[l].w + m_minus[l].w) * 0.5;
+                let v = (m_plus[l].w - m_minus[l].w) * 0.5;
+                Self::wrench_regressor_bilinear(&s.rot[l], &a, &dw, &u, &v)
+            })
+            .collect();
+        Ok((s, w))
+    }
+
+    /// [`Self::wrench_regressor`] with its ω-quadratic terms replaced by the symmetrised
+    /// bilinear form ½[B(u, v) + B(v, u)] (equal to it for u = v = ω).
+    fn wrench_regressor_bilinear(
+        rot: &Matrix3<f64>,
+        a: &Vector3<f64>,
+        dw: &Vector3<f64>,
+        u: &Vector3<f64>,
+        v: &Vector3<f64>,
+    ) -> Wrench6x10 {
+        let mut w = Wrench6x10::zeros();
+        w.fixed_view_mut::<3, 1>(0, 0).copy_from(a);
+        for k in 0..3 {
+            let rk = rot.column(k).into_owned();
+            let f = dw.cross(&rk) + (u.cross(&v.cross(&rk)) + v.cross(&u.cross(&rk))) * 0.5;
+            let n = rk.cross(a);
+            w.fixed_view_mut::<3, 1>(0, 1 + k).copy_from(&f);
+            w.fixed_view_mut::<3, 1>(3, 1 + k).copy_from(&n);
+        }
+        let rt = rot.transpose();
+        let (ul, vl, dwl) = (rt * u, rt * v, rt * dw);
+        // Columns 4..10 in the link frame, rotated to the base frame in one product.
+        let mut local = SMatrix::<f64, 3, 6>::zeros();
+        for k in 0..6 {
+            let n = sym_apply(k, &dwl)
+                + (ul.cross(&sym_apply(k, &vl)) + vl.cross(&sym_apply(k, &ul))) * 0.5;
+            local.set_column(k, &n);
+        }
+        w.fixed_view_mut::<3, 6>(3, 4).copy_from(&(rot * local));
+        w
+    }
+
+    /// The Slotine-Li regressor Y_d(q, q̇, q̇_r, q̈_r) of (30)/(37), n × 10n, with
+    /// Y_d θ = H q̈_r + C(q, q̇) q̇_r + g for every θ. The controllers use
+    /// [`Self::slotine_li_products`], which gives Y_d θ̂ and Y_dᵀ s without forming it.
+    pub fn dynamics_regressor(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        dq_r: &[f64],
+        ddq_r: &[f64],
+    ) -> Result<DMatrix<f64>, RobotModelError> {
+        let n = self.dof();
+        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r)?;
         let mut y = DMatrix::zeros(n, PARAMS_PER_LINK * n);
-        for l in 0..n {
-            let w = Self::wrench_regressor(&s.rot[l], &m_acc[l])
-                + (Self::wrench_regressor(&s.rot[l], &m_plus[l])
-                    - Self::wrench_regressor(&s.rot[l], &m_minus[l]))
-                    * 0.25;
+        for (l, w) in w.iter().enumerate() {
             let wf = w.fixed_rows::<3>(0);
             let wn = w.fixed_rows::<3>(3);
             for k in 0..=l {
                 let lever = s.origin[l] - s.origin[k];
                 let z = s.axis[k];
-                // z · (n + lever × f) = zᵀ n + (z × lever)ᵀ f... written as zᵀn + (lever × f)·z.
-                let zl = lever.cross(&z); // (lever × f)·z = f·(z × lever) = −f·(lever × z)
+                // τ_k gets z·(n + lever × f) = z·n − (lever × z)·f from link l's wrench.
+                let zl = lever.cross(&z);
                 for c in 0..PARAMS_PER_LINK {
-                    let fc = wf.column(c);
-                    let nc = wn.column(c);
-                    y[(k, PARAMS_PER_LINK * l + c)] = z.dot(&nc) - zl.dot(&fc);
+                    y[(k, PARAMS_PER_LINK * l + c)] = z.dot(&wn.column(c)) - zl.dot(&wf.column(c));
                 }
             }
         }
         Ok(y)
+    }
+
+    /// Y_d θ (the dynamics term of (36)) and Y_dᵀ s (the adaptive law (44)) of the Slotine-Li
+    /// regressor, in O(n) without forming the n × 10n matrix: Y_d θ by projecting the links'
+    /// wrenches W_l θ_l onto the joints (the backward Newton-Euler pass), and Y_dᵀ s link by link
+    /// as W_lᵀ [v_l; ω_l], with (v_l, ω_l) the velocity of link l's origin when the joints move
+    /// at s (sᵀ Y_d θ is the power of the wrenches at that velocity).
+    pub fn slotine_li_products(
+        &self,
+        q: &[f64],
+        dq: &[f64],
+        dq_r: &[f64],
+        ddq_r: &[f64],
+        theta: &DVector<f64>,
+        s_vec: &[f64],
+    ) -> Result<(DVector<f64>, DVector<f64>), RobotModelError> {
+        self.check_theta(theta)?;
+        self.check_len("s", s_vec.len())?;
+        let n = self.dof();
+        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r)?;
+        let mut f = Vec::with_capacity(n);
+        let mut m = Vec::with_capacity(n);
+        let mut grad = DVector::zeros(PARAMS_PER_LINK * n);
+        let mut omega = Vector3::zeros();
+        let mut vel = Vector3::zeros();
+        for (l, w) in w.iter().enumerate() {
+            let th = theta.fixed_rows::<PARAMS_PER_LINK>(PARAMS_PER_LINK * l);
+            let wrench = w * th;
+            f.push(wrench.fixed_rows::<3>(0).into_owned());
+            m.push(wrench.fixed_rows::<3>(3).into_owned());
+            if l > 0 {
+                vel += omega.cross(&(s.origin[l] - s.origin[l - 1]));
+            }
+            omega += s.axis[l] * s_vec[l];
+            let g =
+                w.fixed_rows::<3>(0).transpose() * vel + w.fixed_rows::<3>(3).transpose() * omega;
+            grad.fixed_rows_mut::<PARAMS_PER_LINK>(PARAMS_PER_LINK * l)
+                .copy_from(&g);
+        }
+        Ok((self.project_wrenches(&s, &f, &m), grad))
     }
 }

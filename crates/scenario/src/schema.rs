@@ -82,6 +82,10 @@ pub struct PlantSpec {
     /// Clamp torques to the URDF effort limits.
     #[serde(default = "default_true")]
     pub clamp_to_effort_limits: bool,
+    /// Enforce the URDF position limits of the revolute joints in the multibody (rapier joint
+    /// limits); the velocity limits are monitored and reported either way.
+    #[serde(default = "default_true")]
+    pub enforce_position_limits: bool,
 }
 
 fn default_substeps() -> usize {
@@ -354,4 +358,34 @@ pub struct Table5Group {
     pub f_lambda: f64,
     /// The paper's convergent times (s): A, AAG, F.
     pub paper_s: [f64; 3],
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::{Path, PathBuf};
+
+    fn root() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    }
+
+    /// eth_cam2 with its `enforce_position_limits` line replaced by `line`.
+    fn parse_with(line: &str) -> Result<crate::LoadedScenario, crate::ScenarioError> {
+        let path = root().join("scenarios/eth_cam2.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let key = text
+            .lines()
+            .find(|l| l.starts_with("enforce_position_limits"))
+            .expect("eth_cam2 sets enforce_position_limits");
+        crate::parse(&text.replace(key, line), &path, &root())
+    }
+
+    #[test]
+    fn enforce_position_limits_defaults_to_true_and_takes_a_bool() {
+        let on = parse_with("").unwrap();
+        assert!(on.scenario.plant.enforce_position_limits);
+        let off = parse_with("enforce_position_limits = false").unwrap();
+        assert!(!off.scenario.plant.enforce_position_limits);
+        let err = parse_with("enforce_position_limits = 1").unwrap_err();
+        assert!(err.to_string().contains("enforce_position_limits"), "{err}");
+    }
 }

@@ -9,6 +9,10 @@ struct V<'a> {
 /// Largest |RᵀR − I| entry accepted: the paper prints rotations to two decimals.
 pub const ROTATION_TOLERANCE: f64 = 0.03;
 
+/// Largest |translation| (m) of a transform: far beyond any set-up, small enough that the
+/// projection matrices built from it stay finite.
+pub const MAX_TRANSLATION: f64 = 1e6;
+
 impl V<'_> {
     fn placement(
         &self,
@@ -116,6 +120,17 @@ impl V<'_> {
         for (r, row) in t.iter().enumerate() {
             for (c, v) in row.iter().enumerate() {
                 self.finite(&format!("{field}[{r}][{c}]"), *v)?;
+            }
+            // A finite but huge translation overflows M̄ = Ω[R|P] and θ_k to inf (found by
+            // tests/fuzz_loaders.rs).
+            if row[3].abs() > MAX_TRANSLATION {
+                return Err(self.err(
+                    &format!("{field}[{r}][3]"),
+                    format!(
+                        "translation {} m is out of range (at most {MAX_TRANSLATION:e} m)",
+                        row[3]
+                    ),
+                ));
             }
         }
         let r = nalgebra::Matrix3::from_fn(|i, j| t[i][j]);

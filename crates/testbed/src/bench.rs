@@ -1,11 +1,7 @@
 //! Benchmarks of the loop's parts on the eth_cam2 scenario: the fixtures here are shared by
 //! `testbed bench` (a quick table timed with [`Instant`]) and the Criterion benches in
-//! `benches/`.
-//!
-//! [`instrumented_loop`] is a copy of the work [`crate::run`] does per physics step with the
-//! trace and Rerun off (camera rays and sensor, truth projection, controller update, torque,
-//! Lyapunov check (52), samples, plant step), with a timer around each stage. It has to follow
-//! run.rs by hand: if the run loop gains a stage, add it here.
+//! `benches/`. The stage shares come from [`crate::run`] itself with its profiler on
+//! ([`RunOptions::profile`]), so they measure the loop users run.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -13,14 +9,14 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
-use nalgebra::{DMatrix, DVector};
 use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig, JointLoopConfig};
-use vs_control::{ControlInput, Controller, DesiredSample, IbuvsConfig, LyapunovTruth};
+use vs_control::{Controller, IbuvsConfig};
 use vs_plant::Plant;
 use vs_recorder::{RerunSink, TraceWriter};
 use vs_scenario::{LoadedScenario, Scenario, SchemeSpec};
 use vs_vision::{CameraSensor, OcclusionScene};
 
+pub use crate::run::{PLANT_STAGE, RecordedInput, STAGES, StageTimes};
 use crate::run::{RunOptions, Summary, run};
 use crate::setup::World;
 
@@ -49,6 +45,7 @@ pub fn bench_run_options(duration: f64, trace: Option<PathBuf>, lyapunov: bool) 
         rerun_fallback: std::env::temp_dir().join("ibuvs_bench_unused.rrd"),
         duration: Some(duration),
         lyapunov,
+        lyapunov_every: 0, // as the CLI: at the recording's series rate
         ..RunOptions::default()
     }
 }
@@ -80,235 +77,29 @@ pub fn remove_trace_files(path: &Path) {
     let _ = std::fs::remove_file(PathBuf::from(partial));
 }
 
-// ---------------------------------------------------------------------------------------------
-// Recorded controller inputs.
-
-/// One control input, owned, recorded from a closed-loop run.
-#[derive(Clone, Debug)]
-pub struct RecordedInput {
-    /// Time (s).
-    pub t: f64,
-    /// Time since the previous update (s).
-    pub dt: f64,
-    /// q.
-    pub q: Vec<f64>,
-    /// q̇.
-    pub dq: Vec<f64>,
-    /// Measured pixels.
-    pub pixels: Vec<Option<[f64; 2]>>,
-    /// Age of the pixels (s).
-    pub pixel_age: f64,
-    /// New frame since the previous update.
-    pub new_frame: bool,
-    /// Desired trajectory.
-    pub desired: DesiredSample,
-}
-
-impl RecordedInput {
-    /// As the controller sees it.
-    pub fn input(&self) -> ControlInput<'_> {
-        ControlInput {
-            t: self.t,
-            dt: self.dt,
-            q: &self.q,
-            dq: &self.dq,
-            pixels: &self.pixels,
-            pixel_age: self.pixel_age,
-            new_frame: self.new_frame,
-            desired: &self.desired,
-        }
-    }
-}
-
-// ---------------------------------------------------------------------------------------------
-// The instrumented loop.
-
-/// Stages of a closed-loop step, in [`StageTimes::ns`] order.
-pub const STAGES: [&str; 9] = [
-    "plant state read (q, q̇)",
-    "camera: occlusion rays + sensor, poll",
-    "truth: y_d(t) + true projection",
-    "controller update",
-    "torque apply + clamp",
-    "Lyapunov check (52)",
-    "samples (camera, tool FK)",
-    "plant step (rapier)",
-    "other (loop, bookkeeping)",
-];
-
-/// Time spent per stage over an instrumented run.
-#[derive(Clone, Debug, Default)]
-pub struct StageTimes {
-    /// Nanoseconds per stage (see [`STAGES`]); the last is the rest of the wall time.
-    pub ns: [f64; 9],
-    /// Calls per stage.
-    pub calls: [u64; 9],
-    /// Physics steps.
-    pub steps: u64,
-    /// Simulated time (s).
-    pub simulated_s: f64,
-    /// Wall time of the loop (s).
-    pub wall_s: f64,
-}
-
-fn average_error(true_px: &[Option<[f64; 2]>], desired: &DesiredSample) -> f64 {
-    let n = true_px.len().max(1) as f64;
-    true_px
-        .iter()
-        .zip(&desired.y)
-        .map(|(p, d)| match p {
-            Some(p) => ((p[0] - d[0]).powi(2) + (p[1] - d[1]).powi(2)).sqrt(),
-            None => f64::NAN,
-        })
-        .sum::<f64>()
-        / n
-}
-
-struct Timer(Instant);
-
-impl Timer {
-    fn reset(&mut self) {
-        self.0 = Instant::now();
-    }
-    /// Adds the time since the last mark to stage `k`, counting a call if `count`.
-    fn lap(&mut self, st: &mut StageTimes, k: usize, count: bool) {
-        let now = Instant::now();
-        st.ns[k] += (now - self.0).as_nanos() as f64;
-        st.calls[k] += u64::from(count);
-        self.0 = now;
-    }
-}
-
-/// Runs `world` for `seconds` simulated seconds doing what [`crate::run`] does with the trace
-/// and Rerun off, timing each stage; records the controller inputs when `record`.
-pub fn instrumented_loop(
-    world: &mut World,
-    seconds: f64,
-    lyapunov: bool,
-    record: bool,
-) -> Result<(StageTimes, Vec<RecordedInput>)> {
-    let sc = world.loaded.scenario.clone();
-    let dt = sc.plant.dt;
-    let n_steps = (seconds / dt).round() as u64;
-    let nf = world.rig().feature_count();
-    let every_control = world.steps_per_control as u64;
-    let armature = DMatrix::from_diagonal(&DVector::from_column_slice(&sc.plant.armature));
-    let mut st = StageTimes::default();
-    let mut recorded = Vec::new();
-    let mut pixels: Vec<Option<[f64; 2]>> = vec![None; nf];
-    let mut pixel_time = 0.0;
-    let mut new_frame = false;
-    let mut true_px: Vec<Option<[f64; 2]>> = vec![None; nf];
-    let mut depths = vec![f64::NAN; nf];
-    let mut err_sum = 0.0;
-    let mut samples: Vec<(f64, f64, [f64; 3], [f64; 3])> = Vec::new();
-    let start = Instant::now();
-    let mut timer = Timer(Instant::now());
-    for step in 0..n_steps {
-        let t = step as f64 * dt;
-        timer.reset();
-        let q = world.plant.q();
-        let dq = world.plant.dq();
-        timer.lap(&mut st, 0, true);
-        let control_due = step.is_multiple_of(every_control);
-        let frame_due = if world.continuous_camera {
-            control_due
-        } else {
-            world.sensor.due(t)
-        };
-        if frame_due {
-            let vis = world.scene.visibility(&q).map_err(|e| anyhow!("{e}"))?;
-            world.sensor.capture(t, world.scene.rig().camera(), &vis);
-        }
-        let polled = world.sensor.poll(t);
-        if let Some(frame) = polled {
-            pixels = frame.pixels;
-            pixel_time = frame.t_capture;
-            new_frame = true;
-        }
-        timer.lap(&mut st, 1, frame_due);
-        if control_due {
-            let desired = world.trajectory.sample(world.rig(), t);
-            let proj = world.rig().project(&q).map_err(|e| anyhow!("{e}"))?;
-            for (i, p) in proj.iter().enumerate() {
-                true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
-                depths[i] = p.depth;
-            }
-            err_sum += average_error(&true_px, &desired);
-            timer.lap(&mut st, 2, true);
-            let input = ControlInput {
-                t,
-                dt: dt * every_control as f64,
-                q: &q,
-                dq: &dq,
-                pixels: &pixels,
-                pixel_age: t - pixel_time,
-                new_frame,
-                desired: &desired,
-            };
-            let out = world
-                .controller
-                .update(&input)
-                .map_err(|e| anyhow!("controller failure at t = {t:.3} s: {e}"))?;
-            timer.lap(&mut st, 3, true);
-            if record {
-                recorded.push(RecordedInput {
-                    t,
-                    dt: input.dt,
-                    q: q.clone(),
-                    dq: dq.clone(),
-                    pixels: pixels.clone(),
-                    pixel_age: input.pixel_age,
-                    new_frame,
-                    desired: desired.clone(),
-                });
-            }
-            new_frame = false;
-            timer.reset();
-            world.plant.apply_torque(&out.tau)?;
-            timer.lap(&mut st, 4, true);
-            if lyapunov {
-                let h = world.model.mass_matrix(&q, &world.truth.theta_d)? + &armature;
-                let truth = LyapunovTruth {
-                    mass_matrix: &h,
-                    theta_d: &world.truth.theta_d,
-                    theta_k: &world.truth.theta_k,
-                    theta_z: &world.truth.theta_z,
-                    depths: &depths,
-                };
-                std::hint::black_box(world.controller.lyapunov(&truth));
-                timer.lap(&mut st, 5, true);
-            }
-            let cam = world
-                .rig()
-                .base_from_camera(&q)
-                .map_err(|e| anyhow!("{e}"))?;
-            let tool = world.model.tool_pose(&q)?;
-            samples.push((
-                t,
-                err_sum,
-                cam.translation.vector.into(),
-                tool.translation.vector.into(),
-            ));
-            timer.lap(&mut st, 6, true);
-        }
-        world.plant.step()?;
-        timer.lap(&mut st, 7, true);
-    }
-    st.wall_s = start.elapsed().as_secs_f64();
-    st.steps = n_steps;
-    st.simulated_s = n_steps as f64 * dt;
-    let staged: f64 = st.ns[..8].iter().sum();
-    st.ns[8] = (st.wall_s * 1e9 - staged).max(0.0);
-    st.calls[8] = n_steps;
-    std::hint::black_box(&samples);
-    Ok((st, recorded))
-}
-
-/// One second of eth_cam2's closed loop, recorded (the inputs the controller benches replay).
+/// The first `seconds` of eth_cam2's closed loop, recorded (the inputs the controller benches
+/// replay).
 pub fn record_inputs(loaded: &LoadedScenario, seconds: f64) -> Result<Vec<RecordedInput>> {
-    let mut world = World::build(loaded.clone())?;
-    Ok(instrumented_loop(&mut world, seconds, false, true)?.1)
+    let world = World::build(loaded.clone())?;
+    let options = RunOptions {
+        record_inputs: true,
+        ..bench_run_options(seconds, None, false)
+    };
+    Ok(run(world, &options)?.inputs)
+}
+
+/// `seconds` of `loaded`'s closed loop through [`run`] with its profiler on, trace and Rerun off,
+/// the Lyapunov check as the CLI runs it (at the series rate) when `lyapunov`.
+pub fn profiled_loop(loaded: &LoadedScenario, seconds: f64, lyapunov: bool) -> Result<StageTimes> {
+    let world = World::build(loaded.clone())?;
+    let options = RunOptions {
+        profile: true,
+        lyapunov_every: 0,
+        ..bench_run_options(seconds, None, lyapunov)
+    };
+    run(world, &options)?
+        .stages
+        .ok_or_else(|| anyhow!("the profiler returned no stage times"))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -645,8 +436,10 @@ fn timed(f: impl FnOnce() -> Result<()>) -> Result<Duration> {
     Ok(t0.elapsed())
 }
 
-/// Runs every measurement for about `seconds` of wall time each and renders the table.
-pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
+/// Runs every measurement (or those whose name contains `only`) for about `seconds` of wall
+/// time each and renders the table.
+pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String> {
+    let want = |name: &str| only.is_none_or(|o| name.contains(o));
     let seconds = if seconds.is_finite() && seconds > 0.0 {
         seconds
     } else {
@@ -677,16 +470,24 @@ pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
     eprintln!("bench: recording 1 s of closed-loop inputs");
     let inputs = std::sync::Arc::new(record_inputs(&base, 1.0)?);
     for substeps in [1, 2, 4] {
+        if !want(&format!("plant step, substeps {substeps}")) {
+            continue;
+        }
         eprintln!("bench: plant step, substeps {substeps}");
         let mut b = PlantBench::new(&base, substeps)?;
         let r = time_for(seconds, 100, || timed(|| b.step()))?;
         line(&mut out, &format!("plant step, substeps {substeps}"), r);
     }
-    eprintln!("bench: camera frame");
-    let mut cam = CameraBench::new(&base, &inputs)?;
-    let r = time_for(seconds, 100, || timed(|| cam.frame().map(|_| ())))?;
-    line(&mut out, "camera frame with occlusion rays (4 features)", r);
+    if want("camera frame") {
+        eprintln!("bench: camera frame");
+        let mut cam = CameraBench::new(&base, &inputs)?;
+        let r = time_for(seconds, 100, || timed(|| cam.frame().map(|_| ())))?;
+        line(&mut out, "camera frame with occlusion rays (4 features)", r);
+    }
     for kind in BenchController::ALL {
+        if !want(&format!("controller {}", kind.name())) {
+            continue;
+        }
         eprintln!("bench: controller {}", kind.name());
         let mut b = ControllerBench::new(&base, kind, inputs.clone())?;
         let r = time_for(seconds, 100, || {
@@ -701,8 +502,8 @@ pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
             r,
         );
     }
-    eprintln!("bench: trace row");
-    {
+    if want("trace row") {
+        eprintln!("bench: trace row");
         let mut tb = TraceBench::new(&base, &inputs)?;
         let r = time_for(seconds, 100, || timed(|| tb.row()))?;
         line(&mut out, "trace row (telemetry + CSV line, 57 columns)", r);
@@ -743,31 +544,28 @@ pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
         ),
         ("eth_cam2, trace every step, Lyapunov check on", true, true),
     ] {
+        if !want(&format!("closed loop, {name}")) {
+            continue;
+        }
         eprintln!("bench: closed loop, {name}");
         let (f, sim) = rtf(trace, lyap)?;
         let _ = writeln!(out, "{name:<58} {f:>12.2} {sim:>12.1}");
     }
 
-    // Stage shares.
+    if !want("stage shares") {
+        return Ok(out);
+    }
     eprintln!("bench: stage shares");
     // 1 s chunks from a fresh world (the first second of eth_cam2, transient included) until
     // `seconds` of wall time have passed.
     let mut st = StageTimes::default();
     while st.wall_s < seconds {
-        let mut world = World::build(base.clone())?;
-        let (chunk, _) = instrumented_loop(&mut world, 1.0, true, false)?;
-        for k in 0..STAGES.len() {
-            st.ns[k] += chunk.ns[k];
-            st.calls[k] += chunk.calls[k];
-        }
-        st.steps += chunk.steps;
-        st.simulated_s += chunk.simulated_s;
-        st.wall_s += chunk.wall_s;
+        st.add(&profiled_loop(&base, 1.0, true)?);
     }
     let _ = writeln!(out);
     let _ = writeln!(
         out,
-        "share of a closed-loop second (instrumented copy of run.rs's loop, {:.1} s simulated in {:.2} s, real-time × {:.2})",
+        "share of a closed-loop second (testbed::run profiled, trace and Rerun off, Lyapunov check at 100 Hz; {:.1} s simulated in {:.2} s, real-time × {:.2})",
         st.simulated_s,
         st.wall_s,
         st.simulated_s / st.wall_s.max(1e-9)
@@ -788,5 +586,11 @@ pub fn run_bench(root: &Path, seconds: f64) -> Result<String> {
             100.0 * st.ns[k] / total.max(1.0)
         );
     }
+    let plant = st.ns[PLANT_STAGE];
+    let _ = writeln!(
+        out,
+        "everything but the plant step / plant step: {:.3} (target ≤ 0.25)",
+        (total - plant) / plant.max(1.0)
+    );
     Ok(out)
 }

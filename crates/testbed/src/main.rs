@@ -154,6 +154,9 @@ struct BenchArgs {
         allow_negative_numbers = true
     )]
     seconds: f64,
+    /// Run only the measurements whose name contains this text (e.g. "IBUVS-F", "plant").
+    #[arg(long, value_name = "TEXT")]
+    only: Option<String>,
 }
 
 fn main() {
@@ -179,7 +182,10 @@ fn real_main() -> Result<()> {
         Some(Command::Table5(args)) => table5(&args, &root),
         Some(Command::Sweep(args)) => sweep(&args, &root),
         Some(Command::Bench(args)) => {
-            print!("{}", testbed::bench::run_bench(&root, args.seconds)?);
+            print!(
+                "{}",
+                testbed::bench::run_bench(&root, args.seconds, args.only.as_deref())?
+            );
             Ok(())
         }
         None => {
@@ -219,6 +225,9 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<()> {
         duration: args.duration,
         stop,
         lyapunov: true,
+        lyapunov_every: 0, // at the series rate (100 Hz): a check, not per-step work
+        profile: false,
+        record_inputs: false,
     };
     let result = run(world, &options)?;
     print!("{}", result.summary.render());

@@ -38,8 +38,16 @@ pub struct RunOptions {
     pub duration: Option<f64>,
     /// Set to stop the run early; the data so far is kept.
     pub stop: Arc<AtomicBool>,
-    /// Evaluate the Lyapunov function (52) at every control update.
+    /// Evaluate the Lyapunov function (52) (it needs H(q) of the plant: a diagnostic, not part
+    /// of the loop a real controller runs).
     pub lyapunov: bool,
+    /// Evaluate it every this many control updates (1: every update; 0: at the recording's
+    /// series rate, as the CLI does).
+    pub lyapunov_every: u64,
+    /// Time each stage of the loop ([`STAGES`]) into [`RunResult::stages`].
+    pub profile: bool,
+    /// Keep every controller input in [`RunResult::inputs`] (for replaying in benchmarks).
+    pub record_inputs: bool,
 }
 
 impl Default for RunOptions {
@@ -52,6 +60,9 @@ impl Default for RunOptions {
             duration: None,
             stop: Arc::new(AtomicBool::new(false)),
             lyapunov: true,
+            lyapunov_every: 1,
+            profile: false,
+            record_inputs: false,
         }
     }
 }
@@ -136,6 +147,120 @@ pub struct RunResult {
     pub summary: Summary,
     /// One sample per control update.
     pub samples: Vec<Sample>,
+    /// Time per stage, when [`RunOptions::profile`] is set.
+    pub stages: Option<StageTimes>,
+    /// Every controller input, when [`RunOptions::record_inputs`] is set.
+    pub inputs: Vec<RecordedInput>,
+}
+
+/// One control input, owned, recorded from a closed-loop run.
+#[derive(Clone, Debug)]
+pub struct RecordedInput {
+    /// Time (s).
+    pub t: f64,
+    /// Time since the previous update (s).
+    pub dt: f64,
+    /// q.
+    pub q: Vec<f64>,
+    /// q̇.
+    pub dq: Vec<f64>,
+    /// Measured pixels.
+    pub pixels: Vec<Option<[f64; 2]>>,
+    /// Age of the pixels (s).
+    pub pixel_age: f64,
+    /// New frame since the previous update.
+    pub new_frame: bool,
+    /// Desired trajectory.
+    pub desired: DesiredSample,
+}
+
+impl RecordedInput {
+    /// As the controller sees it.
+    pub fn input(&self) -> ControlInput<'_> {
+        ControlInput {
+            t: self.t,
+            dt: self.dt,
+            q: &self.q,
+            dq: &self.dq,
+            pixels: &self.pixels,
+            pixel_age: self.pixel_age,
+            new_frame: self.new_frame,
+            desired: &self.desired,
+        }
+    }
+}
+
+/// Stages of a physics step of [`run`], in [`StageTimes::ns`] order.
+pub const STAGES: [&str; 10] = [
+    "plant state read (q, q̇)",
+    "camera: occlusion rays + sensor, poll",
+    "truth: y_d(t) + true projection",
+    "controller update",
+    "torque apply + clamp",
+    "Lyapunov check (52)",
+    "samples (camera, tool FK)",
+    "recorder (trace, Rerun)",
+    "plant step (rapier)",
+    "other (loop, bookkeeping)",
+];
+
+/// Index of the plant step in [`STAGES`].
+pub const PLANT_STAGE: usize = 8;
+
+/// Time spent per stage over a profiled run.
+#[derive(Clone, Debug, Default)]
+pub struct StageTimes {
+    /// Nanoseconds per stage (see [`STAGES`]); the last is the rest of the wall time.
+    pub ns: [f64; 10],
+    /// Calls per stage.
+    pub calls: [u64; 10],
+    /// Physics steps.
+    pub steps: u64,
+    /// Simulated time (s).
+    pub simulated_s: f64,
+    /// Wall time of the loop (s).
+    pub wall_s: f64,
+}
+
+impl StageTimes {
+    /// Adds another run's times.
+    pub fn add(&mut self, other: &StageTimes) {
+        for k in 0..STAGES.len() {
+            self.ns[k] += other.ns[k];
+            self.calls[k] += other.calls[k];
+        }
+        self.steps += other.steps;
+        self.simulated_s += other.simulated_s;
+        self.wall_s += other.wall_s;
+    }
+}
+
+/// Stage timer of [`run`]: does nothing (no clock read) unless profiling.
+struct StageClock {
+    times: Option<(Instant, StageTimes)>,
+}
+
+impl StageClock {
+    fn new(on: bool) -> Self {
+        Self {
+            times: on.then(|| (Instant::now(), StageTimes::default())),
+        }
+    }
+    /// Restarts the mark without charging anyone.
+    fn mark(&mut self) {
+        if let Some((m, _)) = &mut self.times {
+            *m = Instant::now();
+        }
+    }
+    /// Charges the time since the mark to stage `k` (a call if `count`).
+    fn lap(&mut self, k: usize, count: bool) {
+        if let Some((m, st)) = &mut self.times {
+            let now = Instant::now();
+            st.ns[k] += (now - *m).as_nanos() as f64;
+            st.calls[k] += u64::from(count);
+            *m = now;
+        }
+    }
 }
 
 fn trace_columns(nf: usize) -> Vec<String> {
@@ -322,10 +447,20 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     let mut prev_v: Option<f64> = None;
     let mut v_start = None;
     let mut max_increase = f64::NEG_INFINITY;
+    let mut inputs = Vec::new();
+    let mut updates = 0u64;
+    let lyapunov_every = match options.lyapunov_every {
+        0 => (series_every / every_control).max(1),
+        k => k,
+    };
+    let armature =
+        nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&sc.plant.armature));
+    let mut clock = StageClock::new(options.profile);
     let start = Instant::now();
     let tail_start = (duration - 10.0).max(0.0);
     let mut step = 0u64;
     while step < n_steps {
+        clock.mark();
         if options.stop.load(Ordering::Relaxed) {
             summary.stopped_early = Some(format!(
                 "stopped by the user at t = {:.3} s",
@@ -336,6 +471,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
         let t = step as f64 * dt;
         let q = world.plant.q();
         let dq = world.plant.dq();
+        clock.lap(0, true);
         let control_due = step.is_multiple_of(every_control);
         // Camera: ray checks only when a frame is taken.
         let frame_due = if world.continuous_camera {
@@ -359,6 +495,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             new_frame = true;
             summary.frames += 1;
         }
+        clock.lap(1, frame_due);
         let need_truth = control_due
             || trace
                 .as_ref()
@@ -374,6 +511,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 depths[i] = p.depth;
             }
             err_avg = average_error(&true_px, &desired);
+            clock.lap(2, true);
         }
         if control_due {
             let input = ControlInput {
@@ -386,7 +524,20 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 new_frame,
                 desired: &desired,
             };
+            if options.record_inputs {
+                inputs.push(RecordedInput {
+                    t,
+                    dt: input.dt,
+                    q: q.clone(),
+                    dq: dq.clone(),
+                    pixels: pixels.clone(),
+                    pixel_age: input.pixel_age,
+                    new_frame,
+                    desired: desired.clone(),
+                });
+            }
             new_frame = false;
+            clock.mark();
             let out = match world.controller.update(&input) {
                 Ok(o) => o,
                 Err(e) => {
@@ -394,6 +545,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                     break;
                 }
             };
+            clock.lap(3, true);
             let mut kinds: Vec<WarningKind> = out.warnings.iter().map(|w| w.kind).collect();
             kinds.dedup();
             for k in kinds {
@@ -403,13 +555,11 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             for (p, a) in summary.peak_torque.iter_mut().zip(&report.applied) {
                 *p = p.max(a.abs());
             }
+            clock.lap(4, true);
             // Lyapunov function (52) with the plant's truth.
             let mut v = None;
-            if options.lyapunov {
-                let h = world.model.mass_matrix(&q, &world.truth.theta_d)?
-                    + nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(
-                        &sc.plant.armature,
-                    ));
+            if options.lyapunov && updates.is_multiple_of(lyapunov_every) {
+                let h = world.model.mass_matrix(&q, &world.truth.theta_d)? + &armature;
                 let truth = LyapunovTruth {
                     mass_matrix: &h,
                     theta_d: &world.truth.theta_d,
@@ -425,7 +575,9 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                     v_start.get_or_insert(v);
                     prev_v = Some(v);
                 }
+                clock.lap(5, true);
             }
+            updates += 1;
             if step == 0 {
                 summary.initial_error_px = err_avg;
             }
@@ -456,6 +608,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 tool_position: Point3::from(tool.translation.vector),
                 lyapunov: v,
             });
+            clock.lap(6, true);
             if rec.is_enabled() && step.is_multiple_of(series_every) {
                 let tel = world.controller.telemetry();
                 let per: Vec<f64> = true_px
@@ -549,14 +702,25 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             row.push(Some(err_avg));
             tw.write_row(&row)?;
         }
+        clock.lap(7, true);
         if let Err(e) = world.plant.step() {
             summary.stopped_early = Some(format!("plant failure: {e}"));
             step += 1;
             break;
         }
+        clock.lap(PLANT_STAGE, true);
         step += 1;
     }
     let wall = start.elapsed().as_secs_f64();
+    let stages = clock.times.map(|(_, mut st)| {
+        st.wall_s = wall;
+        st.steps = step;
+        st.simulated_s = step as f64 * dt;
+        let staged: f64 = st.ns[..9].iter().sum();
+        st.ns[9] = (wall * 1e9 - staged).max(0.0);
+        st.calls[9] = step;
+        st
+    });
     summary.simulated_s = step as f64 * dt;
     summary.final_error_px = err_avg;
     summary.rms_error_px = if count > 0 {
@@ -586,7 +750,12 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     }
     rec.finish()?;
     summary.notes = notes;
-    Ok(RunResult { summary, samples })
+    Ok(RunResult {
+        summary,
+        samples,
+        stages,
+        inputs,
+    })
 }
 
 impl Summary {

@@ -174,6 +174,7 @@ impl World {
             friction: sc.plant.friction.clone(),
             armature: sc.plant.armature.clone(),
             clamp_to_effort_limits: sc.plant.clamp_to_effort_limits,
+            enforce_position_limits: sc.plant.enforce_position_limits,
         };
         let mut plant =
             Plant::new(&model, &plant_cfg).with_context(|| format!("{file}: field `plant`"))?;

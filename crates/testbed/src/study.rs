@@ -231,6 +231,7 @@ fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<R
         duration: opts.duration,
         stop,
         lyapunov: false,
+        ..RunOptions::default()
     };
     let result = run(world, &options)?;
     let (c, s) = convergence(&result.samples, opts.threshold_px);
