@@ -137,34 +137,21 @@ fn check(name: &str, eye_in_hand: bool) -> Point3<f64> {
         "{name}: not planar ({} m)",
         c.out_of_plane_rms
     );
-    if eye_in_hand {
-        // Measured, not matched to the desired radius: with a 10 × 16 cm board at 0.7 m, a camera
-        // translation and a camera rotation move the four points almost alike, and the damped
-        // least-squares q̇_r (the smallest joint motion) reproduces the image circles mostly by
-        // turning the wrist. The camera still runs on a closed, planar, roughly round loop.
-        assert!(
-            c.radius > 0.005,
-            "{name}: the camera does not circle (radius {} m)",
-            c.radius
-        );
-        assert!(
-            c.radius_rms < 0.35 * c.radius,
-            "{name}: not round ({} m of {} m)",
-            c.radius_rms,
-            c.radius
-        );
-    } else {
-        assert!(
-            (c.radius - radius).abs() < 0.25 * radius,
-            "{name}: radius {} vs {radius}",
-            c.radius
-        );
-        assert!(
-            c.radius_rms < 0.005,
-            "{name}: not round ({} m)",
-            c.radius_rms
-        );
-    }
+    // The desired circle has radius `radius`; eye-in-hand the camera reproduces it less exactly
+    // (a 10 × 16 cm board at 0.7 m: camera translation and rotation move the four points almost
+    // alike), measured 3.2 / 4.4 / 4.5 cm for 4 cm with the scenarios' gains.
+    assert!(
+        (c.radius - radius).abs() < 0.25 * radius,
+        "{name}: radius {} vs {radius}",
+        c.radius
+    );
+    let round = if eye_in_hand { 0.2 * radius } else { 0.005 };
+    assert!(
+        c.radius_rms < round,
+        "{name}: not round ({} m of {} m)",
+        c.radius_rms,
+        c.radius
+    );
     c.centre
 }
 
