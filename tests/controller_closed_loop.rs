@@ -35,8 +35,11 @@ fn world(alpha1: f64, lambda: f64) -> World {
             "IBUVS-A".into()
         };
         cfg.gain = GainSchedule::Constant { lambda };
+        // The proof's setting in pixel units, independent of eth_cam2's tuning.
+        cfg.image_scale = 1.0;
         cfg.sigma_threshold = 1e-6;
         cfg.k_y = 1e-3;
+        cfg.k_s = vec![3.0, 3.0, 3.0, 1.0, 1.0, 1.0];
         // (44) off: with θ̂_d adapting, its integral of s_q absorbs the slowly varying image torque
         // Q̂ᵀK_y sig(Δy)^α1 (NOTES §2) and the K_y term, the finite-time one, fades.
         cfg.psi_d_inv = 0.0;
