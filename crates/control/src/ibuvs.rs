@@ -4,7 +4,7 @@
 //! Choices the paper leaves open (NOTES §1-2), made here and documented in the scenario files:
 //! - Several features are stacked: Δy ∈ R^{2N}, Q̂ ∈ R^{2N×n}, one ẑ_i per feature, and
 //!   q̇_r = Q̂⁺ Ẑ ẏ_r (33) with Ẑ = diag(ẑ_i I₂). For 2N > n the right inverse (34) does not exist;
-//!   Q̂⁺ is the damped least-squares pseudo-inverse ([`crate::damped_least_squares`]), exact (34)
+//!   Q̂⁺ is the damped least-squares pseudo-inverse ([`crate::DampedSolver`]), exact (34)
 //!   for 2N ≤ n and well-conditioned Q̂, least squares otherwise; the residual ‖Q̂q̇_r − Ẑẏ_r‖ is
 //!   reported in [`Telemetry::residual`].
 //! - q̈_r = d/dt q̇_r is a first-order-filtered finite difference of q̇_r over the control period
@@ -21,7 +21,7 @@ use vs_robot::{CameraMounting, RobotModel};
 use crate::regressor::{self, P1, P2};
 use crate::{
     ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
-    damped_least_squares, sig, sig_scalar,
+    DampedSolver, sig, sig_scalar,
 };
 
 /// Joints a Q̂ row block holds without allocating (the MICO has 6).
@@ -242,6 +242,8 @@ pub struct Ibuvs {
     visible: Vec<bool>,
     /// Q̂ of the last update (visible features' rows), for the condition number on demand.
     last_q_stack: DMatrix<f64>,
+    /// Damped least squares for (33), carrying the eigenvectors of Q̂ᵀQ̂ between updates.
+    solver: DampedSolver,
 }
 
 /// σ_min/σ_max of Q̂ (0 for an empty or non-finite one).
@@ -324,6 +326,7 @@ impl Ibuvs {
             error_units: vec![[0.0; 2]; n_features],
             visible: vec![false; n_features],
             last_q_stack: DMatrix::zeros(0, dof),
+            solver: DampedSolver::default(),
             cfg,
             model,
             mounting,
@@ -547,8 +550,9 @@ impl Controller for Ibuvs {
             warnings.push(Warning::new(WarningKind::NoFeatures, None));
             (DVector::zeros(n), 0.0)
         } else {
-            let sol =
-                damped_least_squares(&q_stack, &rhs, self.cfg.sigma_threshold, self.cfg.mu_max)
+            let sol = self
+                .solver
+                .solve(&q_stack, &rhs, self.cfg.sigma_threshold, self.cfg.mu_max)
                     .ok_or_else(|| {
                         self.fail(
                             input.t,

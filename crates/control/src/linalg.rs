@@ -93,7 +93,7 @@ pub fn damped_least_squares(
     }
     let tall = a.nrows() >= a.ncols();
     if tall && a.ncols() == 6 {
-        return solve_tall_6(a, b, sigma_threshold, mu_max);
+        return solve_tall_6(a, b, sigma_threshold, mu_max, None);
     }
     let gram = if tall { a.tr_mul(a) } else { a * a.transpose() };
     let rhs = if tall { a.tr_mul(b) } else { b.clone() };
@@ -184,12 +184,109 @@ fn damping_for(smin: f64, sigma_threshold: f64, mu_max: f64) -> f64 {
     }
 }
 
-/// [`damped_least_squares`] for a tall A with 6 columns (a 6-joint arm), on the stack.
+/// [`damped_least_squares`] that remembers the eigenvectors of the last Gram matrix: in a
+/// control loop G changes little between updates, so a cyclic Jacobi iteration started from the
+/// last eigenvectors converges in one or two sweeps (to rounding, like a fresh decomposition).
+#[derive(Clone, Debug, Default)]
+pub struct DampedSolver {
+    basis: Option<nalgebra::Matrix6<f64>>,
+}
+
+impl DampedSolver {
+    /// x = A⁺ b as [`damped_least_squares`].
+    pub fn solve(
+        &mut self,
+        a: &DMatrix<f64>,
+        b: &DVector<f64>,
+        sigma_threshold: f64,
+        mu_max: f64,
+    ) -> Option<DampedSolve> {
+        if a.nrows() >= a.ncols()
+            && a.ncols() == 6
+            && a.nrows() == b.len()
+            && a.iter().chain(b.iter()).all(|v| v.is_finite())
+        {
+            let basis = self.basis.get_or_insert_with(nalgebra::Matrix6::identity);
+            solve_tall_6(a, b, sigma_threshold, mu_max, Some(basis))
+        } else {
+            damped_least_squares(a, b, sigma_threshold, mu_max)
+        }
+    }
+}
+
+/// Eigen decomposition G = V diag(λ) Vᵀ of a symmetric 6 × 6 matrix by cyclic Jacobi rotations,
+/// started from the orthonormalised `basis` (rotated in place to the new eigenvectors).
+/// `None` if it does not converge in 50 sweeps.
+fn jacobi_eigen_6(
+    gram: &nalgebra::Matrix6<f64>,
+    basis: &mut nalgebra::Matrix6<f64>,
+) -> Option<nalgebra::Vector6<f64>> {
+    // Modified Gram-Schmidt keeps the carried basis orthonormal to rounding.
+    for j in 0..6 {
+        for k in 0..j {
+            let d = basis.column(k).dot(&basis.column(j));
+            let ck = basis.column(k).into_owned();
+            basis.column_mut(j).axpy(-d, &ck, 1.0);
+        }
+        let nrm = basis.column(j).norm();
+        if nrm.is_nan() || nrm <= 1e-8 {
+            *basis = nalgebra::Matrix6::identity();
+            return jacobi_eigen_6(gram, basis);
+        }
+        basis.column_mut(j).unscale_mut(nrm);
+    }
+    let mut a = basis.transpose() * gram * *basis;
+    let scale = a.norm();
+    for _sweep in 0..50 {
+        let mut off = 0.0;
+        for p in 0..6 {
+            for q in p + 1..6 {
+                off += a[(p, q)] * a[(p, q)];
+            }
+        }
+        if off <= (f64::EPSILON * scale).powi(2) {
+            return Some(a.diagonal());
+        }
+        for p in 0..6 {
+            for q in p + 1..6 {
+                let apq = a[(p, q)];
+                if apq.abs() <= f64::EPSILON * 1e-3 * scale {
+                    continue;
+                }
+                // Numerical Recipes' rotation: a'_pq = 0.
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..6 {
+                    let (akp, akq) = (a[(k, p)], a[(k, q)]);
+                    a[(k, p)] = c * akp - s * akq;
+                    a[(k, q)] = s * akp + c * akq;
+                }
+                for k in 0..6 {
+                    let (apk, aqk) = (a[(p, k)], a[(q, k)]);
+                    a[(p, k)] = c * apk - s * aqk;
+                    a[(q, k)] = s * apk + c * aqk;
+                }
+                for k in 0..6 {
+                    let (vkp, vkq) = (basis[(k, p)], basis[(k, q)]);
+                    basis[(k, p)] = c * vkp - s * vkq;
+                    basis[(k, q)] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    None
+}
+
+/// [`damped_least_squares`] for a tall A with 6 columns (a 6-joint arm), on the stack; with a
+/// `basis` to carry, the eigen decomposition is the warm-started Jacobi one.
 fn solve_tall_6(
     a: &DMatrix<f64>,
     b: &DVector<f64>,
     sigma_threshold: f64,
     mu_max: f64,
+    warm: Option<&mut nalgebra::Matrix6<f64>>,
 ) -> Option<DampedSolve> {
     use nalgebra::{Matrix6, Vector6};
     let gram = Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j)));
@@ -206,7 +303,16 @@ fn solve_tall_6(
             sigma_min: None,
         });
     }
-    let eig = nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)?;
+    let eig = match warm {
+        Some(basis) => {
+            let values = jacobi_eigen_6(&gram, basis)?;
+            nalgebra::SymmetricEigen {
+                eigenvectors: *basis,
+                eigenvalues: values,
+            }
+        }
+        None => nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)?,
+    };
     let lambda_max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
     let smin = eig
         .eigenvalues

@@ -59,3 +59,26 @@ fn non_finite_input_is_refused() {
     a[(3, 2)] = f64::NAN;
     assert!(damped_least_squares(&a, &DVector::zeros(8), 1.0, 1.0).is_none());
 }
+
+#[test]
+fn warm_started_jacobi_solver_matches_along_a_slowly_changing_sequence() {
+    // As in the control loop: Q̂ drifts a little per update; the solver carries its eigenvectors.
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let base = conditioned(8, 6, 2.5, &mut rng);
+    let drift = DMatrix::from_fn(8, 6, |_, _| rng.random_range(-1.0..1.0));
+    let b = DVector::from_fn(8, |_, _| rng.random_range(-1.0..1.0));
+    let mut solver = vs_control::DampedSolver::default();
+    let mut worst = 0.0_f64;
+    for k in 0..2000 {
+        let a = &base + &drift * (0.05 * k as f64);
+        for (thr, mu) in [(5.0, 20.0), (1e-3, 0.0)] {
+            let cold = damped_least_squares(&a, &b, thr, mu).unwrap();
+            let warm = solver.solve(&a, &b, thr, mu).unwrap();
+            let rel = (&cold.x - &warm.x).norm() / cold.x.norm();
+            worst = worst.max(rel);
+            assert!(rel < 1e-9, "step {k}: {rel:.3e}");
+            assert!((cold.damping - warm.damping).abs() <= 1e-9 * cold.damping.max(1.0));
+        }
+    }
+    println!("warm Jacobi vs fresh decomposition over 2000 updates: worst relative {worst:.3e}");
+}

@@ -26,12 +26,71 @@ impl RobotModel {
 
     /// Loads a serial-chain robot from URDF text; `source_name` labels errors.
     pub fn from_urdf_str(text: &str, source_name: &str) -> Result<Self, RobotModelError> {
+        let depth = xml_depth(text);
+        if depth > MAX_XML_DEPTH {
+            return Err(RobotModelError::Parse {
+                source_name: source_name.to_string(),
+                reason: format!("elements nested {depth} deep (at most {MAX_XML_DEPTH})"),
+            });
+        }
         let robot = urdf_rs::read_from_string(text).map_err(|e| RobotModelError::Parse {
             source_name: source_name.to_string(),
             reason: e.to_string(),
         })?;
         build(&robot, source_name)
     }
+}
+
+/// Deepest element nesting accepted. urdf-rs (over RustyXML) recurses once per level and
+/// overflows a 2 MiB thread stack at a few thousand levels, which aborts the process (found by
+/// tests/fuzz_loaders.rs); a URDF needs fewer than ten.
+const MAX_XML_DEPTH: usize = 128;
+
+/// Deepest nesting of start tags in XML text, by a scan that skips comments, CDATA, processing
+/// instructions and declarations, and `>` inside quoted attribute values.
+fn xml_depth(text: &str) -> usize {
+    let b = text.as_bytes();
+    let after = |from: usize, pat: &[u8]| {
+        b.get(from..)
+            .and_then(|r| r.windows(pat.len()).position(|w| w == pat))
+            .map_or(b.len(), |p| from + p + pat.len())
+    };
+    let (mut depth, mut max, mut i) = (0usize, 0usize, 0usize);
+    while i < b.len() {
+        let rest = &b[i..];
+        if b[i] != b'<' {
+            i += 1;
+        } else if rest.starts_with(b"<!--") {
+            i = after(i + 4, b"-->");
+        } else if rest.starts_with(b"<![CDATA[") {
+            i = after(i + 9, b"]]>");
+        } else if rest.starts_with(b"<?") {
+            i = after(i + 2, b"?>");
+        } else if rest.starts_with(b"<!") {
+            i = after(i + 2, b">");
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            i = after(i + 2, b">");
+        } else {
+            let mut j = i + 1;
+            let mut quote = None;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (None, b'"' | b'\'') => quote = Some(b[j]),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            if b[j - 1] != b'/' {
+                depth += 1;
+                max = max.max(depth);
+            }
+            i = j + 1;
+        }
+    }
+    max
 }
 
 fn pose_of(origin: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -43,6 +102,11 @@ fn pose_of(origin: &urdf_rs::Pose) -> Isometry3<f64> {
     )
 }
 
+/// Largest magnitude accepted for any number of the file (m, rad, kg, kg·m², N·m, rad/s): far
+/// beyond any manipulator, and small enough that the kinematics and the mass matrix built from
+/// such numbers stay finite (a finite 1e308 overflows to inf in the first product).
+const MAX_MAGNITUDE: f64 = 1e6;
+
 fn finite(
     source_name: &str,
     element: &'static str,
@@ -50,17 +114,20 @@ fn finite(
     field: &'static str,
     values: &[f64],
 ) -> Result<(), RobotModelError> {
-    if values.iter().all(|v| v.is_finite()) {
-        Ok(())
+    let reason = if !values.iter().all(|v| v.is_finite()) {
+        format!("not a finite number: {values:?}")
+    } else if values.iter().any(|v| v.abs() > MAX_MAGNITUDE) {
+        format!("out of range (magnitude above {MAX_MAGNITUDE:e}): {values:?}")
     } else {
-        Err(RobotModelError::BadNumber {
-            source_name: source_name.to_string(),
-            element,
-            name: name.to_string(),
-            field,
-            reason: format!("not a finite number: {values:?}"),
-        })
-    }
+        return Ok(());
+    };
+    Err(RobotModelError::BadNumber {
+        source_name: source_name.to_string(),
+        element,
+        name: name.to_string(),
+        field,
+        reason,
+    })
 }
 
 fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotModelError> {
@@ -130,7 +197,8 @@ fn link_collision(
         )?;
         let pose = pose_of(&c.origin);
         let positive = |field: &'static str, v: f64| -> Result<f64, RobotModelError> {
-            if v.is_finite() && v > 0.0 {
+            // Normal, not subnormal: half of a subnormal size rounds to 0 (found by fuzzing).
+            if v.is_normal() && v > 0.0 && v <= MAX_MAGNITUDE {
                 Ok(v)
             } else {
                 Err(RobotModelError::BadNumber {
@@ -138,7 +206,9 @@ fn link_collision(
                     element: "link",
                     name: link.name.clone(),
                     field,
-                    reason: format!("collision size must be a positive number, got {v}"),
+                    reason: format!(
+                        "collision size must be a positive number up to {MAX_MAGNITUDE:e}, got {v}"
+                    ),
                 })
             }
         };
