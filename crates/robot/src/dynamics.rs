@@ -124,12 +124,6 @@ impl RobotModel {
         out
     }
 
-    /// Newton-Euler wrench (force; moment about the link origin) of link `i` as a linear map of its
-    /// 10 parameters: rows 0-2 force, rows 3-5 moment, base frame.
-    fn wrench_regressor(rot: &Matrix3<f64>, m: &LinkMotion) -> Wrench6x10 {
-        Self::wrench_regressor_bilinear(rot, &m.a, &m.dw, &m.w, &m.w)
-    }
-
     /// Joint torques from per-link wrenches by the backward recursion.
     fn project_wrenches(
         &self,
@@ -167,9 +161,16 @@ impl RobotModel {
         let mut n = Vec::with_capacity(self.dof());
         for (i, m) in motion.iter().enumerate() {
             let th = theta.fixed_rows::<PARAMS_PER_LINK>(PARAMS_PER_LINK * i);
-            let w = Self::wrench_regressor(&s.rot[i], m) * th;
-            f.push(w.fixed_rows::<3>(0).into_owned());
-            n.push(w.fixed_rows::<3>(3).into_owned());
+            // W(m) θ evaluated directly (what wrench_regressor's columns add up to): the first
+            // moment h = m·c and the inertia about the origin, in the link frame.
+            let rot = &s.rot[i];
+            let h = rot * Vector3::new(th[1], th[2], th[3]);
+            let inertia = Matrix3::new(
+                th[4], th[5], th[6], th[5], th[7], th[8], th[6], th[8], th[9],
+            );
+            let (wl, dwl) = (rot.transpose() * m.w, rot.transpose() * m.dw);
+            f.push(m.a * th[0] + m.dw.cross(&h) + m.w.cross(&m.w.cross(&h)));
+            n.push(h.cross(&m.a) + rot * (inertia * dwl + wl.cross(&(inertia * wl))));
         }
         self.project_wrenches(s, &f, &n)
     }
@@ -317,8 +318,9 @@ impl RobotModel {
         Ok((s, w))
     }
 
-    /// [`Self::wrench_regressor`] with its ω-quadratic terms replaced by the symmetrised
-    /// bilinear form ½[B(u, v) + B(v, u)] (equal to it for u = v = ω).
+    /// Newton-Euler wrench (force; moment about the link origin, base frame) of a link as a
+    /// linear map of its 10 parameters (rows 0-2 force, 3-5 moment), with the ω-quadratic terms
+    /// as the symmetrised bilinear form ½[B(u, v) + B(v, u)] (the plain wrench for u = v = ω).
     fn wrench_regressor_bilinear(
         rot: &Matrix3<f64>,
         a: &Vector3<f64>,
