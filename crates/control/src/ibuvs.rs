@@ -20,8 +20,8 @@ use vs_robot::{CameraMounting, RobotModel};
 
 use crate::regressor::{self, P1, P2};
 use crate::{
-    ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
-    DampedSolver, sig, sig_scalar,
+    ControlError, ControlInput, ControlOutput, Controller, DampedSolver, Telemetry, Warning,
+    WarningKind, sig, sig_scalar,
 };
 
 /// Joints a Q̂ row block holds without allocating (the MICO has 6).
@@ -553,13 +553,13 @@ impl Controller for Ibuvs {
             let sol = self
                 .solver
                 .solve(&q_stack, &rhs, self.cfg.sigma_threshold, self.cfg.mu_max)
-                    .ok_or_else(|| {
-                        self.fail(
-                            input.t,
-                            "Q̂",
-                            format!("eigen decomposition failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
-                        )
-                    })?;
+                .ok_or_else(|| {
+                    self.fail(
+                        input.t,
+                        "Q̂",
+                        format!("eigen decomposition failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
+                    )
+                })?;
             let dq_r = sol.x;
             if sol.damping > 0.0 {
                 warnings.push(Warning::with_values(

@@ -29,7 +29,7 @@ mod types;
 pub use error::ControlError;
 pub use ibuvs::{GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LyapunovTruth};
 pub use linalg::{
-    DampedPseudoInverse, DampedSolve, damped_least_squares, damped_pseudo_inverse,
+    DampedPseudoInverse, DampedSolve, DampedSolver, damped_least_squares, damped_pseudo_inverse,
     singular_values_via_gram,
 };
 pub use sig::{sig, sig_scalar};

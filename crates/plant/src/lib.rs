@@ -6,7 +6,10 @@
 //!
 //! - Joint torques are applied exactly (NOTES §7): rapier 0.36 has no generalised-force API for
 //!   multibody joints, so +τ·axis goes on the child link and −τ·axis on the parent.
-//! - Torques are clamped to the URDF effort limits and each clamp is counted.
+//! - Torques are clamped to the URDF effort limits and each clamp is counted. An external
+//!   disturbance torque ([`Plant::set_disturbance`]) is added after the clamp, and a payload can
+//!   be fixed to the end-effector mid-run ([`Plant::add_payload`]): the fault injection of the
+//!   testbed's run loop.
 //! - The URDF position limits of the revolute joints are enforced by rapier's multibody joint
 //!   limits (`PlantConfig::enforce_position_limits`); after every step each joint is checked
 //!   against its position and velocity limits, and the steps at or over them are counted

@@ -1,6 +1,6 @@
 //! The rapier multibody, its configuration and its sensors (encoders).
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::prelude::SoftBodySet;
 use rapier3d_f64::prelude::{
@@ -100,6 +100,15 @@ pub struct Plant {
     clamped_now: usize,
     enforce_position_limits: bool,
     limits: LimitMonitor,
+    /// External joint torque (N·m) added to the held torque at every step, not clamped
+    /// ([`Plant::set_disturbance`]).
+    disturbance: Vec<f64>,
+    /// Pose of the tool frame in the last link's frame (where payloads are placed).
+    last_link_from_tool: Isometry3<f64>,
+    /// Payload mass added to the last link so far (kg).
+    payload_mass: f64,
+    /// The last link's mass properties as set on its body (URDF inertial plus payloads).
+    last_mprops: MassProperties,
 }
 
 pub(crate) fn to_pose(t: &Isometry3<f64>) -> Pose {
@@ -192,6 +201,7 @@ impl Plant {
             .link_poses(&vec![0.0; dof])
             .expect("zero configuration has the model's length");
         let mut link_bodies = Vec::with_capacity(dof + 1);
+        let mut last_mprops = MassProperties::default();
         link_bodies.push(bodies.insert(RigidBodyBuilder::fixed().pose(to_pose(&poses[0]))));
         for (i, link) in model.links.iter().enumerate().skip(1) {
             let inertial = &link.inertial;
@@ -213,6 +223,7 @@ impl Plant {
                 inertial.mass,
                 inertia,
             );
+            last_mprops = mprops;
             let body = RigidBodyBuilder::dynamic()
                 .pose(to_pose(&poses[i]))
                 .additional_mass_properties(mprops)
@@ -288,6 +299,10 @@ impl Plant {
             clamped_now: 0,
             enforce_position_limits: config.enforce_position_limits,
             limits: LimitMonitor::new(model, config.enforce_position_limits),
+            disturbance: vec![0.0; dof],
+            last_link_from_tool: model.last_link_from_tool,
+            payload_mass: 0.0,
+            last_mprops,
         };
         {
             let (mb, ids) = plant.multibody_and_dofs();
@@ -487,9 +502,56 @@ impl Plant {
         Ok(report)
     }
 
-    /// The torque currently held (N·m), after clamping.
+    /// The torque currently held (N·m), after clamping. It does not include the
+    /// [disturbance](Self::disturbance).
     pub fn applied_torque(&self) -> &[f64] {
         &self.torque
+    }
+
+    /// Sets an external joint torque (N·m) that every following step adds to the held torque: a
+    /// disturbance the controller does not command (a push, a cable snag). It is not clamped to
+    /// the effort limits (it does not come from the motors) and stays until set again; zero at
+    /// the start.
+    pub fn set_disturbance(&mut self, tau: &[f64]) -> Result<(), PlantError> {
+        per_joint("disturbance", tau, self.dof())?;
+        self.disturbance.copy_from_slice(tau);
+        Ok(())
+    }
+
+    /// The external joint torque currently added at every step (N·m).
+    pub fn disturbance(&self) -> &[f64] {
+        &self.disturbance
+    }
+
+    /// Fixes a point mass `mass` (kg) at `com_in_tool` (m, tool frame) to the last link: its
+    /// mass, centre of mass and inertia (the point mass's parallel-axis term) change from the next
+    /// step on, as when the end-effector picks up a load. The joint velocities are kept. The same
+    /// change to a [`RobotModel`] is [`RobotModel::with_tool_payload`] with a zero inertia.
+    pub fn add_payload(&mut self, mass: f64, com_in_tool: Point3<f64>) -> Result<(), PlantError> {
+        if !(mass.is_finite() && mass > 0.0) {
+            return Err(PlantError::BadConfig {
+                field: "payload mass",
+                reason: format!("must be a positive number of kg, got {mass}"),
+            });
+        }
+        if !com_in_tool.coords.iter().all(|x| x.is_finite()) {
+            return Err(PlantError::BadConfig {
+                field: "payload offset",
+                reason: format!("must be finite, got {com_in_tool:?}"),
+            });
+        }
+        let c = self.last_link_from_tool.transform_point(&com_in_tool);
+        let point = MassProperties::new(Vector::new(c.x, c.y, c.z), mass, Vector::ZERO);
+        self.last_mprops += point;
+        let last = self.link_bodies[self.link_bodies.len() - 1];
+        self.bodies[last].set_additional_mass_properties(self.last_mprops, true);
+        self.payload_mass += mass;
+        Ok(())
+    }
+
+    /// Payload mass added with [`Self::add_payload`] so far (kg).
+    pub fn payload_mass(&self) -> f64 {
+        self.payload_mass
     }
 
     /// Advances one physics step with the held torque.
@@ -500,7 +562,8 @@ impl Plant {
         for h in &self.link_bodies {
             self.bodies[*h].reset_torques(false);
         }
-        for (j, &tau) in self.torque.iter().enumerate() {
+        for (j, (&held, &dist)) in self.torque.iter().zip(&self.disturbance).enumerate() {
+            let tau = held + dist;
             let child = self.link_bodies[j + 1];
             let torque = self.bodies[child].rotation() * self.axes[j] * tau;
             self.bodies[child].add_torque(torque, false);

@@ -361,6 +361,99 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     }
     v.positive("recording.scene_hz", sc.recording.scene_hz)?;
     v.positive("recording.series_hz", sc.recording.series_hz)?;
+    faults(&v, sc, n)?;
+    let w = &sc.watchdog;
+    v.positive("watchdog.check_hz", w.check_hz)?;
+    v.finite("watchdog.estimate_growth_factor", w.estimate_growth_factor)?;
+    if w.estimate_growth_factor <= 1.0 {
+        return Err(v.err(
+            "watchdog.estimate_growth_factor",
+            format!(
+                "must be above 1 (a factor on the initial norm), got {}",
+                w.estimate_growth_factor
+            ),
+        ));
+    }
+    v.non_negative("watchdog.depth_tolerance_m", w.depth_tolerance_m)?;
+    v.non_negative("watchdog.energy_margin_j", w.energy_margin_j)?;
+    v.non_negative("watchdog.energy_margin_fraction", w.energy_margin_fraction)?;
+    Ok(())
+}
+
+/// `[[faults]]`: times inside the run, joints of the robot, finite magnitudes. The feature
+/// numbers are checked against the board when the world is built (the board is an asset).
+fn faults(v: &V<'_>, sc: &crate::Scenario, n: usize) -> Result<(), ScenarioError> {
+    use crate::FaultSpec;
+    for (i, f) in sc.faults.iter().enumerate() {
+        let p = format!("faults[{i}]");
+        let start = f.start();
+        v.non_negative(&format!("{p}.start"), start)?;
+        if start >= sc.duration {
+            return Err(v.err(
+                &format!("{p}.start"),
+                format!(
+                    "{start} s is not inside the run (duration {} s)",
+                    sc.duration
+                ),
+            ));
+        }
+        if let Some(end) = f.end() {
+            v.finite(&format!("{p}.end"), end)?;
+            if end <= start {
+                return Err(v.err(
+                    &format!("{p}.end"),
+                    format!("must be after start ({start} s), got {end} s"),
+                ));
+            }
+            if end > sc.duration {
+                return Err(v.err(
+                    &format!("{p}.end"),
+                    format!("{end} s is after the end of the run ({} s)", sc.duration),
+                ));
+            }
+        }
+        let joint = |j: usize| -> Result<(), ScenarioError> {
+            if (1..=n).contains(&j) {
+                Ok(())
+            } else {
+                Err(v.err(
+                    &format!("{p}.joint"),
+                    format!("joints are numbered 1 to {n}, got {j}"),
+                ))
+            }
+        };
+        match f {
+            FaultSpec::Occlusion { feature, .. } => {
+                if *feature == 0 {
+                    return Err(v.err(
+                        &format!("{p}.feature"),
+                        "features are numbered from 1 (as u1, v1 in the trace), got 0",
+                    ));
+                }
+            }
+            FaultSpec::CameraFreeze { .. } | FaultSpec::CameraDrop { .. } => {}
+            FaultSpec::Payload {
+                mass_kg, offset_m, ..
+            } => {
+                v.positive(&format!("{p}.mass_kg"), *mass_kg)?;
+                v.all_finite(&format!("{p}.offset_m"), offset_m)?;
+            }
+            FaultSpec::TorqueDisturbance {
+                joint: j,
+                torque_nm,
+                ..
+            } => {
+                joint(*j)?;
+                v.finite(&format!("{p}.torque_nm"), *torque_nm)?;
+            }
+            FaultSpec::EncoderBias {
+                joint: j, bias_rad, ..
+            } => {
+                joint(*j)?;
+                v.finite(&format!("{p}.bias_rad"), *bias_rad)?;
+            }
+        }
+    }
     Ok(())
 }
 

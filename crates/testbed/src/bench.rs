@@ -333,21 +333,8 @@ impl TraceBench {
             .update(&input.input())
             .map_err(|e| anyhow!("{e}"))?;
         let nf = world.rig().feature_count();
-        let mut cols = vec!["t".to_string()];
-        for p in ["q", "dq", "tau"] {
-            for j in 1..=6 {
-                cols.push(format!("{p}{j}"));
-            }
-        }
-        for i in 1..=nf {
-            for s in [
-                "u", "v", "u_true", "v_true", "u_des", "v_des", "z", "z_hat", "visible",
-            ] {
-                let (a, b) = s.split_at(1);
-                cols.push(format!("{a}{i}{b}"));
-            }
-        }
-        cols.push("err_avg_px".into());
+        // The run loop's own columns, so the row costs what a real trace row costs.
+        let cols = crate::run::trace_columns(nf);
         let path = temp_trace_path();
         let writer = TraceWriter::create(&path, cols).context("creating the bench trace")?;
         Ok(Self {
@@ -356,6 +343,11 @@ impl TraceBench {
             path,
             input,
         })
+    }
+
+    /// Columns per row.
+    pub fn columns(&self) -> usize {
+        self.writer.as_ref().map_or(0, |w| w.num_columns())
     }
 
     /// Builds and writes one row.
@@ -370,6 +362,8 @@ impl TraceBench {
         row.extend(r.q.iter().map(|v| Some(*v)));
         row.extend(r.dq.iter().map(|v| Some(*v)));
         row.extend(self.world.plant.applied_torque().iter().map(|v| Some(*v)));
+        // tau_dist, qlim, vlim (0 here: no disturbance, inside the limits).
+        row.extend(std::iter::repeat_n(Some(0.0), 3 * r.q.len()));
         for i in 0..r.pixels.len() {
             let p = r.pixels[i];
             row.push(p.map(|p| p[0]));
@@ -506,7 +500,11 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         eprintln!("bench: trace row");
         let mut tb = TraceBench::new(&base, &inputs)?;
         let r = time_for(seconds, 100, || timed(|| tb.row()))?;
-        line(&mut out, "trace row (telemetry + CSV line, 57 columns)", r);
+        line(
+            &mut out,
+            &format!("trace row (telemetry + CSV line, {} columns)", tb.columns()),
+            r,
+        );
     }
 
     // Closed loop through run() itself.

@@ -4,10 +4,12 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod faults;
 pub mod run;
 pub mod setup;
 pub mod study;
 pub mod trajectory;
+pub mod watchdog;
 
 use std::path::{Path, PathBuf};
 

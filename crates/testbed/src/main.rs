@@ -159,14 +159,24 @@ struct BenchArgs {
     only: Option<String>,
 }
 
+/// Exit status of a run stopped by the user (Ctrl-C / SIGINT), after its trace and summary are
+/// written: 128 + SIGINT, as a shell reports a command killed by it, so that scripts stop too.
+const EXIT_INTERRUPTED: i32 = 130;
+/// Exit status of a run stopped early by the watchdog or a controller or plant failure (its
+/// trace and summary are written; the summary says why).
+const EXIT_STOPPED_EARLY: i32 = 3;
+
 fn main() {
-    if let Err(e) = real_main() {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+    match real_main() {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
     }
 }
 
-fn real_main() -> Result<()> {
+fn real_main() -> Result<i32> {
     let cli = Cli::parse();
     let root = repo_root();
     match cli.command {
@@ -177,16 +187,16 @@ fn real_main() -> Result<()> {
                     Err(e) => println!("{name:<12} (unreadable: {e})"),
                 }
             }
-            Ok(())
+            Ok(0)
         }
-        Some(Command::Table5(args)) => table5(&args, &root),
-        Some(Command::Sweep(args)) => sweep(&args, &root),
+        Some(Command::Table5(args)) => table5(&args, &root).map(|()| 0),
+        Some(Command::Sweep(args)) => sweep(&args, &root).map(|()| 0),
         Some(Command::Bench(args)) => {
             print!(
                 "{}",
                 testbed::bench::run_bench(&root, args.seconds, args.only.as_deref())?
             );
-            Ok(())
+            Ok(0)
         }
         None => {
             let Some(name) = cli.scenario else {
@@ -197,13 +207,12 @@ fn real_main() -> Result<()> {
     }
 }
 
-fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<()> {
+/// Exit status 0 for a complete run, [`EXIT_INTERRUPTED`] after Ctrl-C, [`EXIT_STOPPED_EARLY`]
+/// for another early stop; the trace is finished and the summary printed and written in all
+/// three cases.
+fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
     let world = load_world(name, root)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed));
-    }
+    let stop = stop_flag();
     let default_rrd = root.join("out").join(format!("{}.rrd", world.name));
     let rrd = args.rrd.clone().unwrap_or(default_rrd);
     let sink = match args.rerun {
@@ -230,17 +239,35 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<()> {
         record_inputs: false,
     };
     let result = run(world, &options)?;
-    print!("{}", result.summary.render());
+    let summary = &result.summary;
+    print!("{}", summary.render());
     if let Some(p) = &args.summary_json {
-        std::fs::write(p, serde_json::to_string_pretty(&result.summary)?)?;
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(p, serde_json::to_string_pretty(summary)?)?;
     }
-    Ok(())
+    Ok(if summary.complete {
+        0
+    } else if summary.interrupted {
+        EXIT_INTERRUPTED
+    } else {
+        EXIT_STOPPED_EARLY
+    })
 }
 
+/// The flag Ctrl-C sets: the loop stops at the end of its step and keeps its data. A second
+/// Ctrl-C exits at once (status 130; a trace then stays `FILE.partial`).
 fn stop_flag() -> Arc<AtomicBool> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
-    let _ = ctrlc::set_handler(move || s.store(true, Ordering::Relaxed));
+    let _ = ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            eprintln!("interrupted again: exiting now");
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        eprintln!("interrupted: stopping at the end of this step (Ctrl-C again to exit now)");
+    });
     stop
 }
 

@@ -1,5 +1,14 @@
 //! The run loop: physics at its dt, the controller at its rate with torques held between updates
 //! (zero-order hold), the camera at its frame rate with its latency. Deterministic for a seed.
+//!
+//! Issue 7's robustness machinery enters the loop through small hooks, each marked in the code:
+//! "fault hook" ([`crate::faults`]: occlusion on the captured visibility, freeze and drop on the
+//! delivered frame, encoder bias on the controller's q, disturbance and payload on the plant
+//! before its step, the error around each fault at every update) and "watchdog hook"
+//! ([`crate::watchdog`]: q and q̇ every step, pixels every frame, τ every update, controller
+//! signals, estimates and the energy balance at its check rate, the work before each step). A
+//! watchdog trip stops the loop like any early stop: the trace keeps every row written so far
+//! and gets its final name, and the summary says `complete: false` with the diagnosis.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -18,7 +27,9 @@ use vs_recorder::{
 use vs_robot::CollisionShape;
 use vs_vision::Visibility;
 
+use crate::faults::{FaultReport, Faults};
 use crate::setup::World;
+use crate::watchdog::{EnergyBalance, Watchdog, WatchdogTrip};
 
 /// Convergence threshold of the paper: average pixel error of the four features below 10 px.
 pub const CONVERGENCE_PX: f64 = 10.0;
@@ -102,6 +113,10 @@ pub struct Summary {
     pub frames: u64,
     /// Frames dropped by the sensor.
     pub frames_dropped: u64,
+    /// Frames delivered with a frozen image (a `camera_freeze` fault).
+    pub frames_frozen: u64,
+    /// Frames withheld by a `camera_drop` fault (not counted in `frames`).
+    pub frames_withheld: u64,
     /// Warnings raised by the controller, by kind (control updates with that warning).
     pub warnings: BTreeMap<String, u64>,
     /// Largest increase of V between control updates (Lyapunov check), if evaluated.
@@ -110,6 +125,19 @@ pub struct Summary {
     pub lyapunov_start_end: Option<(f64, f64)>,
     /// Why the run stopped before its duration, if it did.
     pub stopped_early: Option<String>,
+    /// Whether the run reached its duration: false when it was stopped early (by the watchdog, a
+    /// controller or plant failure, or the user).
+    pub complete: bool,
+    /// Whether the user stopped it ([`RunOptions::stop`], Ctrl-C in the CLI).
+    pub interrupted: bool,
+    /// The watchdog's diagnosis, when it stopped the run.
+    pub watchdog: Option<WatchdogTrip>,
+    /// The energy balance the watchdog kept, when it checked it.
+    pub energy_balance: Option<EnergyBalance>,
+    /// How the controller coped with each fault of the scenario's `[[faults]]`.
+    pub faults: Vec<FaultReport>,
+    /// What the joints did against their URDF limits (the plant's [`vs_plant::LimitReport`]).
+    pub limits: LimitSummary,
     /// Wall-clock time of the loop (s).
     pub wall_s: f64,
     /// Simulated seconds per wall second.
@@ -122,6 +150,111 @@ pub struct Summary {
     pub rrd: Option<String>,
     /// Notes from setting up (re-orthonormalised rotations, viewer fallback).
     pub notes: Vec<String>,
+}
+
+/// The plant's [`vs_plant::LimitReport`] in the summary.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct LimitSummary {
+    /// Whether rapier enforced the position limits.
+    pub position_limits_enforced: bool,
+    /// Physics steps observed.
+    pub steps: u64,
+    /// Per joint.
+    pub joints: Vec<JointLimitSummary>,
+}
+
+/// One joint's [`vs_plant::JointLimitReport`].
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct JointLimitSummary {
+    /// URDF joint name.
+    pub name: String,
+    /// Position limits [lower, upper] (rad); `None` for a continuous joint.
+    pub position_limits: Option<[f64; 2]>,
+    /// Velocity limit (rad/s).
+    pub velocity_limit: f64,
+    /// Steps that ended at (or past) a position limit.
+    pub steps_at_position_limit: u64,
+    /// When the first did (s).
+    pub first_at_position_limit_s: Option<f64>,
+    /// Largest excursion past a position limit (rad).
+    pub max_position_excess_rad: f64,
+    /// Steps that ended over the velocity limit.
+    pub steps_over_velocity_limit: u64,
+    /// When the first did (s).
+    pub first_over_velocity_limit_s: Option<f64>,
+    /// Largest |q̇| (rad/s).
+    pub max_abs_velocity: f64,
+}
+
+impl LimitSummary {
+    /// Lines for [`Summary::render`]: the joints that met a limit, or one line saying none did.
+    pub fn render(&self) -> String {
+        let enforced = if self.position_limits_enforced {
+            "enforced"
+        } else {
+            "not enforced"
+        };
+        let hit: Vec<&JointLimitSummary> = self
+            .joints
+            .iter()
+            .filter(|j| j.steps_at_position_limit > 0 || j.steps_over_velocity_limit > 0)
+            .collect();
+        if hit.is_empty() {
+            return format!(
+                "  joint limits: none reached (position limits {enforced}, velocity limits monitored) in {} steps\n",
+                self.steps
+            );
+        }
+        let mut s = format!("  joint limits (position limits {enforced}):\n");
+        let t = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.3} s"));
+        for j in hit {
+            let mut parts = Vec::new();
+            if j.steps_at_position_limit > 0 {
+                parts.push(format!(
+                    "{} steps at a position limit {:?} rad (first {}, max excess {:.1e} rad)",
+                    j.steps_at_position_limit,
+                    j.position_limits.unwrap_or([f64::NAN; 2]),
+                    t(j.first_at_position_limit_s),
+                    j.max_position_excess_rad
+                ));
+            }
+            if j.steps_over_velocity_limit > 0 {
+                parts.push(format!(
+                    "{} steps over {} rad/s (first {}, peak {:.3} rad/s)",
+                    j.steps_over_velocity_limit,
+                    j.velocity_limit,
+                    t(j.first_over_velocity_limit_s),
+                    j.max_abs_velocity
+                ));
+            }
+            s += &format!("    {}: {}\n", j.name, parts.join("; "));
+        }
+        s
+    }
+}
+
+impl From<&vs_plant::LimitReport> for LimitSummary {
+    fn from(r: &vs_plant::LimitReport) -> Self {
+        Self {
+            position_limits_enforced: r.position_limits_enforced,
+            steps: r.steps,
+            joints: r
+                .joints
+                .iter()
+                .map(|j| JointLimitSummary {
+                    name: j.name.clone(),
+                    position_limits: j.position_limits,
+                    velocity_limit: j.velocity_limit,
+                    steps_at_position_limit: j.steps_at_position_limit,
+                    first_at_position_limit_s: j.first_at_position_limit,
+                    max_position_excess_rad: j.max_position_excess,
+                    steps_over_velocity_limit: j.steps_over_velocity_limit,
+                    first_over_velocity_limit_s: j.first_over_velocity_limit,
+                    max_abs_velocity: j.max_abs_velocity,
+                })
+                .collect(),
+        }
+    }
 }
 
 /// One sample of the run at a control update, kept in memory for tests and studies.
@@ -263,18 +396,26 @@ impl StageClock {
     }
 }
 
-fn trace_columns(nf: usize) -> Vec<String> {
+/// The trace's column names for `nf` features (README, "Trace columns").
+pub fn trace_columns(nf: usize) -> Vec<String> {
     let mut c = vec!["t".to_string()];
-    for p in ["q", "dq", "tau"] {
+    for p in ["q", "dq", "tau", "tau_dist", "qlim", "vlim"] {
         for j in 1..=6 {
             c.push(format!("{p}{j}"));
         }
     }
     for i in 1..=nf {
-        for s in [
-            "u", "v", "u_true", "v_true", "u_des", "v_des", "z", "z_hat", "visible",
+        for (a, b) in [
+            ("u", ""),
+            ("v", ""),
+            ("u", "_true"),
+            ("v", "_true"),
+            ("u", "_des"),
+            ("v", "_des"),
+            ("z", ""),
+            ("z", "_hat"),
+            ("visible", ""),
         ] {
-            let (a, b) = s.split_at(1);
             c.push(format!("{a}{i}{b}"));
         }
     }
@@ -455,9 +596,13 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     };
     let armature =
         nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&sc.plant.armature));
+    // Issue 7: the scenario's faults and the numerical watchdog (hooks marked "fault hook" and
+    // "watchdog hook" below).
+    let mut faults =
+        Faults::new(&sc.faults, n, nf).with_context(|| world.loaded.path.display().to_string())?;
+    let mut watchdog = Watchdog::new(&world)?;
     let mut clock = StageClock::new(options.profile);
     let start = Instant::now();
-    let tail_start = (duration - 10.0).max(0.0);
     let mut step = 0u64;
     while step < n_steps {
         clock.mark();
@@ -466,11 +611,21 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 "stopped by the user at t = {:.3} s",
                 step as f64 * dt
             ));
+            summary.interrupted = true;
             break;
         }
         let t = step as f64 * dt;
         let q = world.plant.q();
         let dq = world.plant.dq();
+        // Watchdog hook: the plant's state, and the energy balance at its check rate.
+        if let Err(trip) = watchdog
+            .check_state(t, &q, &dq)
+            .and_then(|()| watchdog.check_energy(t, &world.model, &world.truth.theta_d, &q, &dq))
+        {
+            summary.stopped_early = Some(trip.to_string());
+            summary.watchdog = Some(trip);
+            break;
+        }
         clock.lap(0, true);
         let control_due = step.is_multiple_of(every_control);
         // Camera: ray checks only when a frame is taken.
@@ -484,12 +639,21 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 .scene
                 .visibility(&q)
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
+            // Fault hook: occluded features are captured as not visible.
+            faults.occlude(t, &mut last_vis);
             world
                 .sensor
                 .capture(t, world.scene.rig().camera(), &last_vis);
             summary.features_lost += last_vis.iter().filter(|v| !v.visible).count() as u64;
         }
-        if let Some(frame) = world.sensor.poll(t) {
+        // Fault hook: a camera drop withholds the frame, a freeze repeats the last image.
+        if let Some(frame) = faults.deliver(t, world.sensor.poll(t)) {
+            // Watchdog hook: the delivered pixels.
+            if let Err(trip) = watchdog.check_pixels(t, &frame.pixels) {
+                summary.stopped_early = Some(trip.to_string());
+                summary.watchdog = Some(trip);
+                break;
+            }
             pixels = frame.pixels;
             pixel_time = frame.t_capture;
             new_frame = true;
@@ -514,10 +678,12 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             clock.lap(2, true);
         }
         if control_due {
+            // Fault hook: the encoders the controller reads (an encoder bias).
+            let q_read = faults.encoders(t, &q);
             let input = ControlInput {
                 t,
                 dt: dt * every_control as f64,
-                q: &q,
+                q: q_read,
                 dq: &dq,
                 pixels: &pixels,
                 pixel_age: t - pixel_time,
@@ -528,7 +694,7 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 inputs.push(RecordedInput {
                     t,
                     dt: input.dt,
-                    q: q.clone(),
+                    q: q_read.to_vec(),
                     dq: dq.clone(),
                     pixels: pixels.clone(),
                     pixel_age: input.pixel_age,
@@ -545,13 +711,29 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                     break;
                 }
             };
+            // Watchdog hook: the torque, and the controller's signals and estimates at the
+            // check rate.
+            if let Err(trip) = watchdog
+                .check_torque(t, &out.tau)
+                .and_then(|()| watchdog.check_controller(t, world.controller.as_ref()))
+            {
+                summary.stopped_early = Some(trip.to_string());
+                summary.watchdog = Some(trip);
+                break;
+            }
             clock.lap(3, true);
             let mut kinds: Vec<WarningKind> = out.warnings.iter().map(|w| w.kind).collect();
             kinds.dedup();
             for k in kinds {
                 *summary.warnings.entry(format!("{k:?}")).or_default() += 1;
             }
-            let report = world.plant.apply_torque(&out.tau)?;
+            let report = match world.plant.apply_torque(&out.tau) {
+                Ok(r) => r,
+                Err(e) => {
+                    summary.stopped_early = Some(format!("plant refused the torque: {e}"));
+                    break;
+                }
+            };
             for (p, a) in summary.peak_torque.iter_mut().zip(&report.applied) {
                 *p = p.max(a.abs());
             }
@@ -584,11 +766,9 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             if err_avg.is_finite() {
                 sum_sq += err_avg * err_avg;
                 count += 1;
-                if t >= tail_start {
-                    last10.0 += err_avg * err_avg;
-                    last10.1 += 1;
-                }
             }
+            // Fault hook: the error around each fault.
+            faults.observe_error(t, err_avg, CONVERGENCE_PX);
             if err_avg < CONVERGENCE_PX {
                 summary.convergent_time_s.get_or_insert(t);
                 below_since.get_or_insert(t);
@@ -647,6 +827,20 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
                 })?;
             }
         }
+        // Fault hook: disturbance torque and payloads on the plant for the step from t, set
+        // before the trace row that shows them (a payload also changes the truth that the
+        // Lyapunov check and the energy balance use).
+        match faults.before_plant_step(t, &mut world.plant, &world.model) {
+            Ok(Some(theta)) => {
+                watchdog.rebase_energy(&world.model, &world.truth.theta_d, &theta, &q, &dq)?;
+                world.truth.theta_d = theta;
+            }
+            Ok(None) => {}
+            Err(e) => {
+                summary.stopped_early = Some(format!("fault injection failed: {e:#}"));
+                break;
+            }
+        }
         if rec.is_enabled() && step.is_multiple_of(scene_every) {
             let link_poses = world.plant.link_poses();
             let cam = world
@@ -688,6 +882,14 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             row.extend(q.iter().map(|v| Some(*v)));
             row.extend(dq.iter().map(|v| Some(*v)));
             row.extend(world.plant.applied_torque().iter().map(|v| Some(*v)));
+            row.extend(world.plant.disturbance().iter().map(|v| Some(*v)));
+            let limits = world.plant.limit_state();
+            row.extend(limits.iter().map(|l| Some(f64::from(l.position.sign()))));
+            row.extend(
+                limits
+                    .iter()
+                    .map(|l| Some(if l.over_velocity { 1.0 } else { 0.0 })),
+            );
             for i in 0..nf {
                 row.push(pixels[i].map(|p| p[0]));
                 row.push(pixels[i].map(|p| p[1]));
@@ -703,6 +905,13 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             tw.write_row(&row)?;
         }
         clock.lap(7, true);
+        // Watchdog hook: the work of the torque held over this step.
+        watchdog.add_work(
+            &dq,
+            world.plant.applied_torque(),
+            world.plant.disturbance(),
+            dt,
+        );
         if let Err(e) = world.plant.step() {
             summary.stopped_early = Some(format!("plant failure: {e}"));
             step += 1;
@@ -728,6 +937,15 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     } else {
         f64::NAN
     };
+    // Over the last 10 s actually run (a run stopped early included).
+    let tail_start = summary.simulated_s - 10.0;
+    for x in samples
+        .iter()
+        .filter(|x| x.t >= tail_start && x.err_avg_px.is_finite())
+    {
+        last10.0 += x.err_avg_px * x.err_avg_px;
+        last10.1 += 1;
+    }
     summary.rms_error_last_10s_px = if last10.1 > 0 {
         (last10.0 / last10.1 as f64).sqrt()
     } else {
@@ -743,9 +961,13 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     summary.real_time_factor = summary.simulated_s / wall.max(1e-9);
     summary.steps = step;
     summary.rrd = rec.rrd_path().map(|p| p.display().to_string());
+    summary.complete = summary.stopped_early.is_none() && step >= n_steps;
+    summary.energy_balance = watchdog.energy_balance();
+    summary.faults = faults.reports(summary.simulated_s);
+    (summary.frames_frozen, summary.frames_withheld) = faults.frame_counts();
+    summary.limits = LimitSummary::from(world.plant.limit_report());
     if let Some(tw) = trace {
-        let complete = summary.stopped_early.is_none();
-        let path = tw.finish(complete)?;
+        let path = tw.finish(summary.complete)?;
         summary.trace = Some(path.display().to_string());
     }
     rec.finish()?;
@@ -794,8 +1016,29 @@ impl Summary {
             "  frames {} (dropped {}), feature-frames not visible: {}\n",
             self.frames, self.frames_dropped, self.features_lost
         );
+        if self.frames_frozen + self.frames_withheld > 0 {
+            s += &format!(
+                "  camera faults: {} frames frozen, {} withheld\n",
+                self.frames_frozen, self.frames_withheld
+            );
+        }
         if !self.warnings.is_empty() {
             s += &format!("  controller warnings (updates): {:?}\n", self.warnings);
+        }
+        s += &self.limits.render();
+        for f in &self.faults {
+            s += &format!("  fault {}: {}\n", f.index, f.render());
+        }
+        if let Some(e) = &self.energy_balance {
+            s += &format!(
+                "  energy balance: E(0) {:.3} J, largest E − E(0) − W⁺ {:.3e} J at {:.2} s ({} checks; {:.1} J put in, {:.1} J through the joints)\n",
+                e.initial_j,
+                e.max_excess_j,
+                e.max_excess_t,
+                e.checks,
+                e.energy_in_j,
+                e.energy_through_joints_j
+            );
         }
         if let (Some(inc), Some((a, b))) = (self.lyapunov_max_increase, self.lyapunov_start_end) {
             s +=
@@ -812,8 +1055,19 @@ impl Summary {
             s += &format!("  rerun recording: {r}\n");
         }
         if let Some(e) = &self.stopped_early {
-            s += &format!("  STOPPED EARLY: {e}\n");
+            s += &format!(
+                "  STOPPED EARLY{}: {e}\n",
+                if self.interrupted {
+                    " (interrupted)"
+                } else {
+                    ""
+                }
+            );
         }
+        s += &format!(
+            "  complete: {}   interrupted: {}\n",
+            self.complete, self.interrupted
+        );
         for n in &self.notes {
             s += &format!("  note: {n}\n");
         }

@@ -1,0 +1,399 @@
+//! Fault injection for the run loop (issue 7): the `[[faults]]` of a scenario
+//! ([`vs_scenario::FaultSpec`]) applied at their times, and how the controller coped with each.
+//!
+//! Where each kind acts, all outside the controller, which is never told:
+//!
+//! - `occlusion`: on the visibility the camera captures (before the sensor's noise, drops and
+//!   latency), so the frames taken in the window report the feature not visible;
+//! - `camera_freeze`: on the delivered frames: they keep arriving, with the pixels of the last
+//!   frame delivered before the freeze (a camera whose image stopped updating);
+//! - `camera_drop`: on the delivered frames: none arrives in the window;
+//! - `payload`: on the plant ([`vs_plant::Plant::add_payload`]) and on the truth the evaluation
+//!   uses (θ_d of the Lyapunov function and the energy watchdog);
+//! - `torque_disturbance`: on the plant ([`vs_plant::Plant::set_disturbance`]), added to the
+//!   clamped motor torque; the trace's `tau{j}` stay the motor torque, `tau_dist{j}` hold this;
+//! - `encoder_bias`: on the joint positions the controller receives; the plant, the camera and
+//!   the trace keep the true q.
+//!
+//! The report per fault ([`FaultReport`]) is measured on the average pixel error at the control
+//! updates: its peak during the fault and after it, and the recovery time, the time from the
+//! fault's end (a window fault) or its onset (a step fault) until the error is back below the
+//! convergence threshold.
+
+use anyhow::{Result, bail};
+use nalgebra::{DVector, Point3};
+use serde::Serialize;
+use vs_plant::Plant;
+use vs_robot::RobotModel;
+use vs_scenario::FaultSpec;
+use vs_vision::{Frame, Visibility};
+
+/// How one fault went, for the run summary.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct FaultReport {
+    /// Position in the scenario's `[[faults]]` (0-based, as `faults[i]` in errors).
+    pub index: usize,
+    /// The fault's `kind`.
+    pub kind: String,
+    /// One line: what and when.
+    pub description: String,
+    /// Onset (s).
+    pub start_s: f64,
+    /// End of a window fault (s); `None` for a step fault (it lasts to the end of the run).
+    pub end_s: Option<f64>,
+    /// Whether the run reached its onset.
+    pub applied: bool,
+    /// Average error at the last control update before the onset (px).
+    pub error_at_onset_px: Option<f64>,
+    /// Peak average error while it acted: the window of a window fault, from the onset to the
+    /// end of the run for a step fault (px).
+    pub peak_error_during_px: Option<f64>,
+    /// Peak average error from the end of a window fault to the end of the run (px); `None` for
+    /// a step fault.
+    pub peak_error_after_px: Option<f64>,
+    /// Whether the average error went above the threshold at or after the onset.
+    pub exceeded_threshold: bool,
+    /// Time from the reference (the end of a window fault, the onset of a step fault) until the
+    /// average error was back below the threshold: 0 when it never was above it from the
+    /// reference on; otherwise until the first time below after it first went (or was) above;
+    /// `None`: never.
+    pub recovery_time_s: Option<f64>,
+    /// Time from the reference after which the average error stayed below the threshold to the
+    /// end of the run; `None`: it did not.
+    pub settled_after_s: Option<f64>,
+}
+
+impl FaultReport {
+    /// One line for the summary.
+    pub fn render(&self) -> String {
+        let px = |v: Option<f64>| v.map_or("—".to_string(), |v| format!("{v:.2} px"));
+        let s = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
+        if !self.applied {
+            return format!("{}: not reached", self.description);
+        }
+        let mut line = format!(
+            "{}: error at onset {}, peak during {}",
+            self.description,
+            px(self.error_at_onset_px),
+            px(self.peak_error_during_px)
+        );
+        if self.end_s.is_some() {
+            line += &format!(", peak after {}", px(self.peak_error_after_px));
+        }
+        line += &format!(
+            "; back below threshold {} after {}, stays below {} after",
+            s(self.recovery_time_s),
+            if self.end_s.is_some() {
+                "its end"
+            } else {
+                "onset"
+            },
+            s(self.settled_after_s)
+        );
+        line
+    }
+}
+
+/// Per-fault bookkeeping of the error.
+#[derive(Clone, Debug, Default)]
+struct Track {
+    applied: bool,
+    /// A payload fixed to the plant (done once).
+    fixed: bool,
+    onset: Option<f64>,
+    onset_error: Option<f64>,
+    peak_during: Option<f64>,
+    peak_after: Option<f64>,
+    exceeded: bool,
+    /// Above the threshold at or after the reference (before `recovered`).
+    above_after_reference: bool,
+    /// First time below the threshold after that.
+    recovered: Option<f64>,
+    below_since: Option<f64>,
+}
+
+fn max_opt(a: Option<f64>, v: f64) -> Option<f64> {
+    Some(a.map_or(v, |a| a.max(v)))
+}
+
+/// The faults of one run and their state.
+pub struct Faults {
+    specs: Vec<FaultSpec>,
+    tracks: Vec<Track>,
+    /// Error at the previous control update, for `error_at_onset_px`.
+    last_error: Option<f64>,
+    /// Pixels of the last frame delivered while not frozen (what a freeze repeats).
+    last_live: Option<Vec<Option<[f64; 2]>>>,
+    /// Encoder readings handed to the controller.
+    measured_q: Vec<f64>,
+    /// Disturbance torque of the current step, per joint.
+    disturbance: Vec<f64>,
+    /// Whether a disturbance was set on the plant last step (to clear it once).
+    disturbing: bool,
+    /// The true robot with the payloads picked up so far (`None` before the first).
+    loaded_model: Option<RobotModel>,
+    /// Frames that arrived frozen, and frames withheld by a drop.
+    frozen_frames: u64,
+    withheld_frames: u64,
+}
+
+impl Faults {
+    /// The faults of a scenario, checked against the robot (`dof` joints) and board
+    /// (`features` features); an error names the field as `faults[i].…`.
+    pub fn new(specs: &[FaultSpec], dof: usize, features: usize) -> Result<Self> {
+        for (i, f) in specs.iter().enumerate() {
+            match *f {
+                FaultSpec::Occlusion { feature, .. } if !(1..=features).contains(&feature) => {
+                    bail!(
+                        "field `faults[{i}].feature`: the board has {features} features (numbered from 1), got {feature}"
+                    )
+                }
+                FaultSpec::TorqueDisturbance { joint, .. }
+                | FaultSpec::EncoderBias { joint, .. }
+                    if !(1..=dof).contains(&joint) =>
+                {
+                    bail!(
+                        "field `faults[{i}].joint`: the robot has {dof} joints (numbered from 1), got {joint}"
+                    )
+                }
+                _ => {}
+            }
+        }
+        Ok(Self {
+            specs: specs.to_vec(),
+            tracks: vec![Track::default(); specs.len()],
+            last_error: None,
+            last_live: None,
+            measured_q: vec![0.0; dof],
+            disturbance: vec![0.0; dof],
+            disturbing: false,
+            loaded_model: None,
+            frozen_frames: 0,
+            withheld_frames: 0,
+        })
+    }
+
+    /// Whether the scenario has no faults.
+    pub fn is_empty(&self) -> bool {
+        self.specs.is_empty()
+    }
+
+    /// Frames delivered frozen and frames withheld by a drop so far.
+    pub fn frame_counts(&self) -> (u64, u64) {
+        (self.frozen_frames, self.withheld_frames)
+    }
+
+    /// Hook: the visibility about to be captured at t; occluded features are marked not visible.
+    pub fn occlude(&self, t: f64, visibility: &mut [Visibility]) {
+        for f in &self.specs {
+            if let FaultSpec::Occlusion { feature, .. } = *f
+                && f.active(t)
+                && let Some(v) = visibility.get_mut(feature - 1)
+            {
+                v.visible = false;
+            }
+        }
+    }
+
+    /// Hook: the frame the sensor delivers at t (if any) as the controller gets it: withheld
+    /// during a drop, with the last live image during a freeze.
+    pub fn deliver(&mut self, t: f64, frame: Option<Frame>) -> Option<Frame> {
+        let mut frame = frame?;
+        let active = |k: &str| self.specs.iter().any(|f| f.kind() == k && f.active(t));
+        if active("camera_drop") {
+            self.withheld_frames += 1;
+            return None;
+        }
+        if active("camera_freeze") {
+            if let Some(live) = &self.last_live {
+                frame.pixels.clone_from(live);
+                self.frozen_frames += 1;
+            } else {
+                // Frozen before any image arrived: it stays this first one.
+                self.last_live = Some(frame.pixels.clone());
+            }
+        } else {
+            self.last_live = Some(frame.pixels.clone());
+        }
+        Some(frame)
+    }
+
+    /// Hook: the joint positions the controller reads at t (true q plus any encoder bias).
+    pub fn encoders(&mut self, t: f64, q: &[f64]) -> &[f64] {
+        self.measured_q.copy_from_slice(q);
+        for f in &self.specs {
+            if let FaultSpec::EncoderBias {
+                joint, bias_rad, ..
+            } = *f
+                && f.active(t)
+            {
+                self.measured_q[joint - 1] += bias_rad;
+            }
+        }
+        &self.measured_q
+    }
+
+    /// Hook, before the plant steps from t: sets the disturbance torque on the plant and fixes
+    /// the payloads due. Returns the new true θ_d when a payload was picked up (the caller
+    /// updates the evaluation's truth and the energy reference).
+    pub fn before_plant_step(
+        &mut self,
+        t: f64,
+        plant: &mut Plant,
+        model: &RobotModel,
+    ) -> Result<Option<DVector<f64>>> {
+        if self.specs.is_empty() {
+            return Ok(None);
+        }
+        self.disturbance.iter_mut().for_each(|d| *d = 0.0);
+        let mut any = false;
+        let mut theta = None;
+        for (f, track) in self.specs.iter().zip(&mut self.tracks) {
+            match *f {
+                FaultSpec::TorqueDisturbance {
+                    joint, torque_nm, ..
+                } if f.active(t) => {
+                    self.disturbance[joint - 1] += torque_nm;
+                    any = true;
+                }
+                FaultSpec::Payload {
+                    start,
+                    mass_kg,
+                    offset_m,
+                } if t >= start && !track.fixed => {
+                    let com = Point3::from(offset_m);
+                    plant.add_payload(mass_kg, com)?;
+                    let base = self.loaded_model.as_ref().unwrap_or(model);
+                    let loaded = base.with_tool_payload(mass_kg, com, nalgebra::Matrix3::zeros());
+                    theta = Some(loaded.inertial_parameters());
+                    self.loaded_model = Some(loaded);
+                    track.fixed = true;
+                    track.applied = true;
+                }
+                _ => {}
+            }
+        }
+        if any || self.disturbing {
+            plant.set_disturbance(&self.disturbance)?;
+            self.disturbing = any;
+        }
+        Ok(theta)
+    }
+
+    /// Hook: the average pixel error at a control update at t.
+    pub fn observe_error(&mut self, t: f64, err: f64, threshold: f64) {
+        for (f, tr) in self.specs.iter().zip(&mut self.tracks) {
+            let start = f.start();
+            if t < start {
+                continue;
+            }
+            if tr.onset.is_none() {
+                tr.onset = Some(t);
+                tr.applied = true;
+                tr.onset_error = self.last_error.or(Some(err)).filter(|e| e.is_finite());
+            }
+            if !err.is_finite() {
+                continue;
+            }
+            let in_window = f.end().is_none_or(|e| t < e);
+            if in_window {
+                tr.peak_during = max_opt(tr.peak_during, err);
+            } else {
+                tr.peak_after = max_opt(tr.peak_after, err);
+            }
+            if err >= threshold {
+                tr.exceeded = true;
+            }
+            // Recovery is timed from the end of a window fault, from the onset of a step fault.
+            let reference = f.end().unwrap_or(start);
+            if t >= reference {
+                if err < threshold {
+                    if tr.above_after_reference {
+                        tr.recovered.get_or_insert(t);
+                    }
+                    tr.below_since.get_or_insert(t);
+                } else {
+                    if tr.recovered.is_none() {
+                        tr.above_after_reference = true;
+                    }
+                    tr.below_since = None;
+                }
+            }
+        }
+        self.last_error = Some(err);
+    }
+
+    /// The reports, at the end of a run that reached `t_end`.
+    pub fn reports(&self, t_end: f64) -> Vec<FaultReport> {
+        self.specs
+            .iter()
+            .zip(&self.tracks)
+            .enumerate()
+            .map(|(index, (f, tr))| {
+                let reference = f.end().unwrap_or(f.start());
+                let rel = |t: Option<f64>| t.map(|t| (t - reference).max(0.0));
+                let reached_reference = t_end >= reference;
+                FaultReport {
+                    index,
+                    kind: f.kind().to_string(),
+                    description: describe(f),
+                    start_s: f.start(),
+                    end_s: f.end(),
+                    applied: tr.applied,
+                    error_at_onset_px: tr.onset_error,
+                    peak_error_during_px: tr.peak_during,
+                    peak_error_after_px: if f.end().is_some() {
+                        tr.peak_after
+                    } else {
+                        None
+                    },
+                    exceeded_threshold: tr.exceeded,
+                    recovery_time_s: match (reached_reference, tr.above_after_reference) {
+                        (false, _) => None,
+                        (true, false) => Some(0.0),
+                        (true, true) => rel(tr.recovered),
+                    },
+                    settled_after_s: if reached_reference {
+                        rel(tr.below_since)
+                    } else {
+                        None
+                    },
+                }
+            })
+            .collect()
+    }
+}
+
+/// One line: the fault and its times.
+pub fn describe(f: &FaultSpec) -> String {
+    match *f {
+        FaultSpec::Occlusion {
+            feature,
+            start,
+            end,
+        } => format!("feature {feature} occluded {start:.3}-{end:.3} s"),
+        FaultSpec::CameraFreeze { start, end } => format!("camera frozen {start:.3}-{end:.3} s"),
+        FaultSpec::CameraDrop { start, end } => {
+            format!("camera dropped out {start:.3}-{end:.3} s")
+        }
+        FaultSpec::Payload {
+            start,
+            mass_kg,
+            offset_m,
+        } => format!(
+            "payload {mass_kg} kg at ({}, {}, {}) m in the tool frame from {start:.3} s",
+            offset_m[0], offset_m[1], offset_m[2]
+        ),
+        FaultSpec::TorqueDisturbance {
+            joint,
+            torque_nm,
+            start,
+            end,
+        } => format!("{torque_nm} N·m on joint {joint} {start:.3}-{end:.3} s"),
+        FaultSpec::EncoderBias {
+            joint,
+            bias_rad,
+            start,
+        } => format!("encoder bias {bias_rad} rad on joint {joint} from {start:.3} s"),
+    }
+}
