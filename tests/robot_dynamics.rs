@@ -73,6 +73,15 @@ fn products_without_the_matrix_equal_the_regressor_products() {
         worst_grad = worst_grad.max((y.transpose() * &s - grad).abs().max());
     }
     println!("max |Y_d θ − product| = {worst_tau:.3e}, max |Y_dᵀ s − product| = {worst_grad:.3e}");
+    // H v in one pass (the watchdog's kinetic energy) against the matrix.
+    let theta = model.inertial_parameters();
+    for _ in 0..20 {
+        let q = common::random_q(&model, &mut rng);
+        let v = common::random_vec(6, 2.0, &mut rng);
+        let h = model.mass_matrix(&q, &theta).unwrap();
+        let hv = model.mass_matrix_times(&q, &v, &theta).unwrap();
+        assert!((h * DVector::from_vec(v) - hv).abs().max() < 1e-12);
+    }
     assert!(worst_tau < 1e-10 && worst_grad < 1e-10);
 }
 

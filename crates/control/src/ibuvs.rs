@@ -210,10 +210,9 @@ pub struct InitialEstimates {
 
 /// The true quantities the Lyapunov function (52) needs; only an evaluator that knows the plant
 /// (the testbed) can supply them, the controller never uses them.
-#[derive(Clone, Debug)]
 pub struct LyapunovTruth<'a> {
-    /// H(q) of the plant.
-    pub mass_matrix: &'a DMatrix<f64>,
+    /// v ↦ H(q) v of the plant (its mass matrix times a joint vector; `None` if it cannot).
+    pub mass_times: &'a dyn Fn(&[f64]) -> Option<DVector<f64>>,
     /// θ_d of the plant.
     pub theta_d: &'a DVector<f64>,
     /// θ_k,i (pixel units).
@@ -244,6 +243,23 @@ pub struct Ibuvs {
     last_q_stack: DMatrix<f64>,
     /// Damped least squares for (33), carrying the eigenvectors of Q̂ᵀQ̂ between updates.
     solver: DampedSolver,
+    /// Reused buffers of the update.
+    rows: Vec<Row>,
+    parts: regressor::JacobianParts,
+    rhs: DVector<f64>,
+    err_stack: DVector<f64>,
+}
+
+/// One visible feature in an update: measured (optionally extrapolated) pixel, error, the
+/// reference image velocity of (31), ẑ and its two rows of Q̂ (32).
+#[derive(Clone, Debug)]
+struct Row {
+    i: usize,
+    y: [f64; 2],
+    err: [f64; 2],
+    dy_r: [f64; 2],
+    z_hat: f64,
+    q_hat: SMatrix<f64, 2, MAX_DOF>,
 }
 
 /// σ_min/σ_max of Q̂ (0 for an empty or non-finite one).
@@ -327,6 +343,12 @@ impl Ibuvs {
             visible: vec![false; n_features],
             last_q_stack: DMatrix::zeros(0, dof),
             solver: DampedSolver::default(),
+            rows: Vec::with_capacity(n_features),
+            parts: regressor::JacobianParts {
+                per_joint: Vec::with_capacity(dof),
+            },
+            rhs: DVector::zeros(0),
+            err_stack: DVector::zeros(0),
             cfg,
             model,
             mounting,
@@ -353,11 +375,12 @@ impl Ibuvs {
                     * (e[0].abs().powf(a1 + 1.0) + e[1].abs().powf(a1 + 1.0))
             })
             .sum();
-        let s = DVector::from_column_slice(&self.telemetry.s_q);
-        let v2 = if s.len() == truth.mass_matrix.nrows() {
-            0.5 * s.dot(&(truth.mass_matrix * &s))
-        } else {
-            0.0
+        let s = &self.telemetry.s_q;
+        let v2 = match (truth.mass_times)(s) {
+            Some(hs) if hs.len() == s.len() => {
+                0.5 * hs.iter().zip(s).map(|(a, b)| a * b).sum::<f64>()
+            }
+            _ => 0.0,
         };
         let mut v3 = 0.0;
         if self.cfg.psi_d_inv > 0.0 {
@@ -450,16 +473,11 @@ impl Controller for Ibuvs {
         let (a_dq, b_dq) = regressor::directional(&t_q, input.dq);
         let depth_row = regressor::depth_row(&t_q.r, &t_q.p);
 
-        // Per visible feature: measured (optionally extrapolated) pixel, error, ẏ_r, Q̂ rows.
-        struct Row {
-            i: usize,
-            y: [f64; 2],
-            err: [f64; 2],
-            dy_r: [f64; 2],
-            z_hat: f64,
-            q_hat: SMatrix<f64, 2, MAX_DOF>,
-        }
-        let mut rows: Vec<Row> = Vec::with_capacity(nf);
+        // Per visible feature (see [`Row`]). The buffers are the controller's, reused: no
+        // allocation per update once sized.
+        let mut rows = std::mem::take(&mut self.rows);
+        rows.clear();
+        let mut parts = std::mem::take(&mut self.parts);
         let mut err_inf_px = 0.0_f64;
         for i in 0..nf {
             if let (Some(p), yd) = (input.pixels[i], input.desired.y[i]) {
@@ -497,7 +515,7 @@ impl Controller for Ibuvs {
                 ));
             }
             let mut y = [p[0] / s, p[1] / s];
-            let parts = regressor::JacobianParts::new(&t_q, &self.theta_k[i]);
+            parts.recompute(&t_q, &self.theta_k[i]);
             if self.cfg.predict_pixels && input.pixel_age > 0.0 {
                 // ŷ̇ = D̂(y) q̇ / ẑ (22) at the measured pixel.
                 let (mut du, mut dv) = (0.0, 0.0);
@@ -534,9 +552,14 @@ impl Controller for Ibuvs {
 
         // (33)-(34): q̇_r = Q̂⁺ Ẑ ẏ_r over the visible features.
         let m = 2 * rows.len();
-        let mut q_stack = DMatrix::zeros(m, n);
-        let mut rhs = DVector::zeros(m);
-        let mut err_stack = DVector::zeros(m);
+        let mut q_stack = std::mem::take(&mut self.last_q_stack);
+        let mut rhs = std::mem::take(&mut self.rhs);
+        let mut err_stack = std::mem::take(&mut self.err_stack);
+        if q_stack.shape() != (m, n) {
+            q_stack = DMatrix::zeros(m, n);
+            rhs = DVector::zeros(m);
+            err_stack = DVector::zeros(m);
+        }
         for (k, r) in rows.iter().enumerate() {
             q_stack
                 .view_mut((2 * k, 0), (2, n))
@@ -694,6 +717,10 @@ impl Controller for Ibuvs {
         tel.residual = residual;
         tel.lambda = lambda;
         self.last_q_stack = q_stack;
+        self.rhs = rhs;
+        self.err_stack = err_stack;
+        self.rows = rows;
+        self.parts = parts;
         Ok(ControlOutput {
             tau: tau.iter().copied().collect(),
             warnings,

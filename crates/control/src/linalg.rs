@@ -184,13 +184,22 @@ fn damping_for(smin: f64, sigma_threshold: f64, mu_max: f64) -> f64 {
     }
 }
 
-/// [`damped_least_squares`] that remembers the eigenvectors of the last Gram matrix: in a
-/// control loop G changes little between updates, so a cyclic Jacobi iteration started from the
-/// last eigenvectors converges in one or two sweeps (to rounding, like a fresh decomposition).
+/// [`damped_least_squares`] with memory, for a control loop where G = AᵀA changes little
+/// between updates. The damping needs only λ_min(G): it comes from two steps of inverse iteration
+/// (Cholesky of G) started from the last update's eigenvector of λ_min, accepted when the
+/// eigen-residual ‖Gv − λv‖ is below 1e-9·‖G‖ (then |λ − λ_min| ≤ ‖r‖²/gap, rounding level), and
+/// the damped solve is a Cholesky of G + μ²I. Every 64th damped update, and whenever the
+/// iteration is not accepted, the full decomposition runs instead: a cyclic Jacobi iteration from
+/// the last eigenvectors (one or two sweeps), which also re-seeds the eigenvector.
 #[derive(Clone, Debug, Default)]
 pub struct DampedSolver {
     basis: Option<nalgebra::Matrix6<f64>>,
+    min_vec: Option<nalgebra::Vector6<f64>>,
+    since_full: u32,
 }
+
+/// Damped updates between full decompositions in [`DampedSolver`].
+const FULL_EVERY: u32 = 64;
 
 impl DampedSolver {
     /// x = A⁺ b as [`damped_least_squares`].
@@ -201,16 +210,69 @@ impl DampedSolver {
         sigma_threshold: f64,
         mu_max: f64,
     ) -> Option<DampedSolve> {
-        if a.nrows() >= a.ncols()
+        use nalgebra::{Matrix6, Vector6};
+        if !(a.nrows() >= a.ncols()
             && a.ncols() == 6
             && a.nrows() == b.len()
-            && a.iter().chain(b.iter()).all(|v| v.is_finite())
+            && a.iter().chain(b.iter()).all(|v| v.is_finite()))
         {
-            let basis = self.basis.get_or_insert_with(nalgebra::Matrix6::identity);
-            solve_tall_6(a, b, sigma_threshold, mu_max, Some(basis))
-        } else {
-            damped_least_squares(a, b, sigma_threshold, mu_max)
+            return damped_least_squares(a, b, sigma_threshold, mu_max);
         }
+        let gram = Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j)));
+        let rhs = Vector6::from_fn(|i, _| a.column(i).dot(b));
+        let to_dyn = |x: Vector6<f64>| DVector::from_column_slice(x.as_slice());
+        let shifted = gram - Matrix6::identity() * (sigma_threshold * sigma_threshold);
+        if shifted.cholesky().is_some()
+            && let Some(x) = gram.cholesky().map(|c| c.solve(&rhs))
+            && x.iter().all(|v| v.is_finite())
+        {
+            return Some(DampedSolve {
+                x: to_dyn(x),
+                damping: 0.0,
+                sigma_min: None,
+            });
+        }
+        if self.since_full < FULL_EVERY
+            && let Some(v0) = self.min_vec
+            && let Some(ch) = gram.cholesky()
+        {
+            let mut v = v0;
+            for _ in 0..2 {
+                v = ch.solve(&v);
+                v.unscale_mut(v.norm());
+            }
+            let gv = gram * v;
+            let lambda = v.dot(&gv).max(0.0);
+            let accepted =
+                (gv - v * lambda).norm() <= 1e-9 * gram.norm() && v.iter().all(|x| x.is_finite());
+            if accepted {
+                let smin = lambda.sqrt();
+                let damping = damping_for(smin, sigma_threshold, mu_max);
+                if let Some(x) = (gram + Matrix6::identity() * damping)
+                    .cholesky()
+                    .map(|c| c.solve(&rhs))
+                    .filter(|x| x.iter().all(|v| v.is_finite()))
+                {
+                    self.min_vec = Some(v);
+                    self.since_full += 1;
+                    return Some(DampedSolve {
+                        x: to_dyn(x),
+                        damping,
+                        sigma_min: Some(smin),
+                    });
+                }
+            }
+        }
+        let basis = self.basis.get_or_insert_with(Matrix6::identity);
+        let sol = solve_tall_6(a, b, sigma_threshold, mu_max, Some(basis))?;
+        // Re-seed the inverse iteration with the eigenvector of the smallest eigenvalue.
+        let values = basis.transpose() * gram * *basis;
+        let k = (0..6)
+            .min_by(|&i, &j| values[(i, i)].total_cmp(&values[(j, j)]))
+            .unwrap_or(0);
+        self.min_vec = Some(basis.column(k).into_owned());
+        self.since_full = 0;
+        Some(sol)
     }
 }
 

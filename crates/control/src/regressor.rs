@@ -178,7 +178,7 @@ fn phi_theta(r: usize, a: &Matrix3<f64>, b: &Vector3<f64>, theta_k: &SVector<f64
 /// The pixel-free parts of one feature's image Jacobian, per joint j: [m₁ᵀ, m₂ᵀ, m₃ᵀ] applied to
 /// (∂R/∂q_j x + ∂P/∂q_j). D(y) = [p₁ − u p₃; p₂ − v p₃] (26) is affine in the pixel y and
 /// dᵀ = p₃ (27) does not depend on it, so one evaluation serves every pixel.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct JacobianParts {
     /// Per joint, [φ₁θ_k, φ₂θ_k, φ₃θ_k].
     pub per_joint: Vec<[f64; 3]>,
@@ -187,12 +187,21 @@ pub struct JacobianParts {
 impl JacobianParts {
     /// The parts for pose derivatives `t` and kinematic parameters `theta_k`.
     pub fn new(t: &PoseDerivatives, theta_k: &SVector<f64, P1>) -> Self {
-        let per_joint =
+        let mut parts = Self {
+            per_joint: Vec::with_capacity(t.dr.len()),
+        };
+        parts.recompute(t, theta_k);
+        parts
+    }
+
+    /// [`Self::new`] into this value's buffer (no allocation once it has the capacity).
+    pub fn recompute(&mut self, t: &PoseDerivatives, theta_k: &SVector<f64, P1>) {
+        self.per_joint.clear();
+        self.per_joint.extend(
             t.dr.iter()
                 .zip(&t.dp)
-                .map(|(a, b)| std::array::from_fn(|r| phi_theta(r, a, b, theta_k)))
-                .collect();
-        Self { per_joint }
+                .map(|(a, b)| std::array::from_fn(|r| phi_theta(r, a, b, theta_k))),
+        );
     }
 
     /// D (2 × n, (23)/(26)) at `pixel`.

@@ -61,7 +61,7 @@ fn non_finite_input_is_refused() {
 }
 
 #[test]
-fn warm_started_jacobi_solver_matches_along_a_slowly_changing_sequence() {
+fn the_solver_with_memory_matches_fresh_decompositions_along_a_sequence() {
     // As in the control loop: Q̂ drifts a little per update; the solver carries its eigenvectors.
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let base = conditioned(8, 6, 2.5, &mut rng);
@@ -69,16 +69,26 @@ fn warm_started_jacobi_solver_matches_along_a_slowly_changing_sequence() {
     let b = DVector::from_fn(8, |_, _| rng.random_range(-1.0..1.0));
     let mut solver = vs_control::DampedSolver::default();
     let mut worst = 0.0_f64;
-    for k in 0..2000 {
-        let a = &base + &drift * (0.05 * k as f64);
+    // Slow drift (the control loop's case: inverse iteration from the last eigenvector) and fast
+    // drift (full decompositions); thresholds above σ_min (damped) and below it.
+    for k in 0..4000 {
+        let step = if k < 2000 { 1e-3 } else { 0.05 };
+        let a = &base + &drift * (step * k as f64);
         for (thr, mu) in [(5.0, 20.0), (1e-3, 0.0)] {
             let cold = damped_least_squares(&a, &b, thr, mu).unwrap();
             let warm = solver.solve(&a, &b, thr, mu).unwrap();
             let rel = (&cold.x - &warm.x).norm() / cold.x.norm();
             worst = worst.max(rel);
             assert!(rel < 1e-9, "step {k}: {rel:.3e}");
-            assert!((cold.damping - warm.damping).abs() <= 1e-9 * cold.damping.max(1.0));
+            assert!(
+                (cold.damping - warm.damping).abs() <= 1e-9 * cold.damping.max(1.0),
+                "step {k}: μ² {} vs {}",
+                cold.damping,
+                warm.damping
+            );
         }
     }
-    println!("warm Jacobi vs fresh decomposition over 2000 updates: worst relative {worst:.3e}");
+    println!(
+        "solver with memory vs fresh decomposition over 4000 updates: worst relative {worst:.3e}"
+    );
 }

@@ -55,6 +55,22 @@ struct ChainState {
 
 type Wrench6x10 = SMatrix<f64, 6, PARAMS_PER_LINK>;
 
+/// One link of the forward recursion: the motion of a link from its parent's, with r the
+/// parent-origin → origin vector and z the joint axis (base frame).
+fn motion_step(
+    prev: &LinkMotion,
+    r: &Vector3<f64>,
+    z: &Vector3<f64>,
+    dq: f64,
+    ddq: f64,
+) -> LinkMotion {
+    LinkMotion {
+        w: prev.w + z * dq,
+        dw: prev.dw + z * ddq + prev.w.cross(z) * dq,
+        a: prev.a + prev.dw.cross(r) + prev.w.cross(&prev.w.cross(r)),
+    }
+}
+
 /// E_k x for the symmetric basis E_k of the inertia entries (xx, xy, xz, yy, yz, zz).
 fn sym_apply(k: usize, x: &Vector3<f64>) -> Vector3<f64> {
     match k {
@@ -99,29 +115,31 @@ impl RobotModel {
     /// acceleration −g.
     fn motion(&self, s: &ChainState, dq: &[f64], ddq: &[f64], gravity: bool) -> Vec<LinkMotion> {
         let mut out = Vec::with_capacity(self.dof());
-        let mut prev = LinkMotion {
+        let mut prev = self.base_motion(gravity);
+        let mut prev_origin = Vector3::zeros();
+        for i in 0..self.dof() {
+            prev = motion_step(
+                &prev,
+                &(s.origin[i] - prev_origin),
+                &s.axis[i],
+                dq[i],
+                ddq[i],
+            );
+            out.push(prev);
+            prev_origin = s.origin[i];
+        }
+        out
+    }
+
+    fn base_motion(&self, gravity: bool) -> LinkMotion {
+        LinkMotion {
             a: if gravity {
                 -self.gravity
             } else {
                 Vector3::zeros()
             },
             ..Default::default()
-        };
-        let mut prev_origin = Vector3::zeros();
-        for i in 0..self.dof() {
-            let r = s.origin[i] - prev_origin;
-            let a = prev.a + prev.dw.cross(&r) + prev.w.cross(&prev.w.cross(&r));
-            let z = s.axis[i];
-            let m = LinkMotion {
-                w: prev.w + z * dq[i],
-                dw: prev.dw + z * ddq[i] + prev.w.cross(&z) * dq[i],
-                a,
-            };
-            out.push(m);
-            prev = m;
-            prev_origin = s.origin[i];
         }
-        out
     }
 
     /// Joint torques from per-link wrenches by the backward recursion.
@@ -233,6 +251,21 @@ impl RobotModel {
         Ok((&h + h.transpose()) * 0.5)
     }
 
+    /// H(q) v by one Newton-Euler pass (v as the acceleration, no velocity, no gravity): the
+    /// kinetic energy ½ q̇ᵀH q̇ without forming H.
+    pub fn mass_matrix_times(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        theta: &DVector<f64>,
+    ) -> Result<DVector<f64>, RobotModelError> {
+        self.check_len("v", v.len())?;
+        self.check_theta(theta)?;
+        let s = self.chain_state(q)?;
+        let zero = vec![0.0; self.dof()];
+        Ok(self.rnea_with(&s, theta, &zero, v, false))
+    }
+
     /// Velocity-product torques c(q, v) = C(q, v)v.
     fn velocity_product(&self, s: &ChainState, theta: &DVector<f64>, v: &[f64]) -> DVector<f64> {
         let zero = vec![0.0; self.dof()];
@@ -299,22 +332,25 @@ impl RobotModel {
         self.check_len("ddq_r", ddq_r.len())?;
         let n = self.dof();
         let s = self.chain_state(q)?;
-        let zero = vec![0.0; n];
-        let plus: Vec<f64> = dq.iter().zip(dq_r).map(|(a, b)| a + b).collect();
-        let minus: Vec<f64> = dq.iter().zip(dq_r).map(|(a, b)| a - b).collect();
-        // Zero-velocity terms are linear in the accelerations, so H q̈_r and g share one pass.
-        let m_acc = self.motion(&s, &zero, ddq_r, true);
-        let m_plus = self.motion(&s, &plus, &zero, false);
-        let m_minus = self.motion(&s, &minus, &zero, false);
-        let w = (0..n)
-            .map(|l| {
-                let a = m_acc[l].a + (m_plus[l].a - m_minus[l].a) * 0.25;
-                let dw = m_acc[l].dw + (m_plus[l].dw - m_minus[l].dw) * 0.25;
-                let u = (m_plus[l].w + m_minus[l].w) * 0.5;
-                let v = (m_plus[l].w - m_minus[l].w) * 0.5;
-                Self::wrench_regressor_bilinear(&s.rot[l], &a, &dw, &u, &v)
-            })
-            .collect();
+        // The three passes (q̈_r with gravity: H q̈_r and g share one pass, being linear in the
+        // accelerations; q̇ ± q̇_r) side by side, one link at a time.
+        let mut acc = self.base_motion(true);
+        let mut plus = self.base_motion(false);
+        let mut minus = plus;
+        let mut prev_origin = Vector3::zeros();
+        let mut w = Vec::with_capacity(n);
+        for l in 0..n {
+            let (r, z) = (s.origin[l] - prev_origin, s.axis[l]);
+            acc = motion_step(&acc, &r, &z, 0.0, ddq_r[l]);
+            plus = motion_step(&plus, &r, &z, dq[l] + dq_r[l], 0.0);
+            minus = motion_step(&minus, &r, &z, dq[l] - dq_r[l], 0.0);
+            prev_origin = s.origin[l];
+            let a = acc.a + (plus.a - minus.a) * 0.25;
+            let dw = acc.dw + (plus.dw - minus.dw) * 0.25;
+            let u = (plus.w + minus.w) * 0.5;
+            let v = (plus.w - minus.w) * 0.5;
+            w.push(Self::wrench_regressor_bilinear(&s.rot[l], &a, &dw, &u, &v));
+        }
         Ok((s, w))
     }
 

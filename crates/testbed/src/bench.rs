@@ -45,7 +45,8 @@ pub fn bench_run_options(duration: f64, trace: Option<PathBuf>, lyapunov: bool) 
         rerun_fallback: std::env::temp_dir().join("ibuvs_bench_unused.rrd"),
         duration: Some(duration),
         lyapunov,
-        lyapunov_every: 0, // as the CLI: at the recording's series rate
+        lyapunov_every: 0,   // as the CLI: at the recording's series rate
+        keep_samples: false, // as the CLI
         ..RunOptions::default()
     }
 }

@@ -237,6 +237,7 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
         lyapunov_every: 0, // at the series rate (100 Hz): a check, not per-step work
         profile: false,
         record_inputs: false,
+        keep_samples: false, // the CLI prints the summary; samples are for tests and studies
     };
     let result = run(world, &options)?;
     let summary = &result.summary;

@@ -59,6 +59,8 @@ pub struct RunOptions {
     pub profile: bool,
     /// Keep every controller input in [`RunResult::inputs`] (for replaying in benchmarks).
     pub record_inputs: bool,
+    /// Keep [`RunResult::samples`] (tests and studies read them; the CLI does not).
+    pub keep_samples: bool,
 }
 
 impl Default for RunOptions {
@@ -74,6 +76,7 @@ impl Default for RunOptions {
             lyapunov_every: 1,
             profile: false,
             record_inputs: false,
+            keep_samples: true,
         }
     }
 }
@@ -572,7 +575,11 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
         peak_torque: vec![0.0; n],
         ..Summary::default()
     };
-    let mut samples = Vec::with_capacity((n_steps / every_control + 1) as usize);
+    let mut samples = Vec::with_capacity(if options.keep_samples {
+        (n_steps / every_control + 1) as usize
+    } else {
+        0
+    });
     let mut pixels: Vec<Option<[f64; 2]>> = vec![None; nf];
     let mut pixel_time = 0.0;
     let mut new_frame = false;
@@ -594,8 +601,6 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
         0 => (series_every / every_control).max(1),
         k => k,
     };
-    let armature =
-        nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&sc.plant.armature));
     // Issue 7: the scenario's faults and the numerical watchdog (hooks marked "fault hook" and
     // "watchdog hook" below).
     let mut faults =
@@ -741,9 +746,18 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             // Lyapunov function (52) with the plant's truth.
             let mut v = None;
             if options.lyapunov && updates.is_multiple_of(lyapunov_every) {
-                let h = world.model.mass_matrix(&q, &world.truth.theta_d)? + &armature;
+                // H(q)s by one Newton-Euler pass of the true model, plus the armature.
+                let model = &world.model;
+                let theta = &world.truth.theta_d;
+                let mass_times = |v: &[f64]| {
+                    let mut hv = model.mass_matrix_times(&q, v, theta).ok()?;
+                    for (h, (a, x)) in hv.iter_mut().zip(sc.plant.armature.iter().zip(v)) {
+                        *h += a * x;
+                    }
+                    Some(hv)
+                };
                 let truth = LyapunovTruth {
-                    mass_matrix: &h,
+                    mass_times: &mass_times,
                     theta_d: &world.truth.theta_d,
                     theta_k: &world.truth.theta_k,
                     theta_z: &world.truth.theta_z,
@@ -775,20 +789,20 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             } else {
                 below_since = None;
             }
-            let cam = world
-                .rig()
-                .base_from_camera(&q)
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let tool = world.model.tool_pose(&q)?;
-            samples.push(Sample {
-                t,
-                err_avg_px: err_avg,
-                q: q.clone(),
-                camera_position: Point3::from(cam.translation.vector),
-                tool_position: Point3::from(tool.translation.vector),
-                lyapunov: v,
-            });
-            clock.lap(6, true);
+            if options.keep_samples {
+                // One forward kinematics for both positions.
+                let tool = world.model.tool_pose(&q)?;
+                let cam = world.rig().base_from_camera_at_tool(&tool);
+                samples.push(Sample {
+                    t,
+                    err_avg_px: err_avg,
+                    q: q.clone(),
+                    camera_position: Point3::from(cam.translation.vector),
+                    tool_position: Point3::from(tool.translation.vector),
+                    lyapunov: v,
+                });
+                clock.lap(6, true);
+            }
             if rec.is_enabled() && step.is_multiple_of(series_every) {
                 let tel = world.controller.telemetry();
                 let per: Vec<f64> = true_px

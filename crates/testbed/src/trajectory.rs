@@ -66,46 +66,48 @@ impl CircleTrajectory {
         Point3::from(self.tool_pose(t).translation.vector)
     }
 
-    fn pixels(&self, rig: &Rig, t: f64) -> Vec<[f64; 2]> {
+    /// T of Table 1 at the reference pose of time t (no derivatives: the pose is given).
+    fn transform(&self, rig: &Rig, t: f64) -> PoseDerivatives {
         let tool = self.tool_pose(t);
         let pose = match rig.mounting().kind {
             CameraMounting::EyeToHand => tool,
             CameraMounting::EyeInHand => tool.inverse(),
         };
-        let r = *pose.rotation.to_rotation_matrix().matrix();
-        let pd = PoseDerivatives {
-            r,
+        PoseDerivatives {
+            r: *pose.rotation.to_rotation_matrix().matrix(),
             p: pose.translation.vector,
             dr: Vec::new(),
             dp: Vec::new(),
-        };
-        rig.project_with(&pd)
-            .iter()
-            .map(|p| [p.pixel.x, p.pixel.y])
-            .collect()
+        }
     }
 
     /// y_d, ẏ_d, ÿ_d at time t through the true camera `rig`.
     pub fn sample(&self, rig: &Rig, t: f64) -> DesiredSample {
-        let y = self.pixels(rig, t);
-        let yp = self.pixels(rig, t + H);
-        let ym = self.pixels(rig, t - H);
-        let dy = yp
-            .iter()
-            .zip(&ym)
-            .map(|(a, b)| [(a[0] - b[0]) / (2.0 * H), (a[1] - b[1]) / (2.0 * H)])
-            .collect();
-        let ddy = yp
-            .iter()
-            .zip(&ym)
-            .zip(&y)
-            .map(|((a, b), c)| {
-                [
-                    (a[0] - 2.0 * c[0] + b[0]) / (H * H),
-                    (a[1] - 2.0 * c[1] + b[1]) / (H * H),
-                ]
-            })
-            .collect();
-        DesiredSample { y, dy, ddy }
+        let (tc, tp, tm) = (
+            self.transform(rig, t),
+            self.transform(rig, t + H),
+            self.transform(rig, t - H),
+        );
+        let nf = rig.feature_count();
+        let mut out = DesiredSample {
+            y: Vec::with_capacity(nf),
+            dy: Vec::with_capacity(nf),
+            ddy: Vec::with_capacity(nf),
+        };
+        for i in 0..nf {
+            let px = |tr: &PoseDerivatives| {
+                let p = rig.project_feature_with(tr, i).pixel;
+                [p.x, p.y]
+            };
+            let (c, a, b) = (px(&tc), px(&tp), px(&tm));
+            out.y.push(c);
+            out.dy
+                .push([(a[0] - b[0]) / (2.0 * H), (a[1] - b[1]) / (2.0 * H)]);
+            out.ddy.push([
+                (a[0] - 2.0 * c[0] + b[0]) / (H * H),
+                (a[1] - 2.0 * c[1] + b[1]) / (H * H),
+            ]);
+        }
+        out
     }
 }

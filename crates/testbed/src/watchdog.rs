@@ -26,7 +26,7 @@
 //! moves huge sampled energy through a joint and would widen its own margin).
 
 use anyhow::Result;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DVector;
 use serde::Serialize;
 use vs_control::Controller;
 use vs_robot::RobotModel;
@@ -112,10 +112,14 @@ pub fn mechanical_energy(
     q: &[f64],
     dq: &[f64],
 ) -> Result<(f64, f64)> {
-    let h = model.mass_matrix(q, theta)?
-        + DMatrix::from_diagonal(&DVector::from_column_slice(armature));
-    let v = DVector::from_column_slice(dq);
-    let kinetic = 0.5 * (v.transpose() * h * &v)[0];
+    // ½ q̇ᵀ(H + armature)q̇ with H q̇ from one Newton-Euler pass.
+    let h_dq = model.mass_matrix_times(q, dq, theta)?;
+    let kinetic = 0.5
+        * dq.iter()
+            .zip(h_dq.iter())
+            .zip(armature)
+            .map(|((v, hv), a)| v * (hv + a * v))
+            .sum::<f64>();
     let poses = model.link_poses(q)?;
     let mut potential = 0.0;
     for (i, pose) in poses.iter().enumerate().skip(1) {

@@ -145,20 +145,34 @@ impl Rig {
 
     /// Projects every feature by (20): z [y; 1] = M̄ T(q) [x; 1], z of (21).
     pub fn project(&self, q: &[f64]) -> Result<Vec<Projection>, VisionError> {
-        let t = self.unified_transform(q)?;
+        // T(q) alone: the projection needs no derivatives.
+        let tool = self.robot.tool_pose(q)?;
+        let pose = match self.mounting.kind {
+            CameraMounting::EyeToHand => tool,
+            CameraMounting::EyeInHand => tool.inverse(),
+        };
+        let t = PoseDerivatives {
+            r: *pose.rotation.to_rotation_matrix().matrix(),
+            p: pose.translation.vector,
+            dr: Vec::new(),
+            dp: Vec::new(),
+        };
         Ok(self.project_with(&t))
     }
 
     /// (20) for a given T(q), one code path for both configurations.
     pub fn project_with(&self, t: &PoseDerivatives) -> Vec<Projection> {
-        self.features
-            .iter()
-            .map(|x| {
-                let v = t.apply(x);
-                let h = self.m_bar * Vector4::new(v.x, v.y, v.z, 1.0);
-                self.projection_from_homogeneous(h.x, h.y, h.z)
-            })
+        (0..self.features.len())
+            .map(|i| self.project_feature_with(t, i))
             .collect()
+    }
+
+    /// (20) for feature `i` (panics if there is no such feature: callers iterate
+    /// `0..feature_count()`).
+    pub fn project_feature_with(&self, t: &PoseDerivatives, i: usize) -> Projection {
+        let v = t.apply(&self.features[i]);
+        let h = self.m_bar * Vector4::new(v.x, v.y, v.z, 1.0);
+        self.projection_from_homogeneous(h.x, h.y, h.z)
     }
 
     /// From z [y; 1] to a [`Projection`], applying the lens distortion (if any) in normalised
@@ -191,17 +205,26 @@ impl Rig {
         &self,
         q: &[f64],
     ) -> Result<(Isometry3<f64>, Isometry3<f64>), VisionError> {
-        let tool = self.robot.tool_pose(q)?;
-        Ok(match self.mounting.kind {
-            CameraMounting::EyeToHand => (Isometry3::identity(), tool),
-            CameraMounting::EyeInHand => (tool, Isometry3::identity()),
-        })
+        Ok(self.moving_frames_at_tool(&self.robot.tool_pose(q)?))
+    }
+
+    /// [`Self::moving_frames`] for a known base_from_tool pose (no forward kinematics).
+    pub fn moving_frames_at_tool(&self, tool: &Isometry3<f64>) -> (Isometry3<f64>, Isometry3<f64>) {
+        match self.mounting.kind {
+            CameraMounting::EyeToHand => (Isometry3::identity(), *tool),
+            CameraMounting::EyeInHand => (*tool, Isometry3::identity()),
+        }
     }
 
     /// Pose of the camera in the base frame at q (z along the optical axis, y down the image).
     pub fn base_from_camera(&self, q: &[f64]) -> Result<Isometry3<f64>, VisionError> {
-        let (mount, _) = self.moving_frames(q)?;
-        Ok(mount * self.mounting.fixed.inverse())
+        Ok(self.base_from_camera_at_tool(&self.robot.tool_pose(q)?))
+    }
+
+    /// [`Self::base_from_camera`] for a known base_from_tool pose.
+    pub fn base_from_camera_at_tool(&self, tool: &Isometry3<f64>) -> Isometry3<f64> {
+        let (mount, _) = self.moving_frames_at_tool(tool);
+        mount * self.mounting.fixed.inverse()
     }
 
     /// Pose of the board in the base frame at q.
