@@ -5,7 +5,7 @@
 mod common;
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use testbed::{RunOptions, load_world, run};
+use testbed::{RunOptions, World, load_world, run};
 
 const SECONDS: f64 = 20.0;
 
@@ -184,4 +184,27 @@ fn experiment_2_eye_to_hand_end_effector_circles() {
     for n in ["eth_cam1", "eth_cam2"] {
         check(n, false);
     }
+}
+
+#[test]
+fn summary_does_not_depend_on_keeping_samples() {
+    // The CLI keeps no samples; the summary's tail RMS must not come from them.
+    let root = common::repo();
+    let run_with = |keep_samples: bool| {
+        let loaded = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
+        let opts = RunOptions {
+            duration: Some(12.0),
+            keep_samples,
+            ..RunOptions::default()
+        };
+        run(World::build(loaded).unwrap(), &opts).unwrap().summary
+    };
+    let (with, without) = (run_with(true), run_with(false));
+    println!(
+        "RMS last 10 s: {} px with samples, {} px without",
+        with.rms_error_last_10s_px, without.rms_error_last_10s_px
+    );
+    assert!(with.rms_error_last_10s_px.is_finite());
+    assert_eq!(with.rms_error_last_10s_px, without.rms_error_last_10s_px);
+    assert_eq!(with.convergent_time_s, without.convergent_time_s);
 }

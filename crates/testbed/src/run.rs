@@ -590,7 +590,8 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     let mut depths = vec![f64::NAN; nf];
     let mut sum_sq = 0.0;
     let mut count = 0u64;
-    let mut last10 = (0.0, 0u64);
+    // (t, e²) of the last 10 s, for the RMS over the end of the run (samples may be off).
+    let mut tail: std::collections::VecDeque<(f64, f64)> = std::collections::VecDeque::new();
     let mut below_since: Option<f64> = None;
     let mut prev_v: Option<f64> = None;
     let mut v_start = None;
@@ -780,6 +781,10 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
             if err_avg.is_finite() {
                 sum_sq += err_avg * err_avg;
                 count += 1;
+                tail.push_back((t, err_avg * err_avg));
+                while tail.front().is_some_and(|&(t0, _)| t0 < t - 10.0) {
+                    tail.pop_front();
+                }
             }
             // Fault hook: the error around each fault.
             faults.observe_error(t, err_avg, CONVERGENCE_PX);
@@ -953,15 +958,12 @@ pub fn run(mut world: World, options: &RunOptions) -> Result<RunResult> {
     };
     // Over the last 10 s actually run (a run stopped early included).
     let tail_start = summary.simulated_s - 10.0;
-    for x in samples
+    let (sum, k) = tail
         .iter()
-        .filter(|x| x.t >= tail_start && x.err_avg_px.is_finite())
-    {
-        last10.0 += x.err_avg_px * x.err_avg_px;
-        last10.1 += 1;
-    }
-    summary.rms_error_last_10s_px = if last10.1 > 0 {
-        (last10.0 / last10.1 as f64).sqrt()
+        .filter(|&&(t, _)| t >= tail_start)
+        .fold((0.0, 0u64), |(s, k), &(_, e2)| (s + e2, k + 1));
+    summary.rms_error_last_10s_px = if k > 0 {
+        (sum / k as f64).sqrt()
     } else {
         f64::NAN
     };
