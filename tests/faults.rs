@@ -236,6 +236,24 @@ fn camera_drop_out() {
 }
 
 #[test]
+fn long_camera_drop_out_holds_then_recovers() {
+    // 1.5 s without frames: past max_pixel_age the controller holds (q̇_r = 0, no adaptation)
+    // instead of extrapolating stale pixels (which drove ‖θ̂_k‖ to 2500× its start with a 2 s drop).
+    let end = ONSET + 1.5;
+    let r = run_faults(vec![FaultSpec::CameraDrop { start: ONSET, end }], None);
+    let f = survived(&r);
+    let s = &r.summary;
+    let stale = s.warnings.get("StalePixels").copied().unwrap_or(0);
+    println!(
+        "FIGURES long camera_drop: {} frames withheld, {stale} updates held on stale pixels, recovery {:?} s",
+        s.frames_withheld, f.recovery_time_s
+    );
+    // Held for the drop minus max_pixel_age (0.1 s), to within a frame.
+    assert!((1300..=1450).contains(&stale), "{stale}");
+    assert!(f.recovery_time_s.is_some_and(|t| t < 1.0), "{f:?}");
+}
+
+#[test]
 fn payload_picked_up() {
     // The plant side first: after add_payload, the gravity torques of the model with the same
     // payload hold the arm still, the old ones do not.

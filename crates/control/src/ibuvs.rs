@@ -110,6 +110,16 @@ pub struct IbuvsConfig {
     pub predict_pixels: bool,
     /// Residual ‖Q̂q̇_r − Ẑẏ_r‖ / ‖Ẑẏ_r‖ above which a warning is raised.
     pub residual_warning: f64,
+    /// Pixels older than this (s) are stale: every feature leaves the law (q̇_r = 0, no
+    /// kinematic or depth adaptation) until a frame arrives. Extrapolating or adapting on old
+    /// pixels diverges: a 2 s camera drop drove ‖θ̂_k‖ to 2500× its initial value in eth_cam2.
+    #[serde(default = "default_max_pixel_age")]
+    pub max_pixel_age: f64,
+}
+
+/// Default [`IbuvsConfig::max_pixel_age`]: three frame periods of a 30 Hz camera.
+pub fn default_max_pixel_age() -> f64 {
+    0.1
 }
 
 impl IbuvsConfig {
@@ -192,6 +202,7 @@ impl IbuvsConfig {
         non_negative("mu_max", self.mu_max)?;
         non_negative("ddq_r_filter_tau", self.ddq_r_filter_tau)?;
         positive("residual_warning", self.residual_warning)?;
+        positive("max_pixel_age", self.max_pixel_age)?;
         Ok(())
     }
 }
@@ -487,8 +498,17 @@ impl Controller for Ibuvs {
             }
         }
         let lambda = self.cfg.gain.lambda(err_inf_px);
+        let stale = input.pixel_age > self.cfg.max_pixel_age;
+        if stale {
+            warnings.push(Warning::with_values(
+                WarningKind::StalePixels,
+                None,
+                [input.pixel_age, self.cfg.max_pixel_age, 0.0],
+            ));
+        }
         for i in 0..nf {
-            let Some(p) = input.pixels[i] else {
+            let pixel = if stale { None } else { input.pixels[i] };
+            let Some(p) = pixel else {
                 self.visible[i] = false;
                 self.error_units[i] = [0.0; 2];
                 warnings.push(Warning::new(WarningKind::FeatureLost, Some(i)));

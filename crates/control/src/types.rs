@@ -47,6 +47,8 @@ pub enum WarningKind {
     LargeResidual,
     /// Too few features are visible to control: torque is gravity/dynamics compensation only.
     NoFeatures,
+    /// The last frame is older than the controller's `max_pixel_age`: no feature is used.
+    StalePixels,
 }
 
 /// A warning with its context. Numbers, not text: some are raised at every update, and the
@@ -58,7 +60,8 @@ pub struct Warning {
     /// Feature index where it applies.
     pub feature: Option<usize>,
     /// The quantities behind it: NearSingularJacobian [σ_min, threshold, μ²]; DepthAtBound
-    /// [bound (m), 0, 0]; LargeResidual [‖Q̂q̇_r − Ẑẏ_r‖, ‖Ẑẏ_r‖, 0]; others unused.
+    /// [bound (m), 0, 0]; LargeResidual [‖Q̂q̇_r − Ẑẏ_r‖, ‖Ẑẏ_r‖, 0]; StalePixels [age (s),
+    /// limit (s), 0]; others unused.
     pub values: [f64; 3],
 }
 
@@ -89,6 +92,11 @@ impl Warning {
             WarningKind::DepthAtBound => format!("ẑ{f} projected onto {a} m"),
             WarningKind::LargeResidual => {
                 format!("‖Q̂q̇_r − Ẑẏ_r‖ = {a:.3e} of ‖Ẑẏ_r‖ = {b:.3e}")
+            }
+            WarningKind::StalePixels => {
+                format!(
+                    "pixels {a:.3} s old (limit {b:.3} s): held, no image feedback or adaptation"
+                )
             }
             WarningKind::NoFeatures => {
                 "no feature visible: q̇_r = 0, holding with the dynamics term".to_string()

@@ -35,6 +35,7 @@ fn config() -> IbuvsConfig {
         ddq_r_filter_tau: 0.02,
         predict_pixels: true,
         residual_warning: 0.5,
+        max_pixel_age: 0.1,
     }
 }
 

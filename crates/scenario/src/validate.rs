@@ -314,6 +314,19 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             v.positive("controller.scheme.sigma_threshold", g.sigma_threshold)?;
             v.non_negative("controller.scheme.mu_max", g.mu_max)?;
             v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
+            v.positive("controller.scheme.max_pixel_age", g.max_pixel_age)?;
+            // Every frame arrives latency + up to one period after capture: a limit below that
+            // would call every frame stale and switch the image feedback off for good.
+            let newest_age = (sc.sensor.latency_frames as f64 + 1.0) / sc.sensor.frame_rate_hz;
+            if !sc.sensor.continuous && g.max_pixel_age <= newest_age {
+                return Err(v.err(
+                    "controller.scheme.max_pixel_age",
+                    format!(
+                        "must exceed the sensor's latency plus one frame period ({newest_age:.4} s), got {}",
+                        g.max_pixel_age
+                    ),
+                ));
+            }
             match &g.gain {
                 vs_control::GainSchedule::Constant { lambda } => {
                     v.positive("controller.scheme.gain.lambda", *lambda)?

@@ -558,6 +558,11 @@ fn template_drift(
         format!("{}", template.residual_warning),
         format!("{}", base.residual_warning),
     );
+    cmp(
+        "max_pixel_age",
+        format!("{}", template.max_pixel_age),
+        format!("{}", base.max_pixel_age),
+    );
     out
 }
 
