@@ -93,7 +93,9 @@ pub fn damped_least_squares(
     }
     let tall = a.nrows() >= a.ncols();
     if tall && a.ncols() == 6 {
-        return solve_tall_6(a, b, sigma_threshold, mu_max, None);
+        let (gram, rhs) = gram_6(a, b);
+        return undamped_6(&gram, &rhs, sigma_threshold)
+            .or_else(|| eigen_solve_6(&gram, &rhs, sigma_threshold, mu_max, None));
     }
     let gram = if tall { a.tr_mul(a) } else { a * a.transpose() };
     let rhs = if tall { a.tr_mul(b) } else { b.clone() };
@@ -116,9 +118,31 @@ pub fn damped_least_squares(
         }
     }
     let eig = symmetric_eigen(gram)?;
-    let lambda_max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
-    let smin = eig
-        .eigenvalues
+    let mut c = eig.eigenvectors.tr_mul(&rhs);
+    let (smin, damping) = damp_in_eigenbasis(
+        eig.eigenvalues.as_slice(),
+        c.as_mut_slice(),
+        sigma_threshold,
+        mu_max,
+    )?;
+    Some(DampedSolve {
+        x: back(&eig.eigenvectors * c),
+        damping,
+        sigma_min: Some(smin),
+    })
+}
+
+/// The eigen-path weights shared by the solvers: σ_min from the eigenvalues λ of G, μ² of the
+/// schedule, and c ← c / (λ + μ²) for c = Vᵀ rhs (0 on null directions: λ + μ² below
+/// k·ε·λ_max). `None` if σ_min is not finite.
+fn damp_in_eigenbasis(
+    eigenvalues: &[f64],
+    c: &mut [f64],
+    sigma_threshold: f64,
+    mu_max: f64,
+) -> Option<(f64, f64)> {
+    let lambda_max = eigenvalues.iter().copied().fold(0.0_f64, f64::max);
+    let smin = eigenvalues
         .iter()
         .map(|l| l.max(0.0).sqrt())
         .fold(f64::INFINITY, f64::min);
@@ -126,9 +150,8 @@ pub fn damped_least_squares(
         return None;
     }
     let damping = damping_for(smin, sigma_threshold, mu_max);
-    let null = k as f64 * f64::EPSILON * lambda_max;
-    let mut c = eig.eigenvectors.tr_mul(&rhs);
-    for (ci, &l) in c.iter_mut().zip(eig.eigenvalues.iter()) {
+    let null = eigenvalues.len() as f64 * f64::EPSILON * lambda_max;
+    for (ci, &l) in c.iter_mut().zip(eigenvalues) {
         let den = l.max(0.0) + damping;
         *ci = if den > null && den > 0.0 {
             *ci / den
@@ -136,11 +159,7 @@ pub fn damped_least_squares(
             0.0
         };
     }
-    Some(DampedSolve {
-        x: back(&eig.eigenvectors * c),
-        damping,
-        sigma_min: Some(smin),
-    })
+    Some((smin, damping))
 }
 
 /// Singular values of A, largest first, from the eigenvalues of its smaller Gram matrix (for
@@ -210,7 +229,7 @@ impl DampedSolver {
         sigma_threshold: f64,
         mu_max: f64,
     ) -> Option<DampedSolve> {
-        use nalgebra::{Matrix6, Vector6};
+        use nalgebra::Matrix6;
         if !(a.nrows() >= a.ncols()
             && a.ncols() == 6
             && a.nrows() == b.len()
@@ -218,19 +237,9 @@ impl DampedSolver {
         {
             return damped_least_squares(a, b, sigma_threshold, mu_max);
         }
-        let gram = Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j)));
-        let rhs = Vector6::from_fn(|i, _| a.column(i).dot(b));
-        let to_dyn = |x: Vector6<f64>| DVector::from_column_slice(x.as_slice());
-        let shifted = gram - Matrix6::identity() * (sigma_threshold * sigma_threshold);
-        if shifted.cholesky().is_some()
-            && let Some(x) = gram.cholesky().map(|c| c.solve(&rhs))
-            && x.iter().all(|v| v.is_finite())
-        {
-            return Some(DampedSolve {
-                x: to_dyn(x),
-                damping: 0.0,
-                sigma_min: None,
-            });
+        let (gram, rhs) = gram_6(a, b);
+        if let Some(sol) = undamped_6(&gram, &rhs, sigma_threshold) {
+            return Some(sol);
         }
         if self.since_full < FULL_EVERY
             && let Some(v0) = self.min_vec
@@ -256,7 +265,7 @@ impl DampedSolver {
                     self.min_vec = Some(v);
                     self.since_full += 1;
                     return Some(DampedSolve {
-                        x: to_dyn(x),
+                        x: DVector::from_column_slice(x.as_slice()),
                         damping,
                         sigma_min: Some(smin),
                     });
@@ -264,7 +273,7 @@ impl DampedSolver {
             }
         }
         let basis = self.basis.get_or_insert_with(Matrix6::identity);
-        let sol = solve_tall_6(a, b, sigma_threshold, mu_max, Some(basis))?;
+        let sol = eigen_solve_6(&gram, &rhs, sigma_threshold, mu_max, Some(basis))?;
         // Re-seed the inverse iteration with the eigenvector of the smallest eigenvalue.
         let values = basis.transpose() * gram * *basis;
         let k = (0..6)
@@ -341,62 +350,58 @@ fn jacobi_eigen_6(
     None
 }
 
-/// [`damped_least_squares`] for a tall A with 6 columns (a 6-joint arm), on the stack; with a
-/// `basis` to carry, the eigen decomposition is the warm-started Jacobi one.
-fn solve_tall_6(
-    a: &DMatrix<f64>,
-    b: &DVector<f64>,
+/// G = AᵀA and Aᵀb for a tall A with 6 columns, on the stack.
+fn gram_6(a: &DMatrix<f64>, b: &DVector<f64>) -> (nalgebra::Matrix6<f64>, nalgebra::Vector6<f64>) {
+    (
+        nalgebra::Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j))),
+        nalgebra::Vector6::from_fn(|i, _| a.column(i).dot(b)),
+    )
+}
+
+/// The undamped solve G⁻¹ rhs when σ_min ≥ threshold (G − threshold²·I positive definite).
+fn undamped_6(
+    gram: &nalgebra::Matrix6<f64>,
+    rhs: &nalgebra::Vector6<f64>,
+    sigma_threshold: f64,
+) -> Option<DampedSolve> {
+    let shifted = gram - nalgebra::Matrix6::identity() * (sigma_threshold * sigma_threshold);
+    shifted.cholesky()?;
+    let x = gram.cholesky()?.solve(rhs);
+    x.iter().all(|v| v.is_finite()).then(|| DampedSolve {
+        x: DVector::from_column_slice(x.as_slice()),
+        damping: 0.0,
+        sigma_min: None,
+    })
+}
+
+/// The eigen path for G = AᵀA of a 6-column A: nalgebra's decomposition, or with a `basis` to
+/// carry the warm-started Jacobi one.
+fn eigen_solve_6(
+    gram: &nalgebra::Matrix6<f64>,
+    rhs: &nalgebra::Vector6<f64>,
     sigma_threshold: f64,
     mu_max: f64,
     warm: Option<&mut nalgebra::Matrix6<f64>>,
 ) -> Option<DampedSolve> {
-    use nalgebra::{Matrix6, Vector6};
-    let gram = Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j)));
-    let rhs = Vector6::from_fn(|i, _| a.column(i).dot(b));
-    let to_dyn = |x: Vector6<f64>| DVector::from_column_slice(x.as_slice());
-    let shifted = gram - Matrix6::identity() * (sigma_threshold * sigma_threshold);
-    if shifted.cholesky().is_some()
-        && let Some(x) = gram.cholesky().map(|c| c.solve(&rhs))
-        && x.iter().all(|v| v.is_finite())
-    {
-        return Some(DampedSolve {
-            x: to_dyn(x),
-            damping: 0.0,
-            sigma_min: None,
-        });
-    }
     let eig = match warm {
         Some(basis) => {
-            let values = jacobi_eigen_6(&gram, basis)?;
+            let values = jacobi_eigen_6(gram, basis)?;
             nalgebra::SymmetricEigen {
                 eigenvectors: *basis,
                 eigenvalues: values,
             }
         }
-        None => nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)?,
+        None => nalgebra::SymmetricEigen::try_new(*gram, f64::EPSILON, 500)?,
     };
-    let lambda_max = eig.eigenvalues.iter().copied().fold(0.0_f64, f64::max);
-    let smin = eig
-        .eigenvalues
-        .iter()
-        .map(|l| l.max(0.0).sqrt())
-        .fold(f64::INFINITY, f64::min);
-    if !smin.is_finite() {
-        return None;
-    }
-    let damping = damping_for(smin, sigma_threshold, mu_max);
-    let null = 6.0 * f64::EPSILON * lambda_max;
-    let mut c = eig.eigenvectors.tr_mul(&rhs);
-    for (ci, &l) in c.iter_mut().zip(eig.eigenvalues.iter()) {
-        let den = l.max(0.0) + damping;
-        *ci = if den > null && den > 0.0 {
-            *ci / den
-        } else {
-            0.0
-        };
-    }
+    let mut c = eig.eigenvectors.tr_mul(rhs);
+    let (smin, damping) = damp_in_eigenbasis(
+        eig.eigenvalues.as_slice(),
+        c.as_mut_slice(),
+        sigma_threshold,
+        mu_max,
+    )?;
     Some(DampedSolve {
-        x: to_dyn(eig.eigenvectors * c),
+        x: DVector::from_column_slice((eig.eigenvectors * c).as_slice()),
         damping,
         sigma_min: Some(smin),
     })
