@@ -1,5 +1,5 @@
 //! The reference scenario (eth_cam2) run for a few seconds with `RerunSink::Save`, and the `.rrd`
-//! read back with the Rerun Python SDK (`tests/read_rrd.py`): the file verifies, the 3D scene,
+//! read back with the Rerun Python SDK (`crates/recorder/tests/read_rrd.py`): the file verifies, the 3D scene,
 //! the image plane and the time series are there, at the scenario's `[recording]` rates.
 //!
 //! The read-back needs `python3 -m pip install rerun-sdk==0.36.3` (CI installs it); without it
@@ -32,7 +32,7 @@ fn unique_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// Runs `tests/read_rrd.py`, failing with the install command when the SDK is missing.
+/// Runs `crates/recorder/tests/read_rrd.py`, failing with the install command when the SDK is missing.
 fn read_back(rrd: &Path) -> Value {
     let python = std::env::var("VS_PYTHON").unwrap_or_else(|_| "python3".to_owned());
     let install = "python3 -m pip install rerun-sdk==0.36.3";
@@ -56,7 +56,7 @@ fn read_back(rrd: &Path) -> Value {
         version, "0.36.3",
         "the Python Rerun SDK must match the Rust crate: `{install}`"
     );
-    let script = common::repo().join("tests/read_rrd.py");
+    let script = common::repo().join("crates/recorder/tests/read_rrd.py");
     let out = Command::new(&python)
         .arg(&script)
         .arg(rrd)
