@@ -408,26 +408,12 @@ impl Plant {
 
     /// Joint positions from the encoders (rad).
     pub fn q(&self) -> Vec<f64> {
-        self.joint_handles
-            .iter()
-            .map(|h| {
-                let (mb, link) = self
-                    .multibody_joints
-                    .get(*h)
-                    .expect("joint handles are kept valid");
-                mb.link(link)
-                    .expect("link id from the handle")
-                    .joint
-                    .coords()[3]
-            })
-            .collect()
+        (0..self.dof()).map(|j| self.joint_state(j).0).collect()
     }
 
     /// Joint velocities from the encoders (rad/s).
     pub fn dq(&self) -> Vec<f64> {
-        let (mb, ids) = self.multibody();
-        let v = mb.generalized_velocity();
-        ids.iter().map(|&i| v[i]).collect()
+        (0..self.dof()).map(|j| self.joint_state(j).1).collect()
     }
 
     /// Joint accelerations of the last step (rad/s²), as rapier computed them.
