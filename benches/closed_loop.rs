@@ -6,9 +6,7 @@ use std::time::Duration;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use testbed::World;
-use testbed::bench::{
-    TraceBench, base_scenario, closed_loop, record_inputs, remove_trace_files, temp_trace_path,
-};
+use testbed::bench::{TraceBench, base_scenario, closed_loop, remove_trace_files, temp_trace_path};
 
 fn closed_loop_second(c: &mut Criterion) {
     let base = base_scenario(&testbed::repo_root()).expect("loading scenarios/eth_cam2.toml");
@@ -41,8 +39,7 @@ fn closed_loop_second(c: &mut Criterion) {
 
 fn trace_row(c: &mut Criterion) {
     let base = base_scenario(&testbed::repo_root()).expect("loading scenarios/eth_cam2.toml");
-    let inputs = record_inputs(&base, 0.1).expect("recording inputs");
-    let mut tb = TraceBench::new(&base, &inputs).expect("creating the trace");
+    let mut tb = TraceBench::new(&base).expect("creating the trace");
     let mut g = c.benchmark_group("recorder");
     g.warm_up_time(Duration::from_millis(500))
         .measurement_time(Duration::from_secs(2));

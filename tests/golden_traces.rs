@@ -27,9 +27,11 @@ fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
-/// (rows, whole-file hash, per-block hashes) of a trace: the header is hashed into the whole
-/// file only.
-fn digest(text: &[u8]) -> (usize, String, Vec<String>) {
+/// (rows, whole-file hash, per-block hashes) of a trace.
+type Digest = (usize, String, Vec<String>);
+
+/// The [`Digest`] of a trace: the header is hashed into the whole file only.
+fn digest(text: &[u8]) -> Digest {
     let whole = fnv1a(text, FNV_OFFSET);
     let mut lines = text.split_inclusive(|&c| c == b'\n');
     lines.next();
@@ -95,9 +97,12 @@ fn shipped_scenarios_give_the_golden_traces() {
     let dir = std::env::temp_dir().join(format!("ibuvs_golden_{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let files = scenarios(&root);
-    assert!(files.len() >= 7, "expected the shipped scenarios, found {files:?}");
+    assert!(
+        files.len() >= 7,
+        "expected the shipped scenarios, found {files:?}"
+    );
     // Two at a time: the machine has two cores.
-    let results: Vec<(String, (usize, String, Vec<String>))> = std::thread::scope(|s| {
+    let results: Vec<(String, Digest)> = std::thread::scope(|s| {
         let chunks: Vec<Vec<PathBuf>> = files
             .chunks(files.len().div_ceil(2))
             .map(|c| c.to_vec())

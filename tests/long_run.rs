@@ -28,6 +28,7 @@ const T_REF: f64 = 60.0;
 type Norms = Arc<Mutex<Vec<(f64, [f64; 3])>>>;
 
 /// Records the estimates' norms.
+#[derive(Clone)]
 struct NormLog {
     inner: Box<dyn Controller>,
     log: Norms,
@@ -62,6 +63,7 @@ impl Controller for NormLog {
     }
 }
 
+#[derive(Clone)]
 struct Idle;
 impl Controller for Idle {
     fn name(&self) -> &str {

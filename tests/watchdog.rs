@@ -28,6 +28,7 @@ enum Sabotage {
     PumpWrist { k: f64 },
 }
 
+#[derive(Clone)]
 struct Saboteur {
     inner: Box<dyn Controller>,
     what: Sabotage,
@@ -92,6 +93,7 @@ fn sabotaged(what: Sabotage) -> World {
     world
 }
 
+#[derive(Clone)]
 struct Idle;
 impl Controller for Idle {
     fn name(&self) -> &str {

@@ -30,6 +30,7 @@ pub struct JointLoopConfig {
     pub ddq_filter_tau: f64,
 }
 
+#[derive(Clone)]
 struct JointLoop {
     cfg: JointLoopConfig,
     theta: DVector<f64>,
@@ -109,6 +110,7 @@ pub struct CalibratedIbvsConfig {
 }
 
 /// Classic calibrated IBVS with a computed-torque joint loop (not from the paper).
+#[derive(Clone)]
 pub struct CalibratedIbvs {
     model: RobotModel,
     calib: Calibration,
@@ -350,6 +352,7 @@ pub struct BroydenConfig {
 }
 
 /// Model-free uncalibrated IBVS with a Broyden-updated image Jacobian (not from the paper).
+#[derive(Clone)]
 pub struct BroydenIbvs {
     model: RobotModel,
     cfg: BroydenConfig,

@@ -235,6 +235,7 @@ pub struct LyapunovTruth<'a> {
 }
 
 /// The IBUVS family of controllers.
+#[derive(Clone)]
 pub struct Ibuvs {
     cfg: IbuvsConfig,
     model: RobotModel,

@@ -146,7 +146,10 @@ pub struct Telemetry {
 }
 
 /// A visual servoing controller: one update per control period.
-pub trait Controller: Send {
+///
+/// Controllers are cloneable (through [`ControllerClone`], implemented for every `Clone`
+/// controller), so that a simulation's state can be forked or checkpointed with its estimates.
+pub trait Controller: Send + ControllerClone {
     /// Short name used in traces and tables (e.g. "IBUVS-F").
     fn name(&self) -> &str;
     /// Computes the torque for this instant and advances internal estimates by `input.dt`.
@@ -160,5 +163,24 @@ pub trait Controller: Send {
     /// The Lyapunov function (52) of the last update given the plant's truth, if the scheme has one.
     fn lyapunov(&self, _truth: &crate::LyapunovTruth<'_>) -> Option<f64> {
         None
+    }
+}
+
+/// Cloning a boxed controller: implemented for every `Controller + Clone`, so a controller only
+/// has to derive `Clone`.
+pub trait ControllerClone {
+    /// A boxed copy of this controller, estimates and all.
+    fn clone_box(&self) -> Box<dyn Controller>;
+}
+
+impl<T: Controller + Clone + 'static> ControllerClone for T {
+    fn clone_box(&self) -> Box<dyn Controller> {
+        Box::new(self.clone())
+    }
+}
+
+impl Clone for Box<dyn Controller> {
+    fn clone(&self) -> Self {
+        self.clone_box()
     }
 }

@@ -42,6 +42,10 @@ pub struct PlantConfig {
 }
 
 impl PlantConfig {
+    /// The substeps a plant accepts (the one place this limit lives; scenarios are checked
+    /// against it when their plant is built).
+    pub const SUBSTEPS: std::ops::RangeInclusive<usize> = 1..=64;
+
     /// Ideal plant: no damping, friction or armature, 1 ms step, 4 substeps (rapier's default).
     pub fn ideal(dof: usize) -> Self {
         Self {
@@ -111,6 +115,44 @@ pub struct Plant {
     last_mprops: MassProperties,
 }
 
+/// A copy of the plant's whole state (bodies, joints, warm-start impulses, counters); the
+/// pipeline holds only per-step workspace, so the copy gets a fresh one. Stepping a copy gives
+/// the same trajectory as stepping the original, bit for bit (`tests/simulation_fork.rs`).
+impl Clone for Plant {
+    fn clone(&self) -> Self {
+        Self {
+            pipeline: PhysicsPipeline::new(),
+            params: self.params,
+            islands: self.islands.clone(),
+            broad_phase: self.broad_phase.clone(),
+            narrow_phase: self.narrow_phase.clone(),
+            bodies: self.bodies.clone(),
+            colliders: self.colliders.clone(),
+            impulse_joints: self.impulse_joints.clone(),
+            multibody_joints: self.multibody_joints.clone(),
+            soft_bodies: self.soft_bodies.clone(),
+            ccd: self.ccd.clone(),
+            gravity: self.gravity,
+            link_bodies: self.link_bodies.clone(),
+            joint_handles: self.joint_handles.clone(),
+            axes: self.axes.clone(),
+            effort_limits: self.effort_limits.clone(),
+            clamp: self.clamp,
+            torque: self.torque.clone(),
+            time: self.time,
+            steps: self.steps,
+            clamp_events: self.clamp_events,
+            clamped_now: self.clamped_now,
+            enforce_position_limits: self.enforce_position_limits,
+            limits: self.limits.clone(),
+            disturbance: self.disturbance.clone(),
+            last_link_from_tool: self.last_link_from_tool,
+            payload_mass: self.payload_mass,
+            last_mprops: self.last_mprops,
+        }
+    }
+}
+
 pub(crate) fn to_pose(t: &Isometry3<f64>) -> Pose {
     let q = t.rotation.quaternion();
     Pose::from_parts(
@@ -174,10 +216,15 @@ impl Plant {
                 reason: format!("must be a positive number of seconds, got {}", config.dt),
             });
         }
-        if config.substeps == 0 || config.substeps > 1000 {
+        if !PlantConfig::SUBSTEPS.contains(&config.substeps) {
             return Err(PlantError::BadConfig {
                 field: "substeps",
-                reason: format!("must be in 1..=1000, got {}", config.substeps),
+                reason: format!(
+                    "must be in {}..={}, got {}",
+                    PlantConfig::SUBSTEPS.start(),
+                    PlantConfig::SUBSTEPS.end(),
+                    config.substeps
+                ),
             });
         }
         let damping = config

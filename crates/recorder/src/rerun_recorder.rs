@@ -375,8 +375,9 @@ fn sanitize(name: &str) -> String {
     }
 }
 
+/// Features are numbered from 1, as in the trace (`u1`, `visible1`) and the summary.
 fn feature_label(i: usize) -> String {
-    format!("f{i}")
+    format!("f{}", i + 1)
 }
 
 impl Inner {
@@ -751,13 +752,13 @@ impl Inner {
 
     fn log_series(&mut self, s: &SeriesFrame) -> Result<(), RecorderError> {
         self.rec.set_duration_secs(SIM_TIME, s.t);
-        self.scalars(ERROR_FEATURE, &s.feature_error_px, |i| format!("f{i}"))?;
+        self.scalars(ERROR_FEATURE, &s.feature_error_px, feature_label)?;
         self.scalar(ERROR_AVG, s.avg_error_px, "avg")?;
         self.scalars(Q, &s.q, |i| format!("q{}", i + 1))?;
         self.scalars(DQ, &s.dq, |i| format!("dq{}", i + 1))?;
         self.scalars(TAU, &s.tau, |i| format!("tau{}", i + 1))?;
-        self.scalars(DEPTH_TRUE, &s.depth_true, |i| format!("z{i} true"))?;
-        self.scalars(DEPTH_EST, &s.depth_estimated, |i| format!("z{i} est"))?;
+        self.scalars(DEPTH_TRUE, &s.depth_true, |i| format!("z{} true", i + 1))?;
+        self.scalars(DEPTH_EST, &s.depth_estimated, |i| format!("z{} est", i + 1))?;
         self.scalar(THETA_D, s.theta_d_norm, "|theta_d|")?;
         self.scalar(THETA_K, s.theta_k_norm, "|theta_k|")?;
         self.scalar(THETA_Z, s.theta_z_norm, "|theta_z|")?;

@@ -352,11 +352,11 @@ fn saved_rrd_reads_back_with_expected_entities_and_rows() {
     );
     assert_eq!(
         names(entity::ERROR_FEATURE),
-        serde_json::json!(["f0", "f1", "f2", "f3"])
+        serde_json::json!(["f1", "f2", "f3", "f4"])
     );
     assert_eq!(
         names(entity::DEPTH_EST),
-        serde_json::json!(["z0 est", "z1 est", "z2 est", "z3 est"])
+        serde_json::json!(["z1 est", "z2 est", "z3 est", "z4 est"])
     );
 
     // Archetypes where they belong.

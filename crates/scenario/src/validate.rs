@@ -219,12 +219,8 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             ),
         ));
     }
-    if sc.plant.substeps == 0 || sc.plant.substeps > 64 {
-        return Err(v.err(
-            "plant.substeps",
-            format!("must be in 1..=64, got {}", sc.plant.substeps),
-        ));
-    }
+    // plant.substeps: its limit lives in one place, `vs_plant::PlantConfig::SUBSTEPS`, checked
+    // when the plant is built (the error names the file and the field).
     v.len("plant.armature", &sc.plant.armature, n)?;
     for (i, a) in sc.plant.armature.iter().enumerate() {
         v.non_negative(&format!("plant.armature[{i}]"), *a)?;

@@ -1,6 +1,6 @@
 //! Benchmarks of the loop's parts on the eth_cam2 scenario: the fixtures here are shared by
 //! `testbed bench` (a quick table timed with [`Instant`]) and the Criterion benches in
-//! `benches/`. The stage shares come from [`crate::run`] itself with its profiler on
+//! `benches/`. The stage shares come from [`crate::run()`] itself with its profiler on
 //! ([`RunOptions::profile`]), so they measure the loop users run.
 
 use std::fmt::Write as _;
@@ -19,6 +19,7 @@ use vs_vision::{CameraSensor, OcclusionScene};
 pub use crate::run::{PLANT_STAGE, RecordedInput, STAGES, StageTimes};
 use crate::run::{RunOptions, Summary, run};
 use crate::setup::World;
+use crate::sim::{SimOptions, Simulation};
 
 /// The scenario every benchmark runs.
 pub const BENCH_SCENARIO: &str = "eth_cam2";
@@ -313,36 +314,29 @@ impl ControllerBench {
     }
 }
 
-/// One trace row as run.rs writes it (controller telemetry, then the CSV line).
+/// One trace row as the trace observer writes it ([`crate::observers::trace_row`]: the
+/// controller's telemetry, then the CSV line), from the state of a simulation stepped 1 s into
+/// the benchmark scenario.
 pub struct TraceBench {
-    world: World,
+    sim: Simulation,
     writer: Option<TraceWriter>,
     path: PathBuf,
-    input: RecordedInput,
+    row: Vec<Option<f64>>,
 }
 
 impl TraceBench {
-    /// A trace in a temporary file (removed on drop) fed from the last recorded input.
-    pub fn new(loaded: &LoadedScenario, inputs: &[RecordedInput]) -> Result<Self> {
-        let mut world = World::build(loaded.clone())?;
-        let input = inputs
-            .last()
-            .cloned()
-            .ok_or_else(|| anyhow!("no recorded inputs"))?;
-        world
-            .controller
-            .update(&input.input())
-            .map_err(|e| anyhow!("{e}"))?;
-        let nf = world.rig().feature_count();
-        // The run loop's own columns, so the row costs what a real trace row costs.
-        let cols = crate::run::trace_columns(nf);
+    /// A trace in a temporary file (removed on drop).
+    pub fn new(loaded: &LoadedScenario) -> Result<Self> {
+        let mut sim = Simulation::new(World::build(loaded.clone())?, SimOptions::default())?;
+        sim.run_until(1.0)?;
+        let cols = crate::observers::trace_columns(sim.models().feature_count());
         let path = temp_trace_path();
         let writer = TraceWriter::create(&path, cols).context("creating the bench trace")?;
         Ok(Self {
-            world,
+            sim,
             writer: Some(writer),
             path,
-            input,
+            row: Vec::new(),
         })
     }
 
@@ -356,29 +350,8 @@ impl TraceBench {
         let Some(tw) = self.writer.as_mut() else {
             return Ok(());
         };
-        let tel = self.world.controller.telemetry();
-        let r = &self.input;
-        let mut row: Vec<Option<f64>> = Vec::with_capacity(tw.num_columns());
-        row.push(Some(r.t));
-        row.extend(r.q.iter().map(|v| Some(*v)));
-        row.extend(r.dq.iter().map(|v| Some(*v)));
-        row.extend(self.world.plant.applied_torque().iter().map(|v| Some(*v)));
-        // tau_dist, qlim, vlim (0 here: no disturbance, inside the limits).
-        row.extend(std::iter::repeat_n(Some(0.0), 3 * r.q.len()));
-        for i in 0..r.pixels.len() {
-            let p = r.pixels[i];
-            row.push(p.map(|p| p[0]));
-            row.push(p.map(|p| p[1]));
-            row.push(p.map(|p| p[0]));
-            row.push(p.map(|p| p[1]));
-            row.push(Some(r.desired.y[i][0]));
-            row.push(Some(r.desired.y[i][1]));
-            row.push(Some(1.0));
-            row.push(tel.depth_estimates.get(i).copied());
-            row.push(Some(if p.is_some() { 1.0 } else { 0.0 }));
-        }
-        row.push(Some(0.0));
-        tw.write_row(&row)?;
+        crate::observers::trace_row(self.sim.models(), self.sim.state(), &mut self.row);
+        tw.write_row(&self.row)?;
         Ok(())
     }
 }
@@ -499,7 +472,7 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
     }
     if want("trace row") {
         eprintln!("bench: trace row");
-        let mut tb = TraceBench::new(&base, &inputs)?;
+        let mut tb = TraceBench::new(&base)?;
         let r = time_for(seconds, 100, || timed(|| tb.row()))?;
         line(
             &mut out,
@@ -575,7 +548,8 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         "stage", "calls/s", "µs per call", "ms per sim. s", "share"
     );
     let total: f64 = st.ns.iter().sum();
-    for (k, name) in STAGES.iter().enumerate() {
+    for k in 0..st.ns.len() {
+        let name = StageTimes::name(k);
         let per_s = st.calls[k] as f64 / st.simulated_s;
         let _ = writeln!(
             out,

@@ -117,6 +117,7 @@ fn max_opt(a: Option<f64>, v: f64) -> Option<f64> {
 }
 
 /// The faults of one run and their state.
+#[derive(Clone, Debug)]
 pub struct Faults {
     specs: Vec<FaultSpec>,
     tracks: Vec<Track>,

@@ -5,9 +5,12 @@
 
 pub mod bench;
 pub mod faults;
+pub mod observers;
 pub mod run;
 pub mod setup;
+pub mod sim;
 pub mod study;
+pub mod summary;
 pub mod trajectory;
 pub mod watchdog;
 
@@ -17,6 +20,7 @@ use anyhow::Result;
 
 pub use run::{RunOptions, RunResult, Sample, Summary, run};
 pub use setup::World;
+pub use sim::{Models, SimOptions, SimState, Simulation, StepStatus};
 
 /// The repository root: `$IBUVS_ROOT`, else the directory holding `scenarios/` at or above the
 /// current one, else the workspace this binary was built from.

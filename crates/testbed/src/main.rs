@@ -74,18 +74,18 @@ enum Command {
     Bench(BenchArgs),
 }
 
+// The flags every study takes (after its own). `--duration` and `--csv` mean a different thing
+// per study, so each study sets their help text with `mut_arg` (a help text has no final period:
+// clap's derive drops the one of a doc comment).
 #[derive(clap::Args, Debug)]
-struct Table5Args {
-    /// Study file: scenarios/NAME.toml or a path.
-    #[arg(long, default_value = "table5")]
-    study: String,
+struct StudyArgs {
     /// Worker threads (default: the available cores).
     #[arg(long, short, value_name = "N")]
     jobs: Option<usize>,
-    /// Override the study's duration of each run (s).
+    /// Override the duration of each run (s).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     duration: Option<f64>,
-    /// CSV output (default: out/table5.csv under the repository root).
+    /// CSV output.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
     /// Wall-clock limit per run (s); 0 for none (default: 60 s + 10 × the duration).
@@ -94,6 +94,27 @@ struct Table5Args {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("duration", |a| a.help("Override the study's duration of each run (s)")),
+    mut_arg("csv", |a| a.help(
+        "CSV output (default: out/table5.csv under the repository root)"
+    )),
+)]
+struct Table5Args {
+    /// Study file: scenarios/NAME.toml or a path.
+    #[arg(long, default_value = "table5")]
+    study: String,
+    #[command(flatten)]
+    common: StudyArgs,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("duration", |a| a.help("Override the scenario's duration (s)")),
+    mut_arg("csv", |a| a.help(
+        "CSV output (default: out/sweep_NAME.csv under the repository root)"
+    )),
+)]
 struct SweepArgs {
     /// Scenario name (scenarios/NAME.toml) or path.
     #[arg(long, short)]
@@ -130,18 +151,8 @@ struct SweepArgs {
     /// θ̂_d(0) = F × θ_d of the URDF for every run (controller.prior.dynamics_scale).
     #[arg(long, value_name = "F", allow_negative_numbers = true)]
     prior_scale: Option<f64>,
-    /// Worker threads (default: the available cores).
-    #[arg(long, short, value_name = "N")]
-    jobs: Option<usize>,
-    /// Override the scenario's duration (s).
-    #[arg(long, value_name = "S", allow_negative_numbers = true)]
-    duration: Option<f64>,
-    /// CSV output (default: out/sweep_NAME.csv under the repository root).
-    #[arg(long, value_name = "FILE")]
-    csv: Option<PathBuf>,
-    /// Wall-clock limit per run (s); 0 for none (default: 60 s + 10 × the duration).
-    #[arg(long, value_name = "S", allow_negative_numbers = true)]
-    run_timeout: Option<f64>,
+    #[command(flatten)]
+    common: StudyArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -211,6 +222,7 @@ fn real_main() -> Result<i32> {
 /// for another early stop; the trace is finished and the summary printed and written in all
 /// three cases.
 fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
+    check_output_paths(args)?;
     let world = load_world(name, root)?;
     let stop = stop_flag();
     let default_rrd = root.join("out").join(format!("{}.rrd", world.name));
@@ -257,6 +269,25 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
     })
 }
 
+/// Refuses a `--summary-json` that is the trace itself or the resolved-scenario JSON the trace
+/// writes beside it (one would silently overwrite the other).
+fn check_output_paths(args: &RunArgs) -> Result<()> {
+    let (Some(trace), Some(summary)) = (&args.trace, &args.summary_json) else {
+        return Ok(());
+    };
+    let absolute = |p: &std::path::Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let s = absolute(summary);
+    if s == absolute(trace) || s == absolute(&trace.with_extension("json")) {
+        bail!(
+            "--summary-json {}: the trace {} writes its resolved scenario to {}; choose another file for the summary",
+            summary.display(),
+            trace.display(),
+            trace.with_extension("json").display()
+        );
+    }
+    Ok(())
+}
+
 /// The flag Ctrl-C sets: the loop stops at the end of its step and keeps its data. A second
 /// Ctrl-C exits at once (status 130; a trace then stays `FILE.partial`).
 fn stop_flag() -> Arc<AtomicBool> {
@@ -272,53 +303,63 @@ fn stop_flag() -> Arc<AtomicBool> {
     stop
 }
 
-fn check_jobs_duration(jobs: Option<usize>, duration: Option<f64>) -> Result<()> {
-    if jobs == Some(0) {
-        bail!("--jobs: must be at least 1");
-    }
-    if let Some(d) = duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        bail!("--duration: must be a positive number of seconds, got {d}");
-    }
-    Ok(())
-}
-
-/// The per-run wall-clock limit: given (0 = none), else 60 s + 10 × the simulated duration.
-fn run_timeout(given: Option<f64>, duration: f64) -> Result<Option<std::time::Duration>> {
-    match given {
-        Some(t) if !(t.is_finite() && t >= 0.0) => {
-            bail!("--run-timeout: must be a non-negative number of seconds, got {t}")
+impl StudyArgs {
+    /// Refuses `--jobs 0` and a `--duration` that is not a positive number of seconds.
+    fn check(&self) -> Result<()> {
+        if self.jobs == Some(0) {
+            bail!("--jobs: must be at least 1");
         }
-        Some(0.0) => Ok(None),
-        Some(t) => Ok(Some(std::time::Duration::from_secs_f64(t))),
-        None => Ok(Some(std::time::Duration::from_secs_f64(
-            60.0 + 10.0 * duration,
-        ))),
+        if let Some(d) = self.duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            bail!("--duration: must be a positive number of seconds, got {d}");
+        }
+        Ok(())
+    }
+
+    /// The per-run wall-clock limit: `--run-timeout` (0 = none), else 60 s + 10 × the simulated
+    /// `duration`.
+    fn run_timeout(&self, duration: f64) -> Result<Option<std::time::Duration>> {
+        match self.run_timeout {
+            Some(t) if !(t.is_finite() && t >= 0.0) => {
+                bail!("--run-timeout: must be a non-negative number of seconds, got {t}")
+            }
+            Some(0.0) => Ok(None),
+            Some(t) => Ok(Some(std::time::Duration::from_secs_f64(t))),
+            None => Ok(Some(std::time::Duration::from_secs_f64(
+                60.0 + 10.0 * duration,
+            ))),
+        }
+    }
+
+    /// The CSV path: `--csv`, else `default`.
+    fn csv_or(&self, default: impl FnOnce() -> PathBuf) -> PathBuf {
+        self.csv.clone().unwrap_or_else(default)
     }
 }
 
 fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
     use testbed::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
-    check_jobs_duration(args.jobs, args.duration)?;
+    let common = &args.common;
+    common.check()?;
     let t = Table5::load(&args.study, root)?;
-    let duration = args.duration.unwrap_or(t.study.duration);
+    let duration = common.duration.unwrap_or(t.study.duration);
     for n in &t.notes {
         eprintln!("note: {n}");
     }
     let jobs = t.jobs();
     let opts = ParallelOptions {
-        threads: args.jobs,
+        threads: common.jobs,
         duration: Some(duration),
         threshold_px: t.study.threshold_px,
         progress: true,
         stop: stop_flag(),
-        run_timeout: run_timeout(args.run_timeout, duration)?,
+        run_timeout: common.run_timeout(duration)?,
     };
     eprintln!(
         "table5: {} runs of {duration} s on {} threads ({} from {})",
         jobs.len(),
-        testbed::study::thread_count(args.jobs),
+        testbed::study::thread_count(common.jobs),
         t.study.base,
         t.path.display()
     );
@@ -328,10 +369,7 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
     print!("{}", report.render_table());
     println!();
     print!("{}", report.render_claims());
-    let csv = args
-        .csv
-        .clone()
-        .unwrap_or_else(|| root.join("out").join("table5.csv"));
+    let csv = common.csv_or(|| root.join("out").join("table5.csv"));
     write_file(&csv, &report.csv())?;
     println!(
         "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
@@ -346,7 +384,8 @@ fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
         GridParam, MonteCarlo, ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report,
         write_file,
     };
-    check_jobs_duration(args.jobs, args.duration)?;
+    let common = &args.common;
+    common.check()?;
     let path = vs_scenario::resolve(&args.scenario, root)?;
     let base = vs_scenario::load(&path, root)?;
     let grid = args
@@ -366,15 +405,12 @@ fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
     };
     let (runs, jobs) = spec.prepare(&base)?;
     let opts = ParallelOptions {
-        threads: args.jobs,
-        duration: args.duration,
+        threads: common.jobs,
+        duration: common.duration,
         threshold_px: testbed::run::CONVERGENCE_PX,
         progress: true,
         stop: stop_flag(),
-        run_timeout: run_timeout(
-            args.run_timeout,
-            args.duration.unwrap_or(base.scenario.duration),
-        )?,
+        run_timeout: common.run_timeout(common.duration.unwrap_or(base.scenario.duration))?,
     };
     let name = path
         .file_stem()
@@ -382,14 +418,11 @@ fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
     eprintln!(
         "sweep {name}: {} runs of {} s on {} threads",
         jobs.len(),
-        args.duration.unwrap_or(base.scenario.duration),
-        testbed::study::thread_count(args.jobs)
+        common.duration.unwrap_or(base.scenario.duration),
+        testbed::study::thread_count(common.jobs)
     );
     let batch = run_parallel(jobs, &opts)?;
-    let csv = args
-        .csv
-        .clone()
-        .unwrap_or_else(|| root.join("out").join(format!("sweep_{name}.csv")));
+    let csv = common.csv_or(|| root.join("out").join(format!("sweep_{name}.csv")));
     write_file(&csv, &sweep_csv(&spec, &runs, &batch.outcomes))?;
     println!(
         "sweep of {name} ({} runs; success = converged, ran to the end, final average error < {} px):",

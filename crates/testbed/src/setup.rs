@@ -41,6 +41,8 @@ pub struct World {
     pub plant: Plant,
     /// True rig with occluders.
     pub scene: OcclusionScene,
+    /// The scenario's static boxes (also inside `scene`), for the viewer.
+    pub obstacles: Vec<BoxObstacle>,
     /// Frame rate, latency, noise.
     pub sensor: CameraSensor,
     /// Observe at every control update instead of at the frame rate.
@@ -59,7 +61,9 @@ pub struct World {
     pub notes: Vec<String>,
 }
 
-fn isometry(t: &Transform3x4, field: &str, notes: &mut Vec<String>) -> Result<Isometry3<f64>> {
+/// A scenario's 3×4 transform as an isometry, its rotation re-orthonormalised if needed (then
+/// a note says by how much); errors name `field`. The one conversion of the testbed.
+pub fn isometry(t: &Transform3x4, field: &str, notes: &mut Vec<String>) -> Result<Isometry3<f64>> {
     let rows = [
         [t[0][0], t[0][1], t[0][2]],
         [t[1][0], t[1][1], t[1][2]],
@@ -165,7 +169,7 @@ impl World {
                 half_extents: Vector3::from(o.half_extents),
             });
         }
-        let scene = OcclusionScene::new(rig.clone(), obstacles);
+        let scene = OcclusionScene::new(rig.clone(), obstacles.clone());
 
         let plant_cfg = PlantConfig {
             dt: sc.plant.dt,
@@ -353,6 +357,7 @@ impl World {
             model,
             plant,
             scene,
+            obstacles,
             sensor,
             continuous_camera: continuous,
             controller,

@@ -132,6 +132,7 @@ pub fn mechanical_energy(
     Ok((kinetic, potential))
 }
 
+#[derive(Clone, Debug)]
 struct Energy {
     armature: Vec<f64>,
     reference: f64,
@@ -141,6 +142,7 @@ struct Energy {
 }
 
 /// The watchdog of one run.
+#[derive(Clone, Debug)]
 pub struct Watchdog {
     spec: WatchdogSpec,
     period: f64,

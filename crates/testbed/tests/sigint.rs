@@ -119,3 +119,36 @@ fn sigint_finishes_the_trace_and_the_summary() {
     assert!((last_t - (simulated - 1e-3)).abs() < 1e-9);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 12: `--summary-json X.json` beside `--trace X.csv` would overwrite the trace's
+/// resolved-scenario sidecar X.json: refused before the run, naming both files.
+#[test]
+fn summary_json_over_the_trace_sidecar_is_refused() {
+    let dir = std::env::temp_dir().join(format!("ibuvs_sidecar_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_testbed"))
+        .current_dir(repo())
+        .env("IBUVS_ROOT", repo())
+        .args([
+            "--scenario",
+            "eth_cam2",
+            "--rerun",
+            "none",
+            "--duration",
+            "0.01",
+        ])
+        .arg("--trace")
+        .arg(dir.join("x.csv"))
+        .arg("--summary-json")
+        .arg(dir.join("x.json"))
+        .output()
+        .expect("the testbed binary starts");
+    let err = String::from_utf8_lossy(&out.stderr);
+    println!("exit {:?}: {err}", out.status.code());
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--summary-json") && err.contains("x.csv") && err.contains("x.json"),
+        "{err}"
+    );
+    assert!(!dir.join("x.json").exists() && !dir.join("x.csv").exists());
+}

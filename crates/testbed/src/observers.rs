@@ -1,0 +1,447 @@
+//! The observers the testbed ships: the CSV trace, the Rerun recording, in-memory samples and
+//! the controller inputs (for replaying in benchmarks). Each sees every step through
+//! [`Observer::observe`] and cannot change the run.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, anyhow};
+use nalgebra::{Point2, Point3};
+use vs_control::{ControlInput, DesiredSample};
+use vs_recorder::{
+    BoardGeometry, CameraGeometry, FeatureView, LinkShapes, Primitive, RerunRecorder, RerunSink,
+    SceneFrame, SeriesFrame, StaticScene, TraceWriter,
+};
+use vs_robot::CollisionShape;
+
+use crate::sim::{Models, Observer, SimState, StepEvent};
+use crate::summary::Summary;
+
+/// The trace's column names for `nf` features (README, "Trace columns"; features numbered from
+/// 1, as in the summary and the viewer).
+pub fn trace_columns(nf: usize) -> Vec<String> {
+    let mut c = vec!["t".to_string()];
+    for p in ["q", "dq", "tau", "tau_dist", "qlim", "vlim"] {
+        for j in 1..=6 {
+            c.push(format!("{p}{j}"));
+        }
+    }
+    for i in 1..=nf {
+        for (a, b) in [
+            ("u", ""),
+            ("v", ""),
+            ("u", "_true"),
+            ("v", "_true"),
+            ("u", "_des"),
+            ("v", "_des"),
+            ("z", ""),
+            ("z", "_hat"),
+            ("visible", ""),
+        ] {
+            c.push(format!("{a}{i}{b}"));
+        }
+    }
+    c.push("err_avg_px".into());
+    c
+}
+
+/// One trace row of the state's current step ([`trace_columns`] order).
+pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) {
+    let sig = &state.signals;
+    let plant = &state.plant;
+    let tel = state.controller.telemetry();
+    row.clear();
+    row.push(Some(sig.t));
+    row.extend(sig.q.iter().map(|v| Some(*v)));
+    row.extend(sig.dq.iter().map(|v| Some(*v)));
+    row.extend(plant.applied_torque().iter().map(|v| Some(*v)));
+    row.extend(plant.disturbance().iter().map(|v| Some(*v)));
+    let limits = plant.limit_state();
+    row.extend(limits.iter().map(|l| Some(f64::from(l.position.sign()))));
+    row.extend(
+        limits
+            .iter()
+            .map(|l| Some(if l.over_velocity { 1.0 } else { 0.0 })),
+    );
+    for i in 0..models.feature_count() {
+        row.push(sig.pixels[i].map(|p| p[0]));
+        row.push(sig.pixels[i].map(|p| p[1]));
+        row.push(sig.true_px[i].map(|p| p[0]));
+        row.push(sig.true_px[i].map(|p| p[1]));
+        row.push(Some(sig.desired.y[i][0]));
+        row.push(Some(sig.desired.y[i][1]));
+        row.push(Some(sig.depths[i]));
+        row.push(tel.depth_estimates.get(i).copied());
+        row.push(Some(if sig.pixels[i].is_some() { 1.0 } else { 0.0 }));
+    }
+    row.push(Some(sig.err_avg));
+}
+
+/// The CSV trace: a row every `every` physics steps, the resolved scenario's JSON beside it.
+/// Written as `FILE.csv.partial` and renamed when the run ends ([`TraceWriter`]).
+pub struct TraceObserver {
+    writer: Option<TraceWriter>,
+    every: u64,
+    row: Vec<Option<f64>>,
+}
+
+impl TraceObserver {
+    /// Creates `path` (and its directory) and `path` with extension `json` holding the resolved
+    /// scenario.
+    pub fn create(path: &Path, every: usize, models: &Models) -> Result<Self> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        vs_recorder::write_json_atomic(&path.with_extension("json"), &models.resolved)?;
+        let writer = TraceWriter::create(path, trace_columns(models.feature_count()))?;
+        Ok(Self {
+            writer: Some(writer),
+            every: every.max(1) as u64,
+            row: Vec::new(),
+        })
+    }
+
+    /// Rows written.
+    pub fn rows(&self) -> u64 {
+        self.writer.as_ref().map_or(0, |w| w.num_rows())
+    }
+}
+
+impl Observer for TraceObserver {
+    fn wants_truth(&self, step: u64) -> bool {
+        step.is_multiple_of(self.every)
+    }
+
+    fn observe(&mut self, models: &Models, state: &SimState, event: &StepEvent) -> Result<()> {
+        if let Some(w) = self
+            .writer
+            .as_mut()
+            .filter(|_| event.step.is_multiple_of(self.every))
+        {
+            trace_row(models, state, &mut self.row);
+            w.write_row(&self.row)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &Models, _: &SimState, summary: &mut Summary) -> Result<()> {
+        if let Some(w) = self.writer.take() {
+            summary.trace = Some(w.finish(summary.complete)?.display().to_string());
+        }
+        Ok(())
+    }
+}
+
+/// The Rerun recording: the static scene once, the 3D scene and the camera image at the
+/// recording's scene rate, the time series at its series rate (control updates only).
+pub struct RerunObserver {
+    recorder: Option<RerunRecorder>,
+    scene_every: u64,
+    series_every: u64,
+}
+
+impl RerunObserver {
+    /// Opens `sink` (falling back to saving `fallback` when no viewer can be reached); returns
+    /// the notice to give the user, if any.
+    pub fn open(
+        sink: RerunSink,
+        fallback: &Path,
+        models: &Models,
+    ) -> Result<(Self, Option<String>)> {
+        let (recorder, notice) =
+            RerunRecorder::new(sink, &format!("ibuvs_testbed/{}", models.name), fallback)?;
+        let rec = &models.loaded.scenario.recording;
+        Ok((
+            Self {
+                recorder: recorder.is_enabled().then_some(recorder),
+                scene_every: models.step_at(1.0 / rec.scene_hz).max(1),
+                series_every: models.step_at(1.0 / rec.series_hz).max(1),
+            },
+            notice,
+        ))
+    }
+
+    fn series(&mut self, state: &SimState) -> Result<()> {
+        let Some(rec) = self.recorder.as_mut() else {
+            return Ok(());
+        };
+        let sig = &state.signals;
+        let tel = state.controller.telemetry();
+        let per: Vec<f64> = sig
+            .true_px
+            .iter()
+            .zip(&sig.desired.y)
+            .map(|(p, d)| {
+                p.map_or(f64::NAN, |p| {
+                    ((p[0] - d[0]).powi(2) + (p[1] - d[1]).powi(2)).sqrt()
+                })
+            })
+            .collect();
+        let arr =
+            |v: &[f64]| -> [f64; 6] { std::array::from_fn(|j| v.get(j).copied().unwrap_or(0.0)) };
+        rec.log_series(&SeriesFrame {
+            t: sig.t,
+            feature_error_px: per,
+            avg_error_px: Some(sig.err_avg),
+            q: arr(&sig.q),
+            dq: arr(&sig.dq),
+            tau: arr(state.plant.applied_torque()),
+            depth_true: sig.depths.clone(),
+            depth_estimated: tel.depth_estimates.clone(),
+            theta_d_norm: tel.theta_d_norm,
+            theta_k_norm: tel.theta_k_norm,
+            theta_z_norm: tel.theta_z_norm,
+            lyapunov: sig.lyapunov,
+            extra: vec![
+                ("lambda".into(), tel.lambda),
+                (
+                    "jacobian_inverse_condition".into(),
+                    tel.jacobian_inverse_condition,
+                ),
+                ("pinv_residual".into(), tel.residual),
+            ],
+        })?;
+        Ok(())
+    }
+
+    fn scene(&mut self, models: &Models, state: &SimState) -> Result<()> {
+        let Some(rec) = self.recorder.as_mut() else {
+            return Ok(());
+        };
+        let sig = &state.signals;
+        let rig = models.rig();
+        let e = |e: vs_vision::VisionError| anyhow!("{e}");
+        let cam = rig.base_from_camera(&sig.q).map_err(e)?;
+        let board = rig.base_from_board(&sig.q).map_err(e)?;
+        let feats = rig.features_in_base(&sig.q).map_err(e)?;
+        let features = (0..models.feature_count())
+            .map(|i| FeatureView {
+                measured_px: sig.pixels[i].map(|p| Point2::new(p[0], p[1])),
+                true_px: sig.true_px[i].map(|p| Point2::new(p[0], p[1])),
+                desired_px: Point2::new(sig.desired.y[i][0], sig.desired.y[i][1]),
+                visible: sig.visibility.get(i).is_some_and(|v| v.visible),
+                p_in_world: feats[i],
+            })
+            .collect();
+        rec.log_scene(&SceneFrame {
+            t: sig.t,
+            link_poses: state.plant.link_poses(),
+            world_from_camera: cam,
+            world_from_board: board,
+            features,
+        })?;
+        Ok(())
+    }
+}
+
+impl Observer for RerunObserver {
+    fn start(&mut self, models: &Models, _: &SimState) -> Result<()> {
+        if let Some(rec) = self.recorder.as_mut() {
+            rec.log_static(&static_scene(models))?;
+        }
+        Ok(())
+    }
+
+    fn observe(&mut self, models: &Models, state: &SimState, event: &StepEvent) -> Result<()> {
+        if event.control_updated && event.step.is_multiple_of(self.series_every) {
+            self.series(state)?;
+        }
+        if event.step.is_multiple_of(self.scene_every) {
+            self.scene(models, state)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: &Models, _: &SimState, summary: &mut Summary) -> Result<()> {
+        if let Some(rec) = self.recorder.take() {
+            summary.rrd = rec.rrd_path().map(|p| p.display().to_string());
+            rec.finish()?;
+        }
+        Ok(())
+    }
+}
+
+/// One sample of the run at a control update, kept in memory for tests and studies.
+#[derive(Clone, Debug, Default)]
+pub struct Sample {
+    /// Time (s).
+    pub t: f64,
+    /// Average true pixel error (px).
+    pub err_avg_px: f64,
+    /// Joint positions.
+    pub q: Vec<f64>,
+    /// Camera position in the base frame.
+    pub camera_position: Point3<f64>,
+    /// Tool position in the base frame.
+    pub tool_position: Point3<f64>,
+    /// V of (52), if evaluated.
+    pub lyapunov: Option<f64>,
+}
+
+/// Keeps a [`Sample`] at every control update.
+#[derive(Default)]
+pub struct SampleObserver {
+    /// The samples so far.
+    pub samples: Vec<Sample>,
+}
+
+impl Observer for SampleObserver {
+    fn observe(&mut self, models: &Models, state: &SimState, event: &StepEvent) -> Result<()> {
+        if !event.control_updated {
+            return Ok(());
+        }
+        let sig = &state.signals;
+        // One forward kinematics for both positions.
+        let tool = models.model.tool_pose(&sig.q)?;
+        let cam = models.rig().base_from_camera_at_tool(&tool);
+        self.samples.push(Sample {
+            t: sig.t,
+            err_avg_px: sig.err_avg,
+            q: sig.q.clone(),
+            camera_position: Point3::from(cam.translation.vector),
+            tool_position: Point3::from(tool.translation.vector),
+            lyapunov: sig.lyapunov,
+        });
+        Ok(())
+    }
+}
+
+/// One control input, owned, recorded from a closed-loop run.
+#[derive(Clone, Debug)]
+pub struct RecordedInput {
+    /// Time (s).
+    pub t: f64,
+    /// Time since the previous update (s).
+    pub dt: f64,
+    /// q.
+    pub q: Vec<f64>,
+    /// q̇.
+    pub dq: Vec<f64>,
+    /// Measured pixels.
+    pub pixels: Vec<Option<[f64; 2]>>,
+    /// Age of the pixels (s).
+    pub pixel_age: f64,
+    /// New frame since the previous update.
+    pub new_frame: bool,
+    /// Desired trajectory.
+    pub desired: DesiredSample,
+}
+
+impl RecordedInput {
+    /// As the controller sees it.
+    pub fn input(&self) -> ControlInput<'_> {
+        ControlInput {
+            t: self.t,
+            dt: self.dt,
+            q: &self.q,
+            dq: &self.dq,
+            pixels: &self.pixels,
+            pixel_age: self.pixel_age,
+            new_frame: self.new_frame,
+            desired: &self.desired,
+        }
+    }
+}
+
+/// Keeps every controller input (for replaying in benchmarks).
+#[derive(Default)]
+pub struct InputRecorder {
+    /// The inputs so far.
+    pub inputs: Vec<RecordedInput>,
+}
+
+impl Observer for InputRecorder {
+    fn observe(&mut self, _: &Models, state: &SimState, event: &StepEvent) -> Result<()> {
+        if event.control_updated {
+            let sig = &state.signals;
+            self.inputs.push(RecordedInput {
+                t: sig.t,
+                dt: sig.control_dt,
+                q: sig.control_q.clone(),
+                dq: sig.dq.clone(),
+                pixels: sig.pixels.clone(),
+                pixel_age: sig.control_pixel_age,
+                new_frame: sig.control_new_frame,
+                desired: sig.desired.clone(),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What the viewer draws once: link shapes, board, camera, desired image paths, obstacles.
+pub fn static_scene(models: &Models) -> StaticScene {
+    let link_shapes = models
+        .model
+        .links
+        .iter()
+        .map(|l| LinkShapes {
+            name: l.name.clone(),
+            primitives: l
+                .collision
+                .iter()
+                .map(|s| match *s {
+                    CollisionShape::Capsule { a, b, radius } => Primitive::Capsule { a, b, radius },
+                    CollisionShape::Cuboid {
+                        link_from_shape,
+                        half_extents,
+                    } => Primitive::Box {
+                        half_extents,
+                        pose: link_from_shape,
+                    },
+                    CollisionShape::Cylinder {
+                        link_from_shape,
+                        half_height,
+                        radius,
+                    } => Primitive::Capsule {
+                        a: link_from_shape.transform_point(&Point3::new(0.0, 0.0, -half_height)),
+                        b: link_from_shape.transform_point(&Point3::new(0.0, 0.0, half_height)),
+                        radius,
+                    },
+                    CollisionShape::Ball { center, radius } => Primitive::Sphere { center, radius },
+                })
+                .collect(),
+        })
+        .collect();
+    let rig = models.rig();
+    let board = rig.board();
+    let cam = rig.camera();
+    // Desired image paths: one period of the circle, sampled.
+    let period = models.loaded.scenario.trajectory.period;
+    let samples: Vec<DesiredSample> = (0..120)
+        .map(|k| models.trajectory.sample(rig, period * k as f64 / 120.0))
+        .collect();
+    let desired_image_paths = (0..board.features.len())
+        .map(|i| {
+            samples
+                .iter()
+                .map(|s| Point2::new(s.y[i][0], s.y[i][1]))
+                .collect()
+        })
+        .collect();
+    StaticScene {
+        link_shapes,
+        board: BoardGeometry {
+            half_extents: board.body.half_extents(),
+            box_pose_in_board: board.body.board_from_box(),
+            features: board
+                .features
+                .iter()
+                .map(|f| (f.position, f.colour))
+                .collect(),
+        },
+        camera: CameraGeometry {
+            fx: cam.fx,
+            fy: cam.fy,
+            u0: cam.u0,
+            v0: cam.v0,
+            width: cam.width,
+            height: cam.height,
+        },
+        desired_image_paths,
+        obstacles: models
+            .obstacles
+            .iter()
+            .map(|o| (o.base_from_box, o.half_extents))
+            .collect(),
+    }
+}

@@ -1,0 +1,30 @@
+//! Studies: many runs of prepared scenarios in parallel.
+//!
+//! [`run_parallel`] is the one machinery: it takes a `Vec` of prepared scenarios ([`Job`]), runs
+//! them on a rayon pool of N threads with a progress bar and Rerun off, and returns one
+//! [`Outcome`] per job, in the jobs' order. Every run is seeded by its own scenario, so the
+//! results do not depend on the number of threads or on the order the pool runs them in.
+//! Table 5 ([`Table5`]) and sweeps ([`SweepSpec`]) only prepare scenarios and read outcomes.
+//!
+//! The parts: `pool` (the jobs, the worker pool, the per-run timeout and finiteness guard),
+//! `table5` (the study file and its jobs), `table5_report` (the table, the paper's claims, the
+//! CSV), `sweep` (grid × Monte Carlo, aggregates) and `report` (formatting and CSV helpers,
+//! statistics, the sweep's CSV and report). Everything public is re-exported here.
+
+mod pool;
+mod report;
+mod sweep;
+mod table5;
+mod table5_report;
+
+pub use pool::{
+    Batch, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check, convergence,
+    run_parallel, thread_count,
+};
+pub use report::{fit_through_origin, quartiles, sweep_csv, sweep_report, write_file};
+pub use sweep::{
+    Aggregate, GridParam, MonteCarlo, ParamKey, Perturbation, SweepRun, SweepSpec,
+    draw_perturbation, perturb_camera,
+};
+pub use table5::{Table5, Table5Scheme};
+pub use table5_report::{Claim, LOG_LAW_TOLERANCE, Table5Cell, Table5Report};

@@ -1,0 +1,324 @@
+//! Table 5 of the paper: the study file ([`Table5`]), the three schemes of each gain group
+//! ([`Table5Scheme`]) and their jobs. [`Table5Report`](super::Table5Report) reads the outcomes.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow};
+use vs_control::{GainSchedule, IbuvsConfig};
+use vs_scenario::{LoadedScenario, SchemeSpec, Table5Group, Table5Study};
+
+use super::pool::{Job, check};
+
+/// The three schemes of Table 5, in the paper's column order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Table5Scheme {
+    /// IBUVS-A, ref. \[31\].
+    A,
+    /// IBUVS-AAG, ref. \[32\].
+    Aag,
+    /// IBUVS-F.
+    F,
+}
+
+impl Table5Scheme {
+    /// In column order.
+    pub const ALL: [Self; 3] = [Self::A, Self::Aag, Self::F];
+
+    /// The paper's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::A => "IBUVS-A",
+            Self::Aag => "IBUVS-AAG",
+            Self::F => "IBUVS-F",
+        }
+    }
+}
+
+/// A loaded Table 5 study: the file, its base scenario.
+#[derive(Clone, Debug)]
+pub struct Table5 {
+    /// The study.
+    pub study: Table5Study,
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// The base scenario.
+    pub base: LoadedScenario,
+    /// Shared gains of the templates that differ from the base scenario's scheme (the file
+    /// copies them; the base may have been tuned since).
+    pub notes: Vec<String>,
+}
+
+/// Notes for every field other than name, α1 and λ where `template` differs from `base`.
+fn template_drift(
+    field: &str,
+    template: &IbuvsConfig,
+    base: &IbuvsConfig,
+    base_name: &str,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cmp = |name: &str, a: String, b: String| {
+        if a != b {
+            out.push(format!(
+                "{field}.{name} = {a} differs from {base_name}'s controller.scheme.{name} = {b}"
+            ));
+        }
+    };
+    cmp("k_y", format!("{}", template.k_y), format!("{}", base.k_y));
+    cmp(
+        "k_s",
+        format!("{:?}", template.k_s),
+        format!("{:?}", base.k_s),
+    );
+    cmp(
+        "psi_d_inv",
+        format!("{}", template.psi_d_inv),
+        format!("{}", base.psi_d_inv),
+    );
+    cmp(
+        "psi_k_inv",
+        format!("{}", template.psi_k_inv),
+        format!("{}", base.psi_k_inv),
+    );
+    cmp(
+        "psi_z_inv",
+        format!("{}", template.psi_z_inv),
+        format!("{}", base.psi_z_inv),
+    );
+    cmp(
+        "image_scale",
+        format!("{}", template.image_scale),
+        format!("{}", base.image_scale),
+    );
+    cmp(
+        "depth_min",
+        format!("{}", template.depth_min),
+        format!("{}", base.depth_min),
+    );
+    cmp(
+        "depth_max",
+        format!("{}", template.depth_max),
+        format!("{}", base.depth_max),
+    );
+    cmp(
+        "sigma_threshold",
+        format!("{}", template.sigma_threshold),
+        format!("{}", base.sigma_threshold),
+    );
+    cmp(
+        "mu_max",
+        format!("{}", template.mu_max),
+        format!("{}", base.mu_max),
+    );
+    cmp(
+        "ddq_r_filter_tau",
+        format!("{}", template.ddq_r_filter_tau),
+        format!("{}", base.ddq_r_filter_tau),
+    );
+    cmp(
+        "predict_pixels",
+        format!("{}", template.predict_pixels),
+        format!("{}", base.predict_pixels),
+    );
+    cmp(
+        "residual_warning",
+        format!("{}", template.residual_warning),
+        format!("{}", base.residual_warning),
+    );
+    cmp(
+        "max_pixel_age",
+        format!("{}", template.max_pixel_age),
+        format!("{}", base.max_pixel_age),
+    );
+    out
+}
+
+/// Parses a study file's text; a file that is not a study at all gets a hint.
+fn parse_study(text: &str, file: &str) -> Result<Table5Study> {
+    toml::from_str(text).map_err(|e| {
+        let hint = if text.lines().any(|l| l.trim_start().starts_with("study")) {
+            ""
+        } else {
+            " (not a study file: a Table 5 study starts with study = \"table5\")"
+        };
+        anyhow!("{file}{hint}: {e}")
+    })
+}
+
+/// The checks of a study's own fields (the kind, the duration and threshold, every group's
+/// gains and times, the AAG template's gain kind); errors name the field.
+fn check_study(study: &Table5Study, file: &str) -> Result<()> {
+    let bad = |field: &str, reason: String| anyhow!("{file}: field `{field}`: {reason}");
+    if study.study != "table5" {
+        return Err(bad(
+            "study",
+            format!("must be \"table5\", got {:?}", study.study),
+        ));
+    }
+    let positive = |field: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(bad(field, format!("must be a positive number, got {v}")))
+        }
+    };
+    positive("duration", study.duration)?;
+    positive("threshold_px", study.threshold_px)?;
+    if study.groups.is_empty() {
+        return Err(bad("groups", "needs at least one [[groups]] entry".into()));
+    }
+    for (i, g) in study.groups.iter().enumerate() {
+        let f = |name: &str| format!("groups[{i}].{name}");
+        positive(&f("a_lambda"), g.a_lambda)?;
+        positive(&f("f_lambda"), g.f_lambda)?;
+        positive(&f("aag[0] (λ(∞))"), g.aag[0])?;
+        positive(&f("aag[1] (λ(0))"), g.aag[1])?;
+        if !(g.aag[2].is_finite() && g.aag[2] >= 0.0) {
+            return Err(bad(
+                &f("aag[2] (λ'(0))"),
+                format!("must be a non-negative number, got {}", g.aag[2]),
+            ));
+        }
+        if g.aag[1] < g.aag[0] {
+            return Err(bad(
+                &f("aag"),
+                format!("λ(0) = {} is below λ(∞) = {} (66)", g.aag[1], g.aag[0]),
+            ));
+        }
+        for (k, t) in g.paper_s.iter().enumerate() {
+            positive(&f(&format!("paper_s[{k}]")), *t)?;
+        }
+    }
+    if !matches!(study.ibuvs_aag.gain, GainSchedule::Adaptive { .. }) {
+        return Err(bad(
+            "ibuvs_aag.gain",
+            "must be kind = \"adaptive\" (it supplies error_unit_px; the three gains are set per group)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The [`template_drift`] notes of the three templates against an IBUVS base (none for a base
+/// with another scheme).
+fn drift_notes(study: &Table5Study, base: &LoadedScenario) -> Vec<String> {
+    let mut notes = Vec::new();
+    if let SchemeSpec::Ibuvs(b) = &base.scenario.controller.scheme {
+        for (field, tpl) in [
+            ("ibuvs_a", &study.ibuvs_a),
+            ("ibuvs_aag", &study.ibuvs_aag),
+            ("ibuvs_f", &study.ibuvs_f),
+        ] {
+            notes.extend(template_drift(field, tpl, b, &study.base));
+        }
+    }
+    notes
+}
+
+/// `name` resolved as a scenario (`scenarios/NAME.toml` or a path), else as a file beside
+/// `beside`.
+fn resolve_relative(name: &str, root: &Path, beside: &Path) -> Result<PathBuf> {
+    match vs_scenario::resolve(name, root) {
+        Ok(p) => Ok(p),
+        Err(e) => {
+            let alt = beside
+                .parent()
+                .map(|d| d.join(name))
+                .filter(|p| p.is_file());
+            alt.ok_or_else(|| anyhow!("{e}"))
+        }
+    }
+}
+
+impl Table5 {
+    /// Loads and checks a study (`scenarios/NAME.toml` or a path); errors name the file and field.
+    pub fn load(name_or_path: &str, root: &Path) -> Result<Self> {
+        let path = vs_scenario::resolve(name_or_path, root)?;
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {file}"))?;
+        let study = parse_study(&text, &file)?;
+        check_study(&study, &file)?;
+        let base_path = resolve_relative(&study.base, root, &path)
+            .with_context(|| format!("{file}: field `base`"))?;
+        let base =
+            vs_scenario::load(&base_path, root).with_context(|| format!("{file}: field `base`"))?;
+        let notes = drift_notes(&study, &base);
+        let t = Self {
+            study,
+            path,
+            base,
+            notes,
+        };
+        t.check_templates(&file)?;
+        Ok(t)
+    }
+
+    /// Every template must make a valid scenario: each is checked as the base's scheme.
+    fn check_templates(&self, file: &str) -> Result<()> {
+        for (scheme, field) in [
+            (Table5Scheme::A, "ibuvs_a"),
+            (Table5Scheme::Aag, "ibuvs_aag"),
+            (Table5Scheme::F, "ibuvs_f"),
+        ] {
+            let s = self.scenario(0, scheme);
+            check(&s).with_context(|| {
+                format!("{file}: field `{field}` (checked as `controller.scheme` of the base)")
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The controller of group `g` (0-based) for `scheme`.
+    pub fn config(&self, g: usize, scheme: Table5Scheme) -> IbuvsConfig {
+        let grp: &Table5Group = &self.study.groups[g];
+        match scheme {
+            Table5Scheme::A => IbuvsConfig {
+                gain: GainSchedule::Constant {
+                    lambda: grp.a_lambda,
+                },
+                ..self.study.ibuvs_a.clone()
+            },
+            Table5Scheme::F => IbuvsConfig {
+                gain: GainSchedule::Constant {
+                    lambda: grp.f_lambda,
+                },
+                ..self.study.ibuvs_f.clone()
+            },
+            Table5Scheme::Aag => {
+                let unit = match self.study.ibuvs_aag.gain {
+                    GainSchedule::Adaptive { error_unit_px, .. } => error_unit_px,
+                    GainSchedule::Constant { .. } => 1.0, // refused by `load`
+                };
+                IbuvsConfig {
+                    gain: GainSchedule::Adaptive {
+                        lambda_inf: grp.aag[0],
+                        lambda_zero: grp.aag[1],
+                        slope_zero: grp.aag[2],
+                        error_unit_px: unit,
+                    },
+                    ..self.study.ibuvs_aag.clone()
+                }
+            }
+        }
+    }
+
+    /// The base scenario with group `g`'s `scheme` and the study's duration.
+    pub fn scenario(&self, g: usize, scheme: Table5Scheme) -> LoadedScenario {
+        let mut s = self.base.clone();
+        s.scenario.controller.scheme = SchemeSpec::Ibuvs(self.config(g, scheme));
+        s.scenario.duration = self.study.duration;
+        s
+    }
+
+    /// The 3 × groups jobs, group-major, schemes in column order.
+    pub fn jobs(&self) -> Vec<Job> {
+        let mut jobs = Vec::new();
+        for g in 0..self.study.groups.len() {
+            for scheme in Table5Scheme::ALL {
+                jobs.push(Job {
+                    label: format!("group {} {}", g + 1, scheme.name()),
+                    scenario: self.scenario(g, scheme),
+                });
+            }
+        }
+        jobs
+    }
+}
