@@ -1,7 +1,19 @@
 #!/usr/bin/env bash
 # The test command of the README: installs what the tests need (the Rerun SDK whose CLI and
-# Python reader check saved .rrd files, pinned to the crate's version), then runs every test.
+# Python reader check saved .rrd files, pinned to the crate's version; urdfdom's URDF tools), then
+# runs every test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 "${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check rerun-sdk==0.36.3
+# urdfdom's check_urdf and urdf_to_graphviz (Debian liburdfdom-tools): the standard URDF parser
+# crates/robot/tests/standard_urdf.rs reads the MICO's URDF with. Installed when missing, as root
+# through apt-get (a fresh Debian has no sudo), else with `sudo -n`; if that fails the test says how.
+if ! command -v check_urdf >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
+    as_root=()
+    [ "$(id -u)" -eq 0 ] || as_root=(sudo -n)
+    { "${as_root[@]}" apt-get update -qq &&
+        "${as_root[@]}" env DEBIAN_FRONTEND=noninteractive \
+            apt-get install -y -qq --no-install-recommends liburdfdom-tools; } ||
+        echo "scripts/test.sh: could not install liburdfdom-tools (standard_urdf.rs will fail)" >&2
+fi
 cargo test --workspace

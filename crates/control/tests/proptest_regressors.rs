@@ -7,54 +7,16 @@
 //! (ẏ = D q̇ / z (22), ż = dᵀ q̇ (24)), with the pose taken from the tool pose rather than T(q).
 //!
 //! Default: 256 cases per property; `PROPTEST_CASES=N` runs N. Failures are not persisted to
-//! files (proptest prints the minimal failing input instead).
-
-use std::sync::OnceLock;
+//! files (proptest prints the minimal failing input instead). The MICO, the configuration and the
+//! generators of q, rotations and mountings are vs-test-support's.
 
 use nalgebra::{
-    DVector, Isometry3, Matrix3, Matrix3x4, Point3, RowVector3, SVector, UnitQuaternion, Vector2,
-    Vector3,
+    DVector, Isometry3, Matrix3, Matrix3x4, Point3, RowVector3, SVector, Vector2, Vector3,
 };
 use proptest::prelude::*;
-use proptest::test_runner::Config;
 use vs_control::regressor::{self, P1, P2, depth_parameters, kinematic_parameters};
-use vs_robot::{CameraMounting, JointKind, RobotModel};
-
-fn config() -> Config {
-    let mut c = Config {
-        failure_persistence: None,
-        ..Config::default()
-    };
-    // `Config::default()` reads PROPTEST_CASES; without it, 256 keeps the file well under 10 s.
-    if std::env::var_os("PROPTEST_CASES").is_none() {
-        c.cases = 256;
-    }
-    c
-}
-
-fn mico() -> &'static RobotModel {
-    static M: OnceLock<RobotModel> = OnceLock::new();
-    M.get_or_init(|| {
-        RobotModel::from_urdf_file(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../assets/robots/mico/m1n6s200.urdf"
-        ))
-        .expect("MICO URDF loads")
-    })
-}
-
-/// A configuration from fractions of each joint's range (continuous joints: [0, 2π)).
-fn q_from(frac: [f64; 6]) -> Vec<f64> {
-    mico()
-        .joints
-        .iter()
-        .zip(frac)
-        .map(|(j, f)| match j.kind {
-            JointKind::Revolute { lower, upper } => lower + f * (upper - lower),
-            JointKind::Continuous => f * std::f64::consts::TAU,
-        })
-        .collect()
-}
+use vs_robot::CameraMounting;
+use vs_test_support::{add, config, mico, mounting_kind, q, rotation};
 
 /// The unified feature frame → mount frame transform, from the tool pose, per configuration.
 fn mount_from_feature(kind: CameraMounting, q: &[f64]) -> Isometry3<f64> {
@@ -79,11 +41,8 @@ struct Setup {
 
 fn setup() -> impl Strategy<Value = Setup> {
     (
-        prop_oneof![
-            Just(CameraMounting::EyeToHand),
-            Just(CameraMounting::EyeInHand)
-        ],
-        prop::array::uniform6(0.0..1.0f64),
+        mounting_kind(),
+        q(),
         // fx, fy, u0, v0, skew.
         (
             100.0..3000.0f64,
@@ -92,15 +51,13 @@ fn setup() -> impl Strategy<Value = Setup> {
             0.0..2000.0f64,
             -5.0..5.0f64,
         ),
-        prop::array::uniform3(-3.2..3.2f64),
+        rotation(),
         prop::array::uniform3(-0.3..0.3f64),
         (prop::array::uniform2(-1.0..1.0f64), 0.3..3.0f64),
     )
-        .prop_map(|(kind, frac, (fx, fy, u0, v0, skew), axis, x, (ab, d))| {
-            let q = q_from(frac);
+        .prop_map(|(kind, q, (fx, fy, u0, v0, skew), rot, x, (ab, d))| {
             let x = Vector3::from(x);
             let omega = Matrix3::new(fx, skew, u0, 0.0, fy, v0, 0.0, 0.0, 1.0);
-            let rot = UnitQuaternion::from_scaled_axis(Vector3::from(axis));
             let p = mount_from_feature(kind, &q).transform_point(&Point3::from(x));
             let target = Vector3::new(ab[0] * d, ab[1] * d, d);
             let t = target - rot * p.coords;
@@ -124,10 +81,6 @@ fn project(s: &Setup, q: &[f64]) -> (Vector2<f64>, f64) {
     let p = mount_from_feature(s.kind, q).transform_point(&Point3::from(s.x));
     let h = s.m_bar * p.coords.push(1.0);
     (Vector2::new(h.x / h.z, h.y / h.z), h.z)
-}
-
-fn add(q: &[f64], dir: &[f64], h: f64) -> Vec<f64> {
-    q.iter().zip(dir).map(|(a, b)| a + h * b).collect()
 }
 
 /// D η (23) and dᵀη (25) in closed form: D = [m₁ᵀ − u m₃ᵀ; m₂ᵀ − v m₃ᵀ] ∂(R x + P)/∂q,

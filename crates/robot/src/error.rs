@@ -63,6 +63,16 @@ pub enum RobotModelError {
         /// What is wrong.
         reason: String,
     },
+    /// The capsule sidecar beside a URDF (`<stem>.capsules.toml`) is unreadable or wrong.
+    #[error("{path}: capsule sidecar, field `{field}`: {reason}")]
+    Sidecar {
+        /// The sidecar file.
+        path: PathBuf,
+        /// The field at fault, as `capsule[<index from 0>].<key>` (or `(syntax)`, `(file)`).
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The chain has no moving joint.
     #[error("{source_name}: the chain has no revolute or continuous joint")]
     NoJoints {

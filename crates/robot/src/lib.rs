@@ -1,7 +1,9 @@
 //! Robot model: a serial-chain manipulator loaded from URDF, with the kinematics and dynamics a
 //! visual servoing controller needs.
 //!
-//! - [`RobotModel`]: the immutable chain (joints, links, inertials, collision primitives).
+//! - [`RobotModel`]: the immutable chain (joints, links, inertials, collision primitives); exact
+//!   capsules, which standard URDF cannot express, come from a sidecar file beside the URDF
+//!   ([`RobotModel::capsule_sidecar_path`]).
 //! - Kinematics: forward kinematics of every link, the end-effector pose with its partial
 //!   derivatives ∂R/∂q, ∂P/∂q (paper (10)-(11)), the geometric Jacobian, and the unified
 //!   eye-in-hand / eye-to-hand transform T(q) of Table 1 ([`CameraMounting`]).
@@ -12,6 +14,7 @@
 //! No physics engine here: the plant crate builds its rapier multibody from the same URDF.
 #![warn(missing_docs)]
 
+mod capsules;
 mod dh;
 mod dynamics;
 mod error;
@@ -19,6 +22,7 @@ mod kinematics;
 mod model;
 mod urdf;
 
+pub use capsules::CAPSULE_SIDECAR_EXTENSION;
 pub use dh::{DhRow, ModifiedDh};
 pub use dynamics::{PARAMS_PER_LINK, inertial_parameters_of};
 pub use error::RobotModelError;

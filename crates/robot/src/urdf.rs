@@ -6,6 +6,7 @@ use std::path::Path;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use crate::RobotModelError;
+use crate::capsules::{Sidecar, capsule, read_sidecar};
 use crate::model::{
     CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel, combine_inertials,
 };
@@ -14,18 +15,31 @@ use crate::model::{
 const STANDARD_GRAVITY: f64 = 9.80665;
 
 impl RobotModel {
-    /// Loads a serial-chain robot from a URDF file.
+    /// Loads a serial-chain robot from a URDF file, with the exact capsules of its capsule
+    /// sidecar ([`RobotModel::capsule_sidecar_path`]) when there is one: each link the sidecar
+    /// names gets its capsules in place of its URDF `<collision>` elements. Without a sidecar the
+    /// URDF's own shapes are used.
     pub fn from_urdf_file(path: impl AsRef<Path>) -> Result<Self, RobotModelError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| RobotModelError::Io {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })?;
-        Self::from_urdf_str(&text, &path.display().to_string())
+        let sidecar = read_sidecar(path)?;
+        Self::parse(&text, &path.display().to_string(), sidecar.as_ref())
     }
 
-    /// Loads a serial-chain robot from URDF text; `source_name` labels errors.
+    /// Loads a serial-chain robot from URDF text; `source_name` labels errors. No capsule
+    /// sidecar is read: the URDF's own collision shapes are used.
     pub fn from_urdf_str(text: &str, source_name: &str) -> Result<Self, RobotModelError> {
+        Self::parse(text, source_name, None)
+    }
+
+    fn parse(
+        text: &str,
+        source_name: &str,
+        sidecar: Option<&Sidecar>,
+    ) -> Result<Self, RobotModelError> {
         let depth = xml_depth(text);
         if depth > MAX_XML_DEPTH {
             return Err(RobotModelError::Parse {
@@ -37,7 +51,7 @@ impl RobotModel {
             source_name: source_name.to_string(),
             reason: e.to_string(),
         })?;
-        build(&robot, source_name)
+        build(&robot, source_name, sidecar)
     }
 }
 
@@ -94,8 +108,13 @@ fn xml_depth(text: &str) -> usize {
 }
 
 fn pose_of(origin: &urdf_rs::Pose) -> Isometry3<f64> {
-    let [x, y, z] = origin.xyz.0;
-    let [r, p, yaw] = origin.rpy.0;
+    pose_from(origin.xyz.0, origin.rpy.0)
+}
+
+/// The pose of a URDF `<origin xyz rpy>`.
+pub(crate) fn pose_from(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    let [x, y, z] = xyz;
+    let [r, p, yaw] = rpy;
     Isometry3::from_parts(
         Translation3::new(x, y, z),
         UnitQuaternion::from_euler_angles(r, p, yaw),
@@ -105,7 +124,7 @@ fn pose_of(origin: &urdf_rs::Pose) -> Isometry3<f64> {
 /// Largest magnitude accepted for any number of the file (m, rad, kg, kg·m², N·m, rad/s): far
 /// beyond any manipulator, and small enough that the kinematics and the mass matrix built from
 /// such numbers stay finite (a finite 1e308 overflows to inf in the first product).
-const MAX_MAGNITUDE: f64 = 1e6;
+pub(crate) const MAX_MAGNITUDE: f64 = 1e6;
 
 fn finite(
     source_name: &str,
@@ -184,6 +203,26 @@ fn link_inertial(src: &str, link: &urdf_rs::Link) -> Result<LinkInertial, RobotM
 fn link_collision(
     src: &str,
     link: &urdf_rs::Link,
+    sidecar: Option<&Sidecar>,
+    skipped: &mut Vec<String>,
+) -> Result<Vec<CollisionShape>, RobotModelError> {
+    // The URDF's shapes are checked even where the sidecar replaces them: a file loads with its
+    // sidecar only if it loads without.
+    let mut meshes = Vec::new();
+    let standard = link_shapes(src, link, &mut meshes)?;
+    match sidecar.and_then(|s| s.by_link.get(&link.name)) {
+        Some((_, capsules)) => Ok(capsules.clone()),
+        None => {
+            skipped.extend(meshes);
+            Ok(standard)
+        }
+    }
+}
+
+/// The link's URDF `<collision>` primitives; links with meshes are pushed to `skipped`.
+fn link_shapes(
+    src: &str,
+    link: &urdf_rs::Link,
     skipped: &mut Vec<String>,
 ) -> Result<Vec<CollisionShape>, RobotModelError> {
     let mut out = Vec::new();
@@ -213,14 +252,12 @@ fn link_collision(
             }
         };
         match &c.geometry {
+            // Not in the URDF specification (urdf-rs reads it); a standard file keeps capsules
+            // in its sidecar instead.
             urdf_rs::Geometry::Capsule { radius, length } => {
                 let radius = positive("collision/capsule/radius", *radius)?;
-                let half = 0.5 * positive("collision/capsule/length", *length)?;
-                out.push(CollisionShape::Capsule {
-                    a: pose.transform_point(&Point3::new(0.0, 0.0, -half)),
-                    b: pose.transform_point(&Point3::new(0.0, 0.0, half)),
-                    radius,
-                });
+                let length = positive("collision/capsule/length", *length)?;
+                out.push(capsule(&pose, length, radius));
             }
             urdf_rs::Geometry::Cylinder { radius, length } => out.push(CollisionShape::Cylinder {
                 link_from_shape: pose,
@@ -287,7 +324,11 @@ fn transform_inertial(i: &LinkInertial, t: &Isometry3<f64>) -> LinkInertial {
     }
 }
 
-fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelError> {
+fn build(
+    robot: &urdf_rs::Robot,
+    src: &str,
+    sidecar: Option<&Sidecar>,
+) -> Result<RobotModel, RobotModelError> {
     let not_chain = |reason: String| RobotModelError::NotSerialChain {
         source_name: src.to_string(),
         reason,
@@ -296,6 +337,19 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
         robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
     if links.len() != robot.links.len() {
         return Err(not_chain("two links share a name".into()));
+    }
+    // Every link the sidecar names is one of the URDF's.
+    if let Some(s) = sidecar
+        && let Some((name, (i, _))) = s
+            .by_link
+            .iter()
+            .find(|(l, _)| !links.contains_key(l.as_str()))
+    {
+        return Err(RobotModelError::Sidecar {
+            path: s.path.clone(),
+            field: format!("capsule[{i}].link"),
+            reason: format!("no link `{name}` in {src}"),
+        });
     }
     let mut child_joint: HashMap<&str, &urdf_rs::Joint> = HashMap::new();
     let mut has_parent: HashMap<&str, &str> = HashMap::new();
@@ -337,7 +391,7 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
     let mut out_links = vec![LinkModel {
         name: root.to_string(),
         inertial: link_inertial(src, links[root])?,
-        collision: link_collision(src, links[root], &mut skipped)?,
+        collision: link_collision(src, links[root], sidecar, &mut skipped)?,
     }];
     let mut out_joints: Vec<JointModel> = Vec::new();
     // Pose of the current URDF link in the frame of the last chain link it is merged into.
@@ -367,7 +421,7 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
                     last.inertial =
                         combine_inertials(&last.inertial, &transform_inertial(&inertial, &origin));
                 }
-                for s in link_collision(src, child, &mut skipped)? {
+                for s in link_collision(src, child, sidecar, &mut skipped)? {
                     last.collision.push(transform_shape(&s, &origin));
                 }
                 merged_from_current = origin;
@@ -457,7 +511,7 @@ fn build(robot: &urdf_rs::Robot, src: &str) -> Result<RobotModel, RobotModelErro
                 out_links.push(LinkModel {
                     name: child.name.clone(),
                     inertial,
-                    collision: link_collision(src, child, &mut skipped)?,
+                    collision: link_collision(src, child, sidecar, &mut skipped)?,
                 });
                 merged_from_current = Isometry3::identity();
                 tool_name = child.name.clone();

@@ -6,100 +6,16 @@
 //! potential energies from the link poses alone (finite differences in q), and Ḣ = C + Cᵀ.
 //!
 //! Default: 256 cases per property; `PROPTEST_CASES=N` runs N. Failures are not persisted to
-//! files (proptest prints the minimal failing input instead).
+//! files (proptest prints the minimal failing input instead). The MICO, the configuration and the
+//! generators are vs-test-support's.
 
-use std::sync::OnceLock;
-
-use nalgebra::{DVector, Matrix3, Point3, UnitQuaternion, Vector3};
+use nalgebra::{DVector, Matrix3, Vector3};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
-use vs_robot::{
-    CameraMounting, JointKind, LinkInertial, PARAMS_PER_LINK, RobotModel, inertial_parameters_of,
-};
-
-fn config() -> Config {
-    let mut c = Config {
-        failure_persistence: None,
-        ..Config::default()
-    };
-    // `Config::default()` reads PROPTEST_CASES; without it, 256 keeps the file well under 10 s.
-    if std::env::var_os("PROPTEST_CASES").is_none() {
-        c.cases = 256;
-    }
-    c
-}
-
-fn mico() -> &'static RobotModel {
-    static M: OnceLock<RobotModel> = OnceLock::new();
-    M.get_or_init(|| {
-        RobotModel::from_urdf_file(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../assets/robots/mico/m1n6s200.urdf"
-        ))
-        .expect("MICO URDF loads")
-    })
-}
-
-/// A configuration from fractions of each joint's range (continuous joints: [0, 2π)).
-fn q_from(frac: [f64; 6]) -> Vec<f64> {
-    mico()
-        .joints
-        .iter()
-        .zip(frac)
-        .map(|(j, f)| match j.kind {
-            JointKind::Revolute { lower, upper } => lower + f * (upper - lower),
-            JointKind::Continuous => f * std::f64::consts::TAU,
-        })
-        .collect()
-}
-
-fn q() -> impl Strategy<Value = Vec<f64>> {
-    prop::array::uniform6(0.0..1.0f64).prop_map(q_from)
-}
-
-fn vec6(s: f64) -> impl Strategy<Value = Vec<f64>> {
-    prop::collection::vec(-s..s, 6)
-}
-
-/// One link's inertial, physically valid: positive mass, centre of mass within 0.15 m of the
-/// link origin, principal moments positive and obeying the triangle inequality, in random axes.
-fn link_inertial() -> impl Strategy<Value = LinkInertial> {
-    (
-        0.05..3.0f64,
-        prop::array::uniform3(-0.15..0.15f64),
-        prop::array::uniform2(1e-4..0.05f64),
-        0.0..1.0f64,
-        prop::array::uniform3(-3.2..3.2f64),
-    )
-        .prop_map(|(mass, com, [a, b], t, axis)| {
-            let lo = (a - b).abs();
-            let c = lo + t * (a + b - lo);
-            let r = UnitQuaternion::from_scaled_axis(Vector3::from(axis)).to_rotation_matrix();
-            let d = Matrix3::from_diagonal(&Vector3::new(a, b, c));
-            LinkInertial {
-                mass,
-                com: Point3::from(com),
-                inertia_com: r.matrix() * d * r.matrix().transpose(),
-            }
-        })
-}
-
-/// θ_d of six random physical links (10 standard parameters each, inertia about the origin).
-fn theta() -> impl Strategy<Value = DVector<f64>> {
-    prop::collection::vec(link_inertial(), 6).prop_map(|links| {
-        DVector::from_iterator(
-            PARAMS_PER_LINK * 6,
-            links.iter().flat_map(inertial_parameters_of),
-        )
-    })
-}
+use vs_robot::{CameraMounting, PARAMS_PER_LINK};
+use vs_test_support::{add, config, mico, q, theta, vec6};
 
 fn dv(v: &[f64]) -> DVector<f64> {
     DVector::from_column_slice(v)
-}
-
-fn add(q: &[f64], dir: &[f64], h: f64) -> Vec<f64> {
-    q.iter().zip(dir).map(|(a, b)| a + h * b).collect()
 }
 
 /// Potential energy U(q) = −Σ gᵀ (m p_l + R_l (m c)_l) from the link poses and θ alone.
@@ -258,7 +174,7 @@ proptest! {
     }
 }
 
-/// The generator above really is physical: its θ rebuilds positive masses and inertias that
+/// The θ generator (vs_test_support::theta) really is physical: its θ rebuilds positive masses and inertias that
 /// pass the URDF loader's own triangle-inequality test, checked once on fixed samples so that a
 /// broken generator cannot make the properties vacuous.
 #[test]

@@ -5,79 +5,20 @@
 //! mounting transforms, and the pinhole is applied to the camera-frame point.
 //!
 //! Default: 256 cases per property; `PROPTEST_CASES=N` runs N. Failures are not persisted to
-//! files (proptest prints the minimal failing input instead).
+//! files (proptest prints the minimal failing input instead). The MICO, the configuration and the
+//! generators of q, rotations, poses and mountings are vs-test-support's; the camera's is here.
 
 use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use proptest::prelude::*;
-use proptest::test_runner::Config;
-use vs_robot::{CameraMounting, JointKind, RobotModel};
+use vs_robot::CameraMounting;
+use vs_test_support::{asset, config, isometry, mico, mounting_kind, q, rotation};
 use vs_vision::{Board, Camera, Distortion, Mounting, NEAR_PLANE, Rig};
-
-fn config() -> Config {
-    let mut c = Config {
-        failure_persistence: None,
-        ..Config::default()
-    };
-    // `Config::default()` reads PROPTEST_CASES; without it, 256 keeps the file well under 10 s.
-    if std::env::var_os("PROPTEST_CASES").is_none() {
-        c.cases = 256;
-    }
-    c
-}
-
-fn mico() -> &'static RobotModel {
-    static M: OnceLock<RobotModel> = OnceLock::new();
-    M.get_or_init(|| {
-        RobotModel::from_urdf_file(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../assets/robots/mico/m1n6s200.urdf"
-        ))
-        .expect("MICO URDF loads")
-    })
-}
 
 fn colour_board() -> &'static Board {
     static B: OnceLock<Board> = OnceLock::new();
-    B.get_or_init(|| {
-        Board::from_toml_file(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../assets/boards/colour_board.toml"
-        ))
-        .expect("board loads")
-    })
-}
-
-/// A configuration from fractions of each joint's range (continuous joints: [0, 2π)).
-fn q_from(frac: [f64; 6]) -> Vec<f64> {
-    mico()
-        .joints
-        .iter()
-        .zip(frac)
-        .map(|(j, f)| match j.kind {
-            JointKind::Revolute { lower, upper } => lower + f * (upper - lower),
-            JointKind::Continuous => f * std::f64::consts::TAU,
-        })
-        .collect()
-}
-
-fn rotation() -> impl Strategy<Value = UnitQuaternion<f64>> {
-    // Scaled axes up to π per component cover every rotation.
-    prop::array::uniform3(-3.2..3.2f64)
-        .prop_map(|a| UnitQuaternion::from_scaled_axis(Vector3::from(a)))
-}
-
-fn isometry(s: f64) -> impl Strategy<Value = Isometry3<f64>> {
-    (prop::array::uniform3(-s..s), rotation())
-        .prop_map(|(t, r)| Isometry3::from_parts(Translation3::from(Vector3::from(t)), r))
-}
-
-fn mounting_kind() -> impl Strategy<Value = CameraMounting> {
-    prop_oneof![
-        Just(CameraMounting::EyeToHand),
-        Just(CameraMounting::EyeInHand)
-    ]
+    B.get_or_init(|| Board::from_toml_file(asset("boards/colour_board.toml")).expect("board loads"))
 }
 
 /// A physically plausible pinhole: focal lengths 100-3000 px, principal point inside the image,
@@ -216,7 +157,7 @@ proptest! {
         n in prop::array::uniform2(-1.5..1.5f64),
         z in 0.01..50.0f64,
         kind in mounting_kind(),
-        frac in prop::array::uniform6(0.0..1.0f64),
+        q in q(),
         cam_rot in rotation(),
         board_pose in isometry(0.8),
         target in (prop::array::uniform2(-0.5..0.5f64), 0.5..3.0f64),
@@ -230,7 +171,6 @@ proptest! {
         let (da, db) = (a.coords - pp, b.coords - pp);
         prop_assert!((db - da * s).norm() <= 1e-9 * (db.norm() + scaled.fx), "{da} · {s} vs {db}");
 
-        let q = q_from(frac);
         let target = Vector3::new(target.0[0], target.0[1], target.1);
         let m = mounting_looking_at(kind, &q, cam_rot, board_pose, target);
         let board = board_with(&pts);
@@ -250,14 +190,13 @@ proptest! {
     #[test]
     fn rig_projection_equals_transform_then_pinhole(
         kind in mounting_kind(),
-        frac in prop::array::uniform6(0.0..1.0f64),
+        q in q(),
         cam in camera(),
         cam_rot in rotation(),
         board_pose in isometry(0.8),
         target in (prop::array::uniform2(-1.0..1.0f64), 0.5..3.0f64),
         pts in feature_points(),
     ) {
-        let q = q_from(frac);
         let target = Vector3::new(target.0[0], target.0[1], target.1);
         let m = mounting_looking_at(kind, &q, cam_rot, board_pose, target);
         let board = board_with(&pts);
@@ -284,7 +223,7 @@ proptest! {
     #[test]
     fn points_behind_the_camera_are_not_in_front(
         kind in mounting_kind(),
-        frac in prop::array::uniform6(0.0..1.0f64),
+        q in q(),
         cam in camera(),
         fixed in isometry(1.5),
         board_rot in rotation(),
@@ -293,7 +232,6 @@ proptest! {
         pts in feature_points(),
     ) {
         let cam = Camera { distortion: None, ..cam };
-        let q = q_from(frac);
         // Place feature 0 at camera-frame point pc: x_0 = camera_from_feature⁻¹ pc, and the
         // board so that board · p_0 = x_0.
         let pc = Vector3::new(n[0] * depth.abs(), n[1] * depth.abs(), depth);
@@ -326,15 +264,14 @@ proptest! {
     #[test]
     fn unified_transform_matches_direct_composition(
         kind in mounting_kind(),
-        frac in prop::array::uniform6(0.0..1.0f64),
+        q in q(),
         fixed in isometry(1.5),
         board_pose in isometry(0.8),
         pts in feature_points(),
     ) {
-        let q = q_from(frac);
         let m = Mounting { kind, fixed, board: board_pose };
         let board = board_with(&pts);
-        let cam = Camera::from_toml_file(concat!(env!("CARGO_MANIFEST_DIR"), "/../../assets/cameras/c920.toml")).unwrap();
+        let cam = Camera::from_toml_file(asset("cameras/c920.toml")).unwrap();
         let rig = Rig::new(mico().clone(), cam.clone(), board.clone(), m);
         let t = rig.unified_transform(&q).unwrap();
         let rtr = t.r.transpose() * t.r - nalgebra::Matrix3::identity();
