@@ -13,11 +13,18 @@
 //!   that q̇_r does not jump at every frame.
 //! - ẑ_i is kept in [z_min, z_max] by projecting θ̂_z,i onto the half-space where the bound holds.
 //! - A hidden feature's rows leave the law and its estimates stop adapting until it returns.
+//! - With four features the stacked Q̂ is 8 × 6 and (33) holds only in least squares:
+//!   ρ = Q̂q̇_r − Ẑẏ_r ≠ 0 adds the indefinite term sig(Δy)^α1ᵀ K_y ρ to V̇ (57) (it enters (50)
+//!   as +ρ, hence (53)). Both are reported ([`Telemetry::lsq_residual`],
+//!   [`Telemetry::residual_power`]). [`LawMode::Square`] keeps the law inside the theorem
+//!   (n/2 features, Q̂ square, (34) exact); [`RobustAdaptation`] bounds the estimates of the
+//!   stacked law instead.
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
+use crate::config_file::{IbuvsConfigFile, ImageUnits, UnitSource};
 use crate::regressor::{self, P1, P2};
 use crate::{
     ControlError, ControlInput, ControlOutput, Controller, DampedSolver, Telemetry, Warning,
@@ -73,9 +80,124 @@ impl GainSchedule {
     }
 }
 
+/// Which features the law of (31)-(36) uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LawMode {
+    /// Every visible feature, stacked: Q̂ ∈ R^{2N×n}, q̇_r the damped least-squares solution of
+    /// (33). With 2N > n, Q̂q̇_r = Ẑẏ_r holds only in least squares and V̇ (57) gains
+    /// sig(Δy)^α1ᵀ K_y ρ, ρ = Q̂q̇_r − Ẑẏ_r, which has no sign: the theorem does not cover it.
+    #[default]
+    Stacked,
+    /// n/2 features in the law (3 for a 6-joint arm): Q̂ is n × n and (34) is its exact inverse,
+    /// so ρ = 0 and (57) holds as the paper derives it (while Q̂ is non-singular; the damping
+    /// of [`IbuvsConfig::sigma_threshold`] still acts near singularity). The law's features are
+    /// the first n/2 visible ones in the order of [`IbuvsConfig::law_features`] followed by the
+    /// others in index order: when one of them is lost, the first visible monitored feature
+    /// takes its place (with its own estimates); with fewer than n/2 visible, the law uses the
+    /// ones there are (Q̂ wide, (34) exact). The other features are monitored only: their
+    /// error is reported, ẑ is kept in its bounds, their θ̂_k, θ̂_z do not adapt (they are not in
+    /// V of (52)).
+    Square,
+}
+
+/// When the image laws (45)-(46) integrate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdaptOn {
+    /// At every control update (explicit Euler over the control period), on the held or
+    /// extrapolated pixels ([`IbuvsConfig::predict_pixels`]) between frames.
+    #[default]
+    EveryUpdate,
+    /// Only at updates that bring a new frame (`ControlInput::new_frame`), over the time since
+    /// the previous one (capped at `max_pixel_age`): the laws see measured pixels only, never
+    /// the extrapolation, which is an observer the paper does not have. The dynamics law (44)
+    /// runs on encoders and keeps integrating at every update.
+    Frames,
+}
+
+/// Robust modifications of the adaptive laws (44)-(46) for the stacked case, where the paper's
+/// V̇ (57) does not hold (see [`LawMode::Stacked`]). All off by default. None of them restores
+/// finite-time convergence; what each still guarantees:
+///
+/// - **Projection** (`projection_k`, `projection_z`): after each step of (45) / (46),
+///   θ̂_i is projected (Euclidean, the discrete projection operator) onto the ball
+///   ‖θ̂_i − θ̂_i(0)‖ ≤ r·‖θ̂_i(0)‖ around its prior. The estimates stay in the ball whatever the
+///   inputs; because Ψ = ψI the projection is also the Ψ-weighted one, and a projection onto a
+///   convex set that contains the true θ_i never increases ‖θ̂ − θ‖_Ψ, so it does not increase
+///   V of (52): when the truth is in the ball every property of the unprojected law is kept
+///   (the theorem's in the square case). It does not remove the indefinite ρ term of the
+///   stacked law: there it gives bounded estimates, not convergence.
+/// - **σ-modification** (`sigma_*`): θ̂̇ = law − σ(θ̂ − θ̂(0)) for (44), (45), (46). V̇ gains
+///   −σ‖Δθ‖²_Ψ + σΔθᵀΨ(θ − θ̂(0)): errors and estimates are uniformly ultimately bounded, with
+///   a residual set that grows with σ‖θ − θ̂(0)‖; zero error is no longer an equilibrium unless
+///   θ̂ = θ̂(0) there (bounded errors, not convergence, not finite time).
+/// - **e-modification** (`e_mod_*`): θ̂̇ = law − ν‖w‖(θ̂ − θ̂(0)), with w the law's own error
+///   signal (s_q for (44), K_y sig(Δy_i)^α1 of the feature for (45)-(46)): the leakage vanishes
+///   with the error, so the estimates stop being pulled to the prior at zero error, with the
+///   same kind of ultimate bound as σ-modification away from it.
+///
+/// Each acts only where its law adapts (Ψ⁻¹ > 0).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustAdaptation {
+    /// r_k of the projection of θ̂_k,i (45), relative to ‖θ̂_k,i(0)‖; absent: off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection_k: Option<f64>,
+    /// r_z of the projection of θ̂_z,i (46), relative to ‖θ̂_z,i(0)‖; absent: off. It acts
+    /// before the depth-bound projection of the next update (both are projections onto convex
+    /// sets, each non-expansive toward a truth inside it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection_z: Option<f64>,
+    /// σ of (44) (1/s).
+    pub sigma_d: f64,
+    /// σ of (45) (1/s).
+    pub sigma_k: f64,
+    /// σ of (46) (1/s).
+    pub sigma_z: f64,
+    /// ν of (44) (1/s per unit of ‖s_q‖).
+    pub e_mod_d: f64,
+    /// ν of (45) (1/s per unit of ‖K_y sig(Δy_i)^α1‖).
+    pub e_mod_k: f64,
+    /// ν of (46) (1/s per unit of ‖K_y sig(Δy_i)^α1‖).
+    pub e_mod_z: f64,
+}
+
+impl RobustAdaptation {
+    fn leak_d(&self) -> bool {
+        self.sigma_d > 0.0 || self.e_mod_d > 0.0
+    }
+    fn leak_k(&self) -> bool {
+        self.sigma_k > 0.0 || self.e_mod_k > 0.0
+    }
+    fn leak_z(&self) -> bool {
+        self.sigma_z > 0.0 || self.e_mod_z > 0.0
+    }
+}
+
+/// Projects `est` onto the ball ‖est − center‖ ≤ radius (Euclidean).
+fn project_ball<const P: usize>(
+    est: &mut SVector<f64, P>,
+    center: &SVector<f64, P>,
+    radius: f64,
+) -> bool {
+    let dev = *est - center;
+    let d = dev.norm();
+    if d > radius {
+        *est = center + dev * (radius / d);
+        true
+    } else {
+        false
+    }
+}
+
 /// Gains and numerical safeguards of the IBUVS family.
+///
+/// In a scenario file `image_scale` and `gain.error_unit_px` may be `"prior"` and `depth_max`
+/// and `max_pixel_age` may be `"off"` (see [`crate::UnitSpec`]); the options after
+/// `max_pixel_age` default to the behaviour before they existed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(from = "IbuvsConfigFile", into = "IbuvsConfigFile")]
 pub struct IbuvsConfig {
     /// Display name ("IBUVS-F", "IBUVS-A", "IBUVS-AAG").
     pub name: String,
@@ -91,14 +213,19 @@ pub struct IbuvsConfig {
     pub psi_d_inv: f64,
     /// Ψ_k⁻¹ = psi_k_inv·I (45); 0 freezes θ̂_k.
     pub psi_k_inv: f64,
-    /// Ψ_z⁻¹ = psi_z_inv·I (46); 0 freezes θ̂_z.
+    /// Ψ_z⁻¹ = psi_z_inv·I (46); 0 stops the law (46), but not the depth-bound projection: ẑ =
+    /// Y_z(q)θ̂_z still changes with q, and when it leaves [depth_min, depth_max] θ̂_z is
+    /// projected back (a frozen θ̂_z would hand the law a depth outside the bounds).
     pub psi_z_inv: f64,
     /// Pixels per controller image unit: the law runs on y / image_scale (NOTES §2: for α1 < 1 the
-    /// unit changes the controller).
+    /// unit changes the controller). `"prior"` in a file: the prior's nominal focal length
+    /// √(fx·fy) ([`Self::resolve_prior_units`]); [`Self::units`] says which. Assign a number
+    /// with [`Self::set_image_scale`] so that the source follows.
     pub image_scale: f64,
-    /// Lower bound on every ẑ_i (m).
+    /// Lower bound on every ẑ_i (m). It cannot be switched off: ẑ divides the extrapolation
+    /// (22) and scales q̇_r (33), and ẑ ≤ 0 would reverse the law.
     pub depth_min: f64,
-    /// Upper bound on every ẑ_i (m).
+    /// Upper bound on every ẑ_i (m); `"off"` in a file (+∞): no upper bound.
     pub depth_max: f64,
     /// Smallest singular value of Q̂ (controller units) below which the pseudo-inverse damps.
     pub sigma_threshold: f64,
@@ -113,8 +240,20 @@ pub struct IbuvsConfig {
     /// Pixels older than this (s) are stale: every feature leaves the law (q̇_r = 0, no
     /// kinematic or depth adaptation) until a frame arrives. Extrapolating or adapting on old
     /// pixels diverges: a 2 s camera drop drove ‖θ̂_k‖ to 2500× its initial value in eth_cam2.
-    #[serde(default = "default_max_pixel_age")]
+    /// Default 0.1 s; `"off"` in a file (+∞): pixels are never stale.
     pub max_pixel_age: f64,
+    /// Which features the law uses (default: every visible one, stacked).
+    pub law: LawMode,
+    /// [`LawMode::Square`]: the features (1-based, as `u1`…`u4` of the trace) preferred for the
+    /// law, n/2 of them; empty: the first n/2. Ignored by the stacked law.
+    pub law_features: Vec<usize>,
+    /// Projection, σ- and e-modification of (44)-(46) (default: none).
+    pub robust: RobustAdaptation,
+    /// When (45)-(46) integrate (default: every update).
+    pub adapt_on: AdaptOn,
+    /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
+    /// says it by writing `"prior"` or a number).
+    pub units: ImageUnits,
 }
 
 /// Default [`IbuvsConfig::max_pixel_age`]: three frame periods of a 30 Hz camera.
@@ -128,6 +267,149 @@ impl IbuvsConfig {
         2.0 * self.alpha1 / (1.0 + self.alpha1)
     }
 
+    /// Sets `image_scale` to an explicit number of pixels.
+    pub fn set_image_scale(&mut self, px: f64) {
+        self.image_scale = px;
+        self.units.image_scale = UnitSource::Explicit;
+    }
+
+    /// Sets the adaptive gain's `error_unit_px` to an explicit number of pixels (no effect on a
+    /// constant gain).
+    pub fn set_error_unit_px(&mut self, px: f64) {
+        if let GainSchedule::Adaptive { error_unit_px, .. } = &mut self.gain {
+            *error_unit_px = px;
+            self.units.error_unit_px = UnitSource::Explicit;
+        }
+    }
+
+    /// This configuration with every unit given as `"prior"` set to `prior_focal_px`, the
+    /// nominal focal length of the controller's prior intrinsics (the scenario loader passes
+    /// √(fx·fy) of `controller.prior.intrinsics`: the controller never sees the true camera).
+    /// The sources stay [`UnitSource::Prior`]. A `"prior"` unit that holds a number other than
+    /// the placeholder 0 or `prior_focal_px` was assigned in code without
+    /// [`Self::set_image_scale`]: that is refused rather than silently overwritten.
+    pub fn resolve_prior_units(&self, prior_focal_px: f64) -> Result<IbuvsConfig, ControlError> {
+        if !(prior_focal_px.is_finite() && prior_focal_px > 0.0) {
+            return Err(ControlError::BadConfig {
+                field: "prior intrinsics".into(),
+                reason: format!("nominal focal length must be positive, got {prior_focal_px}"),
+            });
+        }
+        let fill = |field: &str, v: &mut f64| {
+            if *v == 0.0 || *v == prior_focal_px {
+                *v = prior_focal_px;
+                Ok(())
+            } else {
+                Err(ControlError::BadConfig {
+                    field: field.to_string(),
+                    reason: format!(
+                        "is \"prior\" ({prior_focal_px} px) but holds {v}: set a number with \
+                         IbuvsConfig::set_image_scale / set_error_unit_px"
+                    ),
+                })
+            }
+        };
+        let mut out = self.clone();
+        if out.units.image_scale == UnitSource::Prior {
+            fill("image_scale", &mut out.image_scale)?;
+        }
+        if out.units.error_unit_px == UnitSource::Prior
+            && let GainSchedule::Adaptive { error_unit_px, .. } = &mut out.gain
+        {
+            fill("gain.error_unit_px", error_unit_px)?;
+        }
+        Ok(out)
+    }
+
+    /// The checks of the options of issue 11 (law mode, law features, robust adaptation), with
+    /// field names relative to the scheme table; `n_features` when known.
+    pub fn validate_options(
+        &self,
+        dof: usize,
+        n_features: Option<usize>,
+    ) -> Result<(), ControlError> {
+        let bad = |field: String, reason: String| ControlError::BadConfig { field, reason };
+        if self.law == LawMode::Square {
+            if !dof.is_multiple_of(2) {
+                return Err(bad(
+                    "law".into(),
+                    format!("\"square\" needs an even number of joints (n/2 features), got {dof}"),
+                ));
+            }
+            let k = dof / 2;
+            if !self.law_features.is_empty() && self.law_features.len() != k {
+                return Err(bad(
+                    "law_features".into(),
+                    format!(
+                        "needs {k} features (n/2 for {dof} joints), got {}",
+                        self.law_features.len()
+                    ),
+                ));
+            }
+            if let Some(nf) = n_features
+                && nf < k
+            {
+                return Err(bad(
+                    "law".into(),
+                    format!("\"square\" needs at least {k} features, the board has {nf}"),
+                ));
+            }
+            for (i, &f) in self.law_features.iter().enumerate() {
+                let max = n_features.unwrap_or(usize::MAX);
+                if f == 0 || f > max {
+                    return Err(bad(
+                        format!("law_features[{i}]"),
+                        match n_features {
+                            Some(nf) => format!("features are numbered 1 to {nf}, got {f}"),
+                            None => "features are numbered from 1, got 0".into(),
+                        },
+                    ));
+                }
+                if self.law_features[..i].contains(&f) {
+                    return Err(bad(
+                        format!("law_features[{i}]"),
+                        format!("feature {f} is listed twice"),
+                    ));
+                }
+            }
+        } else if !self.law_features.is_empty() {
+            return Err(bad(
+                "law_features".into(),
+                "applies to law = \"square\" only".into(),
+            ));
+        }
+        let r = &self.robust;
+        for (name, v) in [
+            ("projection_k", r.projection_k),
+            ("projection_z", r.projection_z),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(bad(
+                    format!("robust.{name}"),
+                    format!("must be a positive number (relative radius), got {v}"),
+                ));
+            }
+        }
+        for (name, v) in [
+            ("sigma_d", r.sigma_d),
+            ("sigma_k", r.sigma_k),
+            ("sigma_z", r.sigma_z),
+            ("e_mod_d", r.e_mod_d),
+            ("e_mod_k", r.e_mod_k),
+            ("e_mod_z", r.e_mod_z),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(
+                    format!("robust.{name}"),
+                    format!("must be a non-negative number, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     fn validate(&self, dof: usize) -> Result<(), ControlError> {
         let bad = |field: &str, reason: String| ControlError::BadConfig {
             field: field.to_string(),
@@ -138,6 +420,33 @@ impl IbuvsConfig {
                 Ok(())
             } else {
                 Err(bad(field, format!("must be a positive number, got {v}")))
+            }
+        };
+        let unresolved = |field: &str| {
+            bad(
+                field,
+                "is \"prior\" and was not resolved: fill it from the prior's intrinsics first \
+                 (IbuvsConfig::resolve_prior_units, vs_scenario::resolve_controller_units)"
+                    .into(),
+            )
+        };
+        if self.units.image_scale == UnitSource::Prior && self.image_scale == 0.0 {
+            return Err(unresolved("image_scale"));
+        }
+        if let GainSchedule::Adaptive { error_unit_px, .. } = self.gain
+            && self.units.error_unit_px == UnitSource::Prior
+            && error_unit_px == 0.0
+        {
+            return Err(unresolved("error_unit_px"));
+        }
+        let positive_or_off = |field: &str, v: f64| {
+            if v > 0.0 && !v.is_nan() {
+                Ok(())
+            } else {
+                Err(bad(
+                    field,
+                    format!("must be a positive number or \"off\", got {v}"),
+                ))
             }
         };
         let non_negative = |field: &str, v: f64| {
@@ -194,7 +503,7 @@ impl IbuvsConfig {
         non_negative("psi_z_inv", self.psi_z_inv)?;
         positive("image_scale", self.image_scale)?;
         positive("depth_min", self.depth_min)?;
-        positive("depth_max", self.depth_max)?;
+        positive_or_off("depth_max", self.depth_max)?;
         if self.depth_max <= self.depth_min {
             return Err(bad("depth_max", "must exceed depth_min".into()));
         }
@@ -202,8 +511,8 @@ impl IbuvsConfig {
         non_negative("mu_max", self.mu_max)?;
         non_negative("ddq_r_filter_tau", self.ddq_r_filter_tau)?;
         positive("residual_warning", self.residual_warning)?;
-        positive("max_pixel_age", self.max_pixel_age)?;
-        Ok(())
+        positive_or_off("max_pixel_age", self.max_pixel_age)?;
+        self.validate_options(dof, None)
     }
 }
 
@@ -245,6 +554,18 @@ pub struct Ibuvs {
     /// In controller units (rows 1-2 of M̄ divided by image_scale).
     theta_k: Vec<SVector<f64, P1>>,
     theta_z: Vec<SVector<f64, P2>>,
+    /// θ̂(0), the centres of [`RobustAdaptation`] (θ̂_k in controller units).
+    theta_d0: DVector<f64>,
+    theta_k0: Vec<SVector<f64, P1>>,
+    theta_z0: Vec<SVector<f64, P2>>,
+    /// Time since (45)-(46) last integrated, for [`AdaptOn::Frames`].
+    adapt_elapsed: f64,
+    /// [`LawMode::Square`]: features in order of preference for the law (0-based).
+    law_order: Vec<usize>,
+    /// Joint positions of the last update and the pixel (controller units) each feature was
+    /// last used at, for [`Controller::image_jacobian`].
+    last_q: Vec<f64>,
+    last_y: Vec<Option<[f64; 2]>>,
     prev_dq_r: Option<DVector<f64>>,
     ddq_r: DVector<f64>,
     telemetry: Telemetry,
@@ -267,6 +588,8 @@ pub struct Ibuvs {
 #[derive(Clone, Debug)]
 struct Row {
     i: usize,
+    /// In the law (every visible feature for the stacked law), or monitored only.
+    in_law: bool,
     y: [f64; 2],
     err: [f64; 2],
     dy_r: [f64; 2],
@@ -343,9 +666,24 @@ impl Ibuvs {
                 reason: "contain a non-finite number".into(),
             });
         }
+        cfg.validate_options(dof, Some(n_features))?;
         let inv = 1.0 / cfg.image_scale;
+        let theta_k: Vec<_> = init.theta_k.iter().map(|t| scale_theta_k(t, inv)).collect();
+        let law_order = cfg
+            .law_features
+            .iter()
+            .map(|&f| f - 1)
+            .chain((0..n_features).filter(|i| !cfg.law_features.contains(&(i + 1))))
+            .collect();
         Ok(Self {
-            theta_k: init.theta_k.iter().map(|t| scale_theta_k(t, inv)).collect(),
+            theta_d0: init.theta_d.clone(),
+            theta_k0: theta_k.clone(),
+            theta_z0: init.theta_z.clone(),
+            adapt_elapsed: 0.0,
+            law_order,
+            last_q: Vec::with_capacity(dof),
+            last_y: vec![None; n_features],
+            theta_k,
             theta_z: init.theta_z,
             theta_d: init.theta_d,
             prev_dq_r: None,
@@ -452,6 +790,33 @@ impl Controller for Ibuvs {
         Some(self.lyapunov_value(truth))
     }
 
+    /// D̂(y)/ẑ of every feature (22), in pixels per radian, at the last update's joint
+    /// positions and, per feature, the pixel that update used (extrapolated when
+    /// `predict_pixels`; the last visible one for a feature hidden since), with the estimates
+    /// after that update's adaptation step. `None` until every feature has been seen.
+    fn image_jacobian(&self) -> Option<DMatrix<f64>> {
+        if self.last_q.is_empty() {
+            return None;
+        }
+        let t = self
+            .model
+            .unified_transform(&self.last_q, self.mounting)
+            .ok()?;
+        let s = self.cfg.image_scale;
+        let pixels: Option<Vec<[f64; 2]>> = self
+            .last_y
+            .iter()
+            .map(|y| y.map(|y| [y[0] * s, y[1] * s]))
+            .collect();
+        let theta_k: Vec<_> = self.theta_k.iter().map(|t| scale_theta_k(t, s)).collect();
+        Some(regressor::image_jacobian(
+            &t,
+            &pixels?,
+            &theta_k,
+            &self.theta_z,
+        ))
+    }
+
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
         let n = self.model.dof();
         let nf = self.n_features;
@@ -477,6 +842,7 @@ impl Controller for Ibuvs {
         let a2 = self.cfg.alpha2();
         let dt = input.dt;
         let mut warnings = Vec::new();
+        self.adapt_elapsed += dt;
 
         let t_q = self
             .model
@@ -561,8 +927,10 @@ impl Controller for Ibuvs {
                     .map_or(0.0, |pj| pj[r] - y[r] * pj[2] + err[r] * pj[2] / (1.0 + a1))
             });
             self.error_units[i] = err;
+            self.last_y[i] = Some(y);
             rows.push(Row {
                 i,
+                in_law: true,
                 y,
                 err,
                 dy_r,
@@ -571,8 +939,29 @@ impl Controller for Ibuvs {
             });
         }
 
-        // (33)-(34): q̇_r = Q̂⁺ Ẑ ẏ_r over the visible features.
-        let m = 2 * rows.len();
+        if self.cfg.law == LawMode::Square {
+            // n/2 features in the law, by preference; the others are monitored only.
+            let k = n / 2;
+            for r in rows.iter_mut() {
+                r.in_law = false;
+            }
+            let mut taken = 0;
+            for &f in &self.law_order {
+                if taken == k {
+                    break;
+                }
+                if let Some(r) = rows.iter_mut().find(|r| r.i == f) {
+                    r.in_law = true;
+                    taken += 1;
+                }
+            }
+            for r in rows.iter().filter(|r| !r.in_law) {
+                self.error_units[r.i] = [0.0; 2];
+            }
+        }
+
+        // (33)-(34): q̇_r = Q̂⁺ Ẑ ẏ_r over the features in the law.
+        let m = 2 * rows.iter().filter(|r| r.in_law).count();
         let mut q_stack = std::mem::take(&mut self.last_q_stack);
         let mut rhs = std::mem::take(&mut self.rhs);
         let mut err_stack = std::mem::take(&mut self.err_stack);
@@ -581,7 +970,7 @@ impl Controller for Ibuvs {
             rhs = DVector::zeros(m);
             err_stack = DVector::zeros(m);
         }
-        for (k, r) in rows.iter().enumerate() {
+        for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
             q_stack
                 .view_mut((2 * k, 0), (2, n))
                 .copy_from(&r.q_hat.columns(0, n));
@@ -590,9 +979,9 @@ impl Controller for Ibuvs {
             err_stack[2 * k] = r.err[0];
             err_stack[2 * k + 1] = r.err[1];
         }
-        let (dq_r, residual) = if rows.is_empty() {
+        let (dq_r, rho) = if m == 0 {
             warnings.push(Warning::new(WarningKind::NoFeatures, None));
-            (DVector::zeros(n), 0.0)
+            (DVector::zeros(n), DVector::zeros(0))
         } else {
             let sol = self
                 .solver
@@ -604,7 +993,7 @@ impl Controller for Ibuvs {
                         format!("eigen decomposition failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
                     )
                 })?;
-            let dq_r = sol.x;
+            let mut dq_r = sol.x;
             if sol.damping > 0.0 {
                 warnings.push(Warning::with_values(
                     WarningKind::NearSingularJacobian,
@@ -615,8 +1004,18 @@ impl Controller for Ibuvs {
                         sol.damping,
                     ],
                 ));
+            } else if self.cfg.law == LawMode::Square && m == n {
+                // (34) for a square Q̂ is Q̂⁻¹: solve with it directly (LU) rather than through
+                // the normal equations, whose rounding grows with cond(Q̂)².
+                if let Some(x) = q_stack.clone().lu().solve(&rhs)
+                    && x.iter().all(|v| v.is_finite())
+                {
+                    dq_r = x;
+                }
             }
-            let residual = (&q_stack * &dq_r - &rhs).norm();
+            // ρ = Q̂q̇_r − Ẑẏ_r: zero where (33)-(34) hold exactly.
+            let rho = &q_stack * &dq_r - &rhs;
+            let residual = rho.norm();
             if residual > self.cfg.residual_warning * rhs.norm().max(1e-12) {
                 warnings.push(Warning::with_values(
                     WarningKind::LargeResidual,
@@ -624,8 +1023,9 @@ impl Controller for Ibuvs {
                     [residual, rhs.norm(), 0.0],
                 ));
             }
-            (dq_r, residual)
+            (dq_r, rho)
         };
+        let residual = if m == 0 { 0.0 } else { rho.norm() };
         if dq_r.iter().any(|v| !v.is_finite()) {
             return Err(self.fail(
                 input.t,
@@ -688,19 +1088,64 @@ impl Controller for Ibuvs {
             ));
         }
 
-        // Adaptive laws (44)-(46), explicit Euler over the control period.
+        // Adaptive laws (44)-(46), explicit Euler over the control period; the robust
+        // modifications (leakage from the estimate before the step, projection after it) only
+        // when configured.
+        let robust = &self.cfg.robust;
         if self.cfg.psi_d_inv > 0.0 {
+            let leak = robust.leak_d().then(|| {
+                let nu = robust.sigma_d + robust.e_mod_d * s_q.norm();
+                (&self.theta_d - &self.theta_d0) * (nu * dt)
+            });
             self.theta_d -= y_d_t_s * (self.cfg.psi_d_inv * dt);
-        }
-        for (k, r) in rows.iter().enumerate() {
-            let ky_sig = [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]];
-            if self.cfg.psi_k_inv > 0.0 {
-                let g = regressor::y_k_transpose_times(r.y, r.err, a1, &a_dq, &b_dq, ky_sig);
-                self.theta_k[r.i] += g * (self.cfg.psi_k_inv * dt);
+            if let Some(l) = leak {
+                self.theta_d -= l;
             }
-            if self.cfg.psi_z_inv > 0.0 {
-                let g = regressor::y_z_transpose_times(r.dy_r, &t_q.r, &t_q.p, ky_sig);
-                self.theta_z[r.i] -= g * (self.cfg.psi_z_inv * dt);
+        }
+        let h_image = match self.cfg.adapt_on {
+            AdaptOn::EveryUpdate => Some(dt),
+            AdaptOn::Frames if input.new_frame => {
+                Some(self.adapt_elapsed.min(self.cfg.max_pixel_age))
+            }
+            AdaptOn::Frames => None,
+        };
+        if let Some(h) = h_image {
+            if self.cfg.adapt_on == AdaptOn::Frames {
+                self.adapt_elapsed = 0.0;
+            }
+            for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+                let ky_sig = [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]];
+                let w_norm = || (ky_sig[0] * ky_sig[0] + ky_sig[1] * ky_sig[1]).sqrt();
+                if self.cfg.psi_k_inv > 0.0 {
+                    let leak = robust.leak_k().then(|| {
+                        let nu = robust.sigma_k + robust.e_mod_k * w_norm();
+                        (self.theta_k[r.i] - self.theta_k0[r.i]) * (nu * h)
+                    });
+                    let g = regressor::y_k_transpose_times(r.y, r.err, a1, &a_dq, &b_dq, ky_sig);
+                    self.theta_k[r.i] += g * (self.cfg.psi_k_inv * h);
+                    if let Some(l) = leak {
+                        self.theta_k[r.i] -= l;
+                    }
+                    if let Some(rad) = robust.projection_k {
+                        let radius = rad * self.theta_k0[r.i].norm();
+                        project_ball(&mut self.theta_k[r.i], &self.theta_k0[r.i], radius);
+                    }
+                }
+                if self.cfg.psi_z_inv > 0.0 {
+                    let leak = robust.leak_z().then(|| {
+                        let nu = robust.sigma_z + robust.e_mod_z * w_norm();
+                        (self.theta_z[r.i] - self.theta_z0[r.i]) * (nu * h)
+                    });
+                    let g = regressor::y_z_transpose_times(r.dy_r, &t_q.r, &t_q.p, ky_sig);
+                    self.theta_z[r.i] -= g * (self.cfg.psi_z_inv * h);
+                    if let Some(l) = leak {
+                        self.theta_z[r.i] -= l;
+                    }
+                    if let Some(rad) = robust.projection_z {
+                        let radius = rad * self.theta_z0[r.i].norm();
+                        project_ball(&mut self.theta_z[r.i], &self.theta_z0[r.i], radius);
+                    }
+                }
             }
         }
         let estimates_finite = self.theta_d.iter().all(|v| v.is_finite())
@@ -737,6 +1182,25 @@ impl Controller for Ibuvs {
         tel.jacobian_inverse_condition = f64::NAN;
         tel.residual = residual;
         tel.lambda = lambda;
+        // ρ per feature, the term sig(Δy)ᵀK_yρ it adds to V̇ (57), and (57)'s image term with ẑ.
+        tel.lsq_residual.clear();
+        tel.lsq_residual.resize(2 * nf, 0.0);
+        tel.law_features.clear();
+        let mut power = 0.0;
+        let mut dissipation = 0.0;
+        for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+            tel.law_features.push(r.i);
+            for c in 0..2 {
+                let w = self.cfg.k_y * sig_e[2 * k + c];
+                tel.lsq_residual[2 * r.i + c] = rho[2 * k + c];
+                power += w * rho[2 * k + c];
+                dissipation += lambda * r.z_hat * r.err[c] * w;
+            }
+        }
+        tel.residual_power = power;
+        tel.image_dissipation = dissipation;
+        self.last_q.clear();
+        self.last_q.extend_from_slice(input.q);
         self.last_q_stack = q_stack;
         self.rhs = rhs;
         self.err_stack = err_stack;
@@ -746,5 +1210,41 @@ impl Controller for Ibuvs {
             tau: tau.iter().copied().collect(),
             warnings,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The projection onto the ball is non-expansive toward any point inside it, so it never
+    /// increases ‖θ̂ − θ‖ (hence V of (52), Ψ = ψI) when the truth θ is in the ball.
+    #[test]
+    fn the_ball_projection_never_moves_away_from_a_truth_inside_it() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let center = SVector::<f64, 4>::from_fn(|_, _| next());
+        let radius = 0.3;
+        let mut projected = 0;
+        for _ in 0..10_000 {
+            let mut truth = SVector::<f64, 4>::from_fn(|_, _| next());
+            let d = (truth - center).norm();
+            if d > radius {
+                truth = center + (truth - center) * (radius / d * next().abs());
+            }
+            let x = center + SVector::<f64, 4>::from_fn(|_, _| 3.0 * next());
+            let mut p = x;
+            if project_ball(&mut p, &center, radius) {
+                projected += 1;
+            }
+            assert!((p - center).norm() <= radius * (1.0 + 1e-12));
+            assert!((p - truth).norm() <= (x - truth).norm() + 1e-12);
+        }
+        assert!(projected > 1000);
     }
 }

@@ -11,6 +11,10 @@
 //! - [`Ibuvs`]: the paper's finite-time adaptive controller IBUVS-F (31)-(46); with α1 = 1 it is
 //!   IBUVS-A (ref. [31]); with the adaptive gain (66) it is IBUVS-AAG (ref. [32]).
 //! - [`baselines`]: classic calibrated IBVS and a Broyden-Jacobian scheme, not from the paper.
+//! - [`jacobian_angles`]: how far a controller's image Jacobian ([`Controller::image_jacobian`])
+//!   points from the true one ([`regressor::image_jacobian`] of the true parameters).
+//! - [`UnitSpec`]: an image unit as a scenario writes it, `"prior"` or a number; the loader
+//!   fills `"prior"` from the controller's prior ([`IbuvsConfig::resolve_prior_units`]).
 //!
 //! To add a scheme, implement [`Controller`] in one file and register it in the testbed's
 //! controller factory.
@@ -19,6 +23,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod baselines;
+mod config_file;
 mod error;
 mod ibuvs;
 mod linalg;
@@ -26,11 +31,15 @@ pub mod regressor;
 mod sig;
 mod types;
 
+pub use config_file::{ImageUnits, UnitSource, UnitSpec};
 pub use error::ControlError;
-pub use ibuvs::{GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LyapunovTruth};
+pub use ibuvs::{
+    AdaptOn, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LawMode, LyapunovTruth,
+    RobustAdaptation, default_max_pixel_age,
+};
 pub use linalg::{
-    DampedPseudoInverse, DampedSolve, DampedSolver, damped_least_squares, damped_pseudo_inverse,
-    singular_values_via_gram,
+    DampedPseudoInverse, DampedSolve, DampedSolver, JacobianAngles, damped_least_squares,
+    damped_pseudo_inverse, jacobian_angles, singular_values_via_gram,
 };
 pub use sig::{sig, sig_scalar};
 pub use types::{

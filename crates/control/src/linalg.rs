@@ -406,3 +406,158 @@ fn eigen_solve_6(
         sigma_min: Some(smin),
     })
 }
+
+/// How far apart two image Jacobians point (e.g. a controller's estimate
+/// [`crate::Controller::image_jacobian`] and the true one [`crate::regressor::image_jacobian`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct JacobianAngles {
+    /// The angle between the matrices as vectors (Frobenius inner product),
+    /// arccos(⟨A, B⟩ / (‖A‖‖B‖)) ∈ [0, π] (rad): 0 when B = cA with c > 0 (a scale error, e.g. of
+    /// the depth or the focal length, costs nothing), π/2 when orthogonal, π for B = −A. It also
+    /// sees a change of the joint mapping within the same column space (B = AR).
+    pub matrix_angle: f64,
+    /// The principal angles between the column spaces (the image velocities the joints can
+    /// produce) of the two, ascending (rad), one per dimension of the smaller space (ranks by
+    /// σ > 1e-10·σ_max). 0 for B = AR with any invertible R, including a sign flip.
+    pub principal_angles: Vec<f64>,
+    /// The largest principal angle (rad), 0 for equal column spaces of equal rank; π/2 when some
+    /// direction of one space is orthogonal to the other, or when the ranks differ (the larger
+    /// space has a direction the smaller lacks).
+    pub largest_principal_angle: f64,
+}
+
+/// An orthonormal basis of the column space of `a` (columns of U with σ > 1e-10·σ_max).
+fn column_basis(a: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let svd = a.clone().try_svd(true, false, f64::EPSILON, 500)?;
+    let u = svd.u?;
+    let smax = svd.singular_values.iter().copied().fold(0.0, f64::max);
+    let cols: Vec<usize> = (0..svd.singular_values.len())
+        .filter(|&i| smax > 0.0 && svd.singular_values[i] > 1e-10 * smax)
+        .collect();
+    Some(DMatrix::from_fn(a.nrows(), cols.len(), |r, c| {
+        u[(r, cols[c])]
+    }))
+}
+
+/// The angles between two matrices of the same shape ([`JacobianAngles`]); `None` if the shapes
+/// differ, either is zero or not finite, or an SVD does not converge.
+pub fn jacobian_angles(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Option<JacobianAngles> {
+    if a.shape() != b.shape() || a.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+        return None;
+    }
+    let (na, nb) = (a.norm(), b.norm());
+    if na == 0.0 || nb == 0.0 {
+        return None;
+    }
+    let cos = (a.dot(b) / (na * nb)).clamp(-1.0, 1.0);
+    let qa = column_basis(a)?;
+    let qb = column_basis(b)?;
+    let k = qa.ncols().min(qb.ncols());
+    let sv = (qa.transpose() * &qb)
+        .try_svd(false, false, f64::EPSILON, 500)?
+        .singular_values;
+    let mut principal: Vec<f64> = sv
+        .iter()
+        .take(k)
+        .map(|c| c.clamp(0.0, 1.0).acos())
+        .collect();
+    principal.sort_by(f64::total_cmp);
+    let largest = if qa.ncols() != qb.ncols() {
+        std::f64::consts::FRAC_PI_2
+    } else {
+        principal.last().copied().unwrap_or(0.0)
+    };
+    Some(JacobianAngles {
+        matrix_angle: cos.acos(),
+        principal_angles: principal,
+        largest_principal_angle: largest,
+    })
+}
+
+#[cfg(test)]
+mod angle_tests {
+    use super::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    fn sample() -> DMatrix<f64> {
+        DMatrix::from_fn(8, 6, |r, c| {
+            (((r * 13 + c * 7 + r * c * r) as f64) * 0.37).sin()
+        })
+    }
+
+    #[test]
+    fn identical_matrices_are_at_zero_angle() {
+        let a = sample();
+        let g = jacobian_angles(&a, &a).unwrap();
+        assert!(g.matrix_angle.abs() < 1e-7, "{g:?}");
+        assert!(g.largest_principal_angle < 1e-6, "{g:?}");
+        assert_eq!(g.principal_angles.len(), 6);
+    }
+
+    #[test]
+    fn a_scaled_matrix_is_at_zero_angle() {
+        let a = sample();
+        let g = jacobian_angles(&a, &(&a * 3.7)).unwrap();
+        assert!(g.matrix_angle.abs() < 1e-7, "{g:?}");
+        assert!(g.largest_principal_angle < 1e-6, "{g:?}");
+        // A negative scale reverses the vector, not the column space.
+        let g = jacobian_angles(&a, &(&a * -2.0)).unwrap();
+        assert!(
+            (g.matrix_angle - std::f64::consts::PI).abs() < 1e-7,
+            "{g:?}"
+        );
+        assert!(g.largest_principal_angle < 1e-6, "{g:?}");
+    }
+
+    #[test]
+    fn orthogonal_matrices_are_at_a_right_angle() {
+        let mut a = DMatrix::zeros(8, 2);
+        let mut b = DMatrix::zeros(8, 2);
+        a[(0, 0)] = 1.0;
+        a[(1, 1)] = 2.0;
+        b[(2, 0)] = 1.0;
+        b[(3, 1)] = -1.0;
+        let g = jacobian_angles(&a, &b).unwrap();
+        assert!((g.matrix_angle - FRAC_PI_2).abs() < 1e-12, "{g:?}");
+        assert!(
+            (g.largest_principal_angle - FRAC_PI_2).abs() < 1e-12,
+            "{g:?}"
+        );
+        assert!(
+            g.principal_angles
+                .iter()
+                .all(|t| (t - FRAC_PI_2).abs() < 1e-12)
+        );
+    }
+
+    #[test]
+    fn a_remixed_joint_mapping_keeps_the_column_space_but_not_the_vector_angle() {
+        let a = sample();
+        let r = DMatrix::from_fn(6, 6, |i, j| {
+            if i == j {
+                1.0
+            } else {
+                0.3 * ((i + 2 * j) as f64).cos()
+            }
+        });
+        let g = jacobian_angles(&a, &(&a * r)).unwrap();
+        assert!(g.largest_principal_angle < 1e-6, "{g:?}");
+        assert!(g.matrix_angle > 0.05, "{g:?}");
+    }
+
+    #[test]
+    fn one_rotated_direction_shows_as_its_angle() {
+        // Column spaces span{e0, e1} and span{e0, cos t e1 + sin t e2}: principal angles 0, t.
+        let t = 0.4_f64;
+        let mut a = DMatrix::zeros(4, 2);
+        let mut b = DMatrix::zeros(4, 2);
+        a[(0, 0)] = 1.0;
+        a[(1, 1)] = 1.0;
+        b[(0, 0)] = 1.0;
+        b[(1, 1)] = t.cos();
+        b[(2, 1)] = t.sin();
+        let g = jacobian_angles(&a, &b).unwrap();
+        assert!((g.largest_principal_angle - t).abs() < 1e-12, "{g:?}");
+        assert!(g.principal_angles[0].abs() < 1e-7, "{g:?}");
+    }
+}

@@ -228,3 +228,25 @@ pub fn jacobians(
     let parts = JacobianParts::new(t, theta_k);
     (parts.d_at(pixel), parts.d_vec())
 }
+
+/// The image Jacobian ∂y/∂q = D(y)/z of (22) for several features, stacked (2 rows per feature,
+/// one column per joint): feature i at `pixels[i]` with kinematic parameters `theta_k[i]` and
+/// depth z_i = Y_z(q)θ_z,i (28). With θ_k in pixels (as [`kinematic_parameters`] gives them)
+/// the result is in pixels per radian. With the true θ_k, θ_z (the testbed's truth) and the
+/// true pixels it is the true Jacobian; with a controller's estimates, its belief.
+pub fn image_jacobian(
+    t: &PoseDerivatives,
+    pixels: &[[f64; 2]],
+    theta_k: &[SVector<f64, P1>],
+    theta_z: &[SVector<f64, P2>],
+) -> DMatrix<f64> {
+    let n = t.dr.len();
+    let row = depth_row(&t.r, &t.p);
+    let mut j = DMatrix::zeros(2 * pixels.len(), n);
+    for (i, ((px, tk), tz)) in pixels.iter().zip(theta_k).zip(theta_z).enumerate() {
+        let z = (row * tz)[0];
+        let d = JacobianParts::new(t, tk).d_at(*px);
+        j.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
+    }
+    j
+}

@@ -60,7 +60,8 @@ pub struct Warning {
     /// Feature index where it applies.
     pub feature: Option<usize>,
     /// The quantities behind it: NearSingularJacobian [σ_min, threshold, μ²]; DepthAtBound
-    /// [bound (m), 0, 0]; LargeResidual [‖Q̂q̇_r − Ẑẏ_r‖, ‖Ẑẏ_r‖, 0]; StalePixels [age (s),
+    /// [bound (m), 0, 0]; LargeResidual [‖Q̂q̇_r − Ẑẏ_r‖, ‖Ẑẏ_r‖, 0] (controller image units ·
+    /// m/s, as [`Telemetry::residual`]); StalePixels [age (s),
     /// limit (s), 0]; others unused.
     pub values: [f64; 3],
 }
@@ -139,8 +140,22 @@ pub struct Telemetry {
     pub dq_r: Vec<f64>,
     /// Smallest singular value of Q̂ over the largest.
     pub jacobian_inverse_condition: f64,
-    /// ‖Q̂q̇_r − Ẑẏ_r‖ (px·m/s), the least-squares residual of (33).
+    /// ‖Q̂q̇_r − Ẑẏ_r‖, the least-squares residual of (33), in controller image units · m/s
+    /// (px·m/s ÷ `image_scale`; px·m/s only when image_scale = 1): Q̂ and ẏ_r are those of the law.
     pub residual: f64,
+    /// ρ = Q̂q̇_r − Ẑẏ_r per feature, stacked as `image_error` (2 per feature, 0 for a feature
+    /// not in the law), in the units of `residual`. Zero where (34) is an exact inverse.
+    pub lsq_residual: Vec<f64>,
+    /// sig(Δy)^α1ᵀ K_y ρ: the term ρ adds to V̇ of (57) (it enters (50) as +ρ), in the units of
+    /// V̇ (K_y · unit^α1 · unit·m/s, unit = the controller image unit). It has no sign; where it
+    /// exceeds `image_dissipation` the image part of V̇ can be positive.
+    pub residual_power: f64,
+    /// λ Σ_i ẑ_i Δy_iᵀ K_y sig(Δy_i)^α1, the image dissipation of (57) with ẑ for z (same units
+    /// as `residual_power`).
+    pub image_dissipation: f64,
+    /// The features in the law at this update, 0-based: every visible one for the stacked law,
+    /// n/2 of them for the square one.
+    pub law_features: Vec<usize>,
     /// Image gain λ in use (after (66) for IBUVS-AAG).
     pub lambda: f64,
 }
@@ -162,6 +177,13 @@ pub trait Controller: Send + ControllerClone {
     }
     /// The Lyapunov function (52) of the last update given the plant's truth, if the scheme has one.
     fn lyapunov(&self, _truth: &crate::LyapunovTruth<'_>) -> Option<f64> {
+        None
+    }
+    /// The controller's estimate of the image Jacobian ∂y/∂q (22), 2 rows per feature (u, v),
+    /// one column per joint, in pixels per radian, if it has one. Compare it with the true one
+    /// ([`crate::regressor::image_jacobian`] of the true parameters) by
+    /// [`crate::jacobian_angles`].
+    fn image_jacobian(&self) -> Option<nalgebra::DMatrix<f64>> {
         None
     }
 }

@@ -36,6 +36,11 @@ fn config() -> IbuvsConfig {
         predict_pixels: true,
         residual_warning: 0.5,
         max_pixel_age: 0.1,
+        law: vs_control::LawMode::Stacked,
+        law_features: Vec::new(),
+        robust: vs_control::RobustAdaptation::default(),
+        adapt_on: vs_control::AdaptOn::EveryUpdate,
+        units: vs_control::ImageUnits::default(),
     }
 }
 

@@ -8,12 +8,16 @@
 
 mod error;
 mod schema;
+mod units;
 mod validate;
 
 use std::path::{Path, PathBuf};
 
 pub use error::ScenarioError;
 pub use schema::*;
+pub use units::{
+    UnitError, UnitProvenance, prior_focal_px, resolve_controller_units, resolve_ibuvs_units,
+};
 
 /// A scenario as loaded: the parsed file, where it came from, and the repository root that its
 /// asset paths are relative to.

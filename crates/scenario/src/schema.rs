@@ -275,6 +275,8 @@ pub struct ControllerSpec {
 /// A controller scheme.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+// One per run, parsed once: boxing IbuvsConfig would only change every `SchemeSpec::Ibuvs(c)`.
+#[allow(clippy::large_enum_variant)]
 pub enum SchemeSpec {
     /// IBUVS-F / IBUVS-A / IBUVS-AAG.
     Ibuvs(IbuvsConfig),

@@ -75,6 +75,16 @@ impl V<'_> {
             Err(self.err(field, format!("must be a positive number, got {v}")))
         }
     }
+    fn positive_or_off(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
+        if v > 0.0 && !v.is_nan() {
+            Ok(())
+        } else {
+            Err(self.err(
+                field,
+                format!("must be a positive number or \"off\", got {v}"),
+            ))
+        }
+    }
     fn non_negative(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
         if v.is_finite() && v >= 0.0 {
             Ok(())
@@ -304,13 +314,24 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             v.non_negative("controller.scheme.psi_d_inv", g.psi_d_inv)?;
             v.non_negative("controller.scheme.psi_k_inv", g.psi_k_inv)?;
             v.non_negative("controller.scheme.psi_z_inv", g.psi_z_inv)?;
-            v.positive("controller.scheme.image_scale", g.image_scale)?;
+            if g.units.image_scale == vs_control::UnitSource::Explicit {
+                v.positive("controller.scheme.image_scale", g.image_scale)?;
+            }
             v.positive("controller.scheme.depth_min", g.depth_min)?;
-            v.positive("controller.scheme.depth_max", g.depth_max)?;
+            v.positive_or_off("controller.scheme.depth_max", g.depth_max)?;
+            if g.depth_max <= g.depth_min {
+                return Err(v.err(
+                    "controller.scheme.depth_max",
+                    format!(
+                        "must exceed depth_min ({} m), got {}",
+                        g.depth_min, g.depth_max
+                    ),
+                ));
+            }
             v.positive("controller.scheme.sigma_threshold", g.sigma_threshold)?;
             v.non_negative("controller.scheme.mu_max", g.mu_max)?;
             v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
-            v.positive("controller.scheme.max_pixel_age", g.max_pixel_age)?;
+            v.positive_or_off("controller.scheme.max_pixel_age", g.max_pixel_age)?;
             // Every frame arrives latency + up to one period after capture: a limit below that
             // would call every frame stale and switch the image feedback off for good.
             let newest_age = (sc.sensor.latency_frames as f64 + 1.0) / sc.sensor.frame_rate_hz;
@@ -336,8 +357,25 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
                     v.positive("controller.scheme.gain.lambda_inf", *lambda_inf)?;
                     v.positive("controller.scheme.gain.lambda_zero", *lambda_zero)?;
                     v.non_negative("controller.scheme.gain.slope_zero", *slope_zero)?;
-                    v.positive("controller.scheme.gain.error_unit_px", *error_unit_px)?;
+                    if g.units.error_unit_px == vs_control::UnitSource::Explicit {
+                        v.positive("controller.scheme.gain.error_unit_px", *error_unit_px)?;
+                    }
                 }
+            }
+            // Law mode, law features, robust adaptation (issue 11); the feature numbers are
+            // checked against the board when the controller is built.
+            g.validate_options(n, None).map_err(|e| match e {
+                vs_control::ControlError::BadConfig { field, reason } => {
+                    v.err(&format!("controller.scheme.{field}"), reason)
+                }
+                other => v.err("controller.scheme", other.to_string()),
+            })?;
+            // "prior" units come from the prior's intrinsics (checked below); resolving here
+            // reports a unit that cannot be resolved at load time.
+            let [fx, fy, ..] = sc.controller.prior.intrinsics;
+            if fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0 {
+                crate::resolve_ibuvs_units(g, &sc.controller.prior)
+                    .map_err(|e| v.err(&e.field, e.reason))?;
             }
         }
         SchemeSpec::CalibratedIbvs(g) => {
