@@ -264,12 +264,36 @@ pub struct TrajectorySpec {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
-    /// Control rate (Hz); torques are held between updates.
+    /// Control rate (Hz); torques are held between updates. With `update_on = "frame"` it must
+    /// equal the sensor's frame rate (the nominal rate the controller is designed for).
     pub rate_hz: f64,
+    /// What triggers an update: the control clock (`"clock"`, every 1 / rate_hz) or the arrival
+    /// of a camera frame (`"frame"`: one torque per frame, held by the plant between frames, as
+    /// the paper's 30 Hz loop; also at t = 0, before the first frame arrives).
+    #[serde(default, skip_serializing_if = "UpdateOn::is_clock")]
+    pub update_on: UpdateOn,
     /// Scheme and gains.
     pub scheme: SchemeSpec,
     /// The controller's prior knowledge of the unknowns.
     pub prior: PriorSpec,
+}
+
+/// What triggers a control update ([`ControllerSpec::update_on`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UpdateOn {
+    /// Every 1 / rate_hz.
+    #[default]
+    Clock,
+    /// When a camera frame is delivered (and once at t = 0).
+    Frame,
+}
+
+impl UpdateOn {
+    /// Whether this is the default.
+    pub fn is_clock(&self) -> bool {
+        *self == UpdateOn::Clock
+    }
 }
 
 /// A controller scheme.

@@ -287,8 +287,27 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             ),
         ));
     }
+    if c.update_on == crate::UpdateOn::Frame {
+        if sc.sensor.continuous {
+            return Err(v.err(
+                "controller.update_on",
+                "\"frame\" needs frames: sensor.continuous must be false".to_string(),
+            ));
+        }
+        if (c.rate_hz - se.frame_rate_hz).abs() > 1e-9 * se.frame_rate_hz {
+            return Err(v.err(
+                "controller.rate_hz",
+                format!(
+                    "with update_on = \"frame\" it must equal sensor.frame_rate_hz ({} Hz), got {}",
+                    se.frame_rate_hz, c.rate_hz
+                ),
+            ));
+        }
+    }
     let steps_per_update = 1.0 / (c.rate_hz * sc.plant.dt);
-    if (steps_per_update - steps_per_update.round()).abs() > 1e-6 {
+    if c.update_on == crate::UpdateOn::Clock
+        && (steps_per_update - steps_per_update.round()).abs() > 1e-6
+    {
         return Err(v.err(
             "controller.rate_hz",
             format!(

@@ -41,7 +41,32 @@ pub fn trace_columns(nf: usize) -> Vec<String> {
         }
     }
     c.push("err_avg_px".into());
+    // Issue 11: the least-squares term of V̇ and the direction of the estimated Jacobian.
+    for name in [
+        "rho_power",
+        "image_dissipation",
+        "jacobian_angle_rad",
+        "jacobian_subspace_angle_rad",
+    ] {
+        c.push(name.into());
+    }
     c
+}
+
+/// The angles between the controller's image Jacobian D̂/ẑ and the true D/z at the plant's q
+/// and the true pixels ([`vs_control::jacobian_angles`]), pixel units both; `None` when the
+/// controller has no estimate or a feature is behind the camera. Evaluation only.
+pub fn jacobian_angles(models: &Models, state: &SimState) -> Option<vs_control::JacobianAngles> {
+    let estimated = state.controller.image_jacobian()?;
+    let pixels: Option<Vec<[f64; 2]>> = state.signals.true_px.iter().copied().collect();
+    let t = models.rig().unified_transform(&state.signals.q).ok()?;
+    let truth = vs_control::regressor::image_jacobian(
+        &t,
+        &pixels?,
+        &models.truth.theta_k,
+        &models.truth.theta_z,
+    );
+    vs_control::jacobian_angles(&estimated, &truth)
 }
 
 /// One trace row of the state's current step ([`trace_columns`] order).
@@ -74,6 +99,11 @@ pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) 
         row.push(Some(if sig.pixels[i].is_some() { 1.0 } else { 0.0 }));
     }
     row.push(Some(sig.err_avg));
+    row.push(Some(tel.residual_power));
+    row.push(Some(tel.image_dissipation));
+    let angles = jacobian_angles(models, state);
+    row.push(angles.as_ref().map(|a| a.matrix_angle));
+    row.push(angles.as_ref().map(|a| a.largest_principal_angle));
 }
 
 /// The CSV trace: a row every `every` physics steps, the resolved scenario's JSON beside it.
@@ -137,6 +167,8 @@ pub struct RerunObserver {
     recorder: Option<RerunRecorder>,
     scene_every: u64,
     series_every: u64,
+    /// The series are logged at the first control update at or after this step.
+    next_series: u64,
 }
 
 impl RerunObserver {
@@ -155,16 +187,18 @@ impl RerunObserver {
                 recorder: recorder.is_enabled().then_some(recorder),
                 scene_every: models.step_at(1.0 / rec.scene_hz).max(1),
                 series_every: models.step_at(1.0 / rec.series_hz).max(1),
+                next_series: 0,
             },
             notice,
         ))
     }
 
-    fn series(&mut self, state: &SimState) -> Result<()> {
+    fn series(&mut self, models: &Models, state: &SimState) -> Result<()> {
         let Some(rec) = self.recorder.as_mut() else {
             return Ok(());
         };
         let sig = &state.signals;
+        let angles = jacobian_angles(models, state);
         let tel = state.controller.telemetry();
         let per: Vec<f64> = sig
             .true_px
@@ -198,6 +232,18 @@ impl RerunObserver {
                     tel.jacobian_inverse_condition,
                 ),
                 ("pinv_residual".into(), tel.residual),
+                ("rho_power".into(), tel.residual_power),
+                ("image_dissipation".into(), tel.image_dissipation),
+                (
+                    "jacobian_angle_rad".into(),
+                    angles.as_ref().map_or(f64::NAN, |a| a.matrix_angle),
+                ),
+                (
+                    "jacobian_subspace_angle_rad".into(),
+                    angles
+                        .as_ref()
+                        .map_or(f64::NAN, |a| a.largest_principal_angle),
+                ),
             ],
         })?;
         Ok(())
@@ -242,8 +288,9 @@ impl Observer for RerunObserver {
     }
 
     fn observe(&mut self, models: &Models, state: &SimState, event: &StepEvent) -> Result<()> {
-        if event.control_updated && event.step.is_multiple_of(self.series_every) {
-            self.series(state)?;
+        if event.control_updated && event.step >= self.next_series {
+            self.series(models, state)?;
+            self.next_series = (event.step / self.series_every + 1) * self.series_every;
         }
         if event.step.is_multiple_of(self.scene_every) {
             self.scene(models, state)?;

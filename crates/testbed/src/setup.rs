@@ -267,7 +267,11 @@ impl World {
             MountingKind::EyeToHand => CameraMounting::EyeToHand,
             MountingKind::EyeInHand => CameraMounting::EyeInHand,
         };
-        let controller: Box<dyn Controller> = match &sc.controller.scheme {
+        // The controller's units come from its own prior (or an explicit number), never from
+        // the true camera: the resolver sees only the controller spec.
+        let (scheme, unit_provenance) = vs_scenario::resolve_controller_units(&sc.controller)
+            .map_err(|e| anyhow!("{file}: {e}"))?;
+        let controller: Box<dyn Controller> = match &scheme {
             SchemeSpec::Ibuvs(cfg) => {
                 let (theta_k0, theta_z0) = rig_parameters(&prior_rig);
                 let init = InitialEstimates {
@@ -346,6 +350,11 @@ impl World {
             "rates": {
                 "physics_dt_s": sc.plant.dt, "substeps": sc.plant.substeps,
                 "control_rate_hz": sc.controller.rate_hz, "steps_per_control": steps_per_control,
+            },
+            "controller": {
+                "scheme_as_run": serde_json::to_value(&scheme)?,
+                "units": unit_provenance,
+                "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario; gains, depth bounds and ages are explicit numbers of the scenario, in the units its comments state",
             },
             "seed": sc.seed,
             "duration_s": sc.duration,

@@ -163,6 +163,7 @@ impl Simulation {
             dt: sc.plant.dt,
             steps_per_control: steps_per_control as u64,
             continuous_camera,
+            control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
         };
         let desired = trajectory.sample(scene.rig(), 0.0);
         let state = SimState {

@@ -38,9 +38,15 @@ impl Simulation {
         if !self.check_state(t)? {
             return Ok(());
         }
-        let control_due = step.is_multiple_of(self.models.rates.steps_per_control);
-        let Some(frame_captured) = self.sense_camera(t, control_due)? else {
+        let rates = self.models.rates;
+        let clock_due = step.is_multiple_of(rates.steps_per_control);
+        let Some((frame_captured, delivered)) = self.sense_camera(t, clock_due)? else {
             return Ok(());
+        };
+        let control_due = if rates.control_on_frames {
+            step == 0 || delivered
+        } else {
+            clock_due
         };
         let truth_fresh = control_due || self.observers.iter().any(|o| o.wants_truth(step));
         if truth_fresh {
@@ -99,8 +105,9 @@ impl Simulation {
     }
 
     /// Sense: a camera frame when one is due (ray checks only then), and what the sensor
-    /// delivers. `None` when the watchdog stopped the run; else whether a frame was captured.
-    fn sense_camera(&mut self, t: f64, control_due: bool) -> Result<Option<bool>> {
+    /// delivers. `None` when the watchdog stopped the run; else whether a frame was captured
+    /// and whether one was delivered.
+    fn sense_camera(&mut self, t: f64, control_due: bool) -> Result<Option<(bool, bool)>> {
         let m = &self.models;
         let s = &mut self.state;
         let frame_due = if m.rates.continuous_camera {
@@ -121,7 +128,9 @@ impl Simulation {
                 s.signals.visibility.iter().filter(|v| !v.visible).count() as u64;
         }
         // Faults: a camera drop withholds the frame, a freeze repeats the last image.
+        let mut delivered = false;
         if let Some(frame) = s.faults.deliver(t, s.sensor.poll(t)) {
+            delivered = true;
             if let Err(trip) = s.watchdog.check_pixels(t, &frame.pixels) {
                 self.trip(trip);
                 return Ok(None);
@@ -132,7 +141,7 @@ impl Simulation {
             s.metrics.frames += 1;
         }
         self.clock.lap(Stage::Camera, frame_due);
-        Ok(Some(frame_due))
+        Ok(Some((frame_due, delivered)))
     }
 
     /// Truth: y_d(t), the true projection and the average error (evaluation only).
@@ -160,7 +169,14 @@ impl Simulation {
         let sig = &mut s.signals;
         sig.control_q.clear();
         sig.control_q.extend_from_slice(q_read);
-        sig.control_dt = m.rates.dt * m.rates.steps_per_control as f64;
+        let period = m.rates.dt * m.rates.steps_per_control as f64;
+        // On the clock, the period; on frames, the time since the last update (the frame
+        // period at t = 0).
+        sig.control_dt = match (m.rates.control_on_frames, sig.last_update_t) {
+            (true, Some(t0)) => t - t0,
+            _ => period,
+        };
+        sig.last_update_t = Some(t);
         sig.control_pixel_age = t - sig.pixel_time;
         sig.control_new_frame = sig.new_frame;
         let input = ControlInput {

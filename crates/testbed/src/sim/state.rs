@@ -24,6 +24,8 @@ pub struct Rates {
     pub steps_per_control: u64,
     /// The camera observes at every control update instead of at its frame rate.
     pub continuous_camera: bool,
+    /// The controller updates when a frame is delivered (and at t = 0), not on the clock.
+    pub control_on_frames: bool,
 }
 
 /// The immutable part of a simulation, shared by every state forked from it.
@@ -101,6 +103,8 @@ pub struct Signals {
     pub control_pixel_age: f64,
     /// Whether the last update's pixels were new.
     pub control_new_frame: bool,
+    /// Time of the last control update (s).
+    pub last_update_t: Option<f64>,
     /// V of (52) at this step's update, if evaluated.
     pub lyapunov: Option<f64>,
 }

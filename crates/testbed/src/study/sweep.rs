@@ -134,7 +134,7 @@ impl ParamKey {
             Self::PsiKInv => ibuvs_of(scheme, name, file)?.psi_k_inv = v,
             Self::PsiZInv => ibuvs_of(scheme, name, file)?.psi_z_inv = v,
             Self::PsiDInv => ibuvs_of(scheme, name, file)?.psi_d_inv = v,
-            Self::ImageScale => ibuvs_of(scheme, name, file)?.image_scale = v,
+            Self::ImageScale => ibuvs_of(scheme, name, file)?.set_image_scale(v),
             Self::NoisePx => s.sensor.noise_sigma_px = v,
             Self::LatencyFrames => s.sensor.latency_frames = v as usize,
             Self::DropProbability => s.sensor.drop_probability = v,

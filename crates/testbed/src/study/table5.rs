@@ -84,11 +84,11 @@ fn template_drift(
         format!("{}", template.psi_z_inv),
         format!("{}", base.psi_z_inv),
     );
-    cmp(
-        "image_scale",
-        format!("{}", template.image_scale),
-        format!("{}", base.image_scale),
-    );
+    let scale = |c: &IbuvsConfig| match c.units.image_scale {
+        vs_control::UnitSource::Prior => "\"prior\"".to_string(),
+        vs_control::UnitSource::Explicit => format!("{}", c.image_scale),
+    };
+    cmp("image_scale", scale(template), scale(base));
     cmp(
         "depth_min",
         format!("{}", template.depth_min),
