@@ -9,7 +9,7 @@ use rapier3d_f64::prelude::{
     MultibodyJointHandle, MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder,
     RigidBodyHandle, RigidBodySet,
 };
-use vs_robot::{JointKind, RobotModel};
+use vs_robot::{JointKind, JointModel, LinkInertial, RobotModel};
 
 use crate::PlantError;
 use crate::limits::{JointLimitState, LimitMonitor, LimitReport};
@@ -204,43 +204,100 @@ impl std::fmt::Debug for Plant {
     }
 }
 
+/// Checks `dt`, `substeps` and the per-joint terms of `config`; returns the damping and
+/// friction per joint (the config's, or else the URDF's).
+fn checked_joint_terms(
+    model: &RobotModel,
+    config: &PlantConfig,
+) -> Result<(Vec<f64>, Vec<f64>), PlantError> {
+    let dof = model.dof();
+    if !(config.dt.is_finite() && config.dt > 0.0) {
+        return Err(PlantError::BadConfig {
+            field: "dt",
+            reason: format!("must be a positive number of seconds, got {}", config.dt),
+        });
+    }
+    if !PlantConfig::SUBSTEPS.contains(&config.substeps) {
+        return Err(PlantError::BadConfig {
+            field: "substeps",
+            reason: format!(
+                "must be in {}..={}, got {}",
+                PlantConfig::SUBSTEPS.start(),
+                PlantConfig::SUBSTEPS.end(),
+                config.substeps
+            ),
+        });
+    }
+    let damping = config
+        .damping
+        .clone()
+        .unwrap_or_else(|| model.joints.iter().map(|j| j.damping).collect());
+    let friction = config
+        .friction
+        .clone()
+        .unwrap_or_else(|| model.joints.iter().map(|j| j.friction).collect());
+    per_joint("damping", &damping, dof)?;
+    per_joint("friction", &friction, dof)?;
+    per_joint("armature", &config.armature, dof)?;
+    non_negative("damping", &damping)?;
+    non_negative("friction", &friction)?;
+    non_negative("armature", &config.armature)?;
+    Ok((damping, friction))
+}
+
+/// The rapier mass properties of a link's URDF inertial (centre of mass, mass, inertia about
+/// the centre of mass, in the link frame).
+fn link_mass_properties(inertial: &LinkInertial) -> MassProperties {
+    let c = inertial.com;
+    let m = inertial.inertia_com;
+    let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
+        m[(0, 0)],
+        m[(1, 0)],
+        m[(2, 0)],
+        m[(0, 1)],
+        m[(1, 1)],
+        m[(2, 1)],
+        m[(0, 2)],
+        m[(1, 2)],
+        m[(2, 2)],
+    ]);
+    MassProperties::with_inertia_matrix(Vector::new(c.x, c.y, c.z), inertial.mass, inertia)
+}
+
+/// The rapier joint of a model joint, free about its axis only (limited to the URDF's range
+/// when `enforce_position_limits` and the joint is revolute), and the axis.
+fn revolute_joint(
+    joint: &JointModel,
+    enforce_position_limits: bool,
+) -> (GenericJointBuilder, Vector3<f64>) {
+    let a = joint.axis.into_inner();
+    // rapier's revolute coordinate turns about the joint frame's x axis: map x onto the
+    // URDF axis in both body frames, so body_to_parent = origin · rot(axis, q).
+    let x_to_axis = UnitQuaternion::rotation_between(&Vector3::x(), &a).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
+    });
+    let frame1 =
+        joint.parent_from_joint * Isometry3::from_parts(Translation3::identity(), x_to_axis);
+    let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
+    let locked = JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y | JointAxesMask::ANG_Z;
+    let mut builder = GenericJointBuilder::new(locked)
+        .local_frame1(to_pose(&frame1))
+        .local_frame2(to_pose(&frame2));
+    if let (true, JointKind::Revolute { lower, upper }) = (enforce_position_limits, joint.kind) {
+        // The joint coordinate is the angle about the frame's x axis, which is q itself
+        // (not wrapped: `coords()[3]` accumulates), so the URDF limits apply unchanged.
+        builder = builder.limits(JointAxis::AngX, [lower, upper]);
+    }
+    (builder, a)
+}
+
 impl Plant {
     /// Builds the multibody from `model`: a fixed base, one dynamic body per moving link with the
     /// URDF inertial, one revolute multibody joint per model joint, limited to the URDF's
     /// position limits when `config.enforce_position_limits` (continuous joints stay unlimited).
     pub fn new(model: &RobotModel, config: &PlantConfig) -> Result<Self, PlantError> {
         let dof = model.dof();
-        if !(config.dt.is_finite() && config.dt > 0.0) {
-            return Err(PlantError::BadConfig {
-                field: "dt",
-                reason: format!("must be a positive number of seconds, got {}", config.dt),
-            });
-        }
-        if !PlantConfig::SUBSTEPS.contains(&config.substeps) {
-            return Err(PlantError::BadConfig {
-                field: "substeps",
-                reason: format!(
-                    "must be in {}..={}, got {}",
-                    PlantConfig::SUBSTEPS.start(),
-                    PlantConfig::SUBSTEPS.end(),
-                    config.substeps
-                ),
-            });
-        }
-        let damping = config
-            .damping
-            .clone()
-            .unwrap_or_else(|| model.joints.iter().map(|j| j.damping).collect());
-        let friction = config
-            .friction
-            .clone()
-            .unwrap_or_else(|| model.joints.iter().map(|j| j.friction).collect());
-        per_joint("damping", &damping, dof)?;
-        per_joint("friction", &friction, dof)?;
-        per_joint("armature", &config.armature, dof)?;
-        non_negative("damping", &damping)?;
-        non_negative("friction", &friction)?;
-        non_negative("armature", &config.armature)?;
+        let (damping, friction) = checked_joint_terms(model, config)?;
 
         let mut bodies = RigidBodySet::new();
         let mut multibody_joints = MultibodyJointSet::new();
@@ -251,25 +308,7 @@ impl Plant {
         let mut last_mprops = MassProperties::default();
         link_bodies.push(bodies.insert(RigidBodyBuilder::fixed().pose(to_pose(&poses[0]))));
         for (i, link) in model.links.iter().enumerate().skip(1) {
-            let inertial = &link.inertial;
-            let c = inertial.com;
-            let m = inertial.inertia_com;
-            let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
-                m[(0, 0)],
-                m[(1, 0)],
-                m[(2, 0)],
-                m[(0, 1)],
-                m[(1, 1)],
-                m[(2, 1)],
-                m[(0, 2)],
-                m[(1, 2)],
-                m[(2, 2)],
-            ]);
-            let mprops = MassProperties::with_inertia_matrix(
-                Vector::new(c.x, c.y, c.z),
-                inertial.mass,
-                inertia,
-            );
+            let mprops = link_mass_properties(&link.inertial);
             last_mprops = mprops;
             let body = RigidBodyBuilder::dynamic()
                 .pose(to_pose(&poses[i]))
@@ -283,27 +322,7 @@ impl Plant {
         let mut joint_handles = Vec::with_capacity(dof);
         let mut axes = Vec::with_capacity(dof);
         for (i, joint) in model.joints.iter().enumerate() {
-            let a = joint.axis.into_inner();
-            // rapier's revolute coordinate turns about the joint frame's x axis: map x onto the
-            // URDF axis in both body frames, so body_to_parent = origin · rot(axis, q).
-            let x_to_axis =
-                UnitQuaternion::rotation_between(&Vector3::x(), &a).unwrap_or_else(|| {
-                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI)
-                });
-            let frame1 = joint.parent_from_joint
-                * Isometry3::from_parts(Translation3::identity(), x_to_axis);
-            let frame2 = Isometry3::from_parts(Translation3::identity(), x_to_axis);
-            let locked = JointAxesMask::LIN_AXES | JointAxesMask::ANG_Y | JointAxesMask::ANG_Z;
-            let mut builder = GenericJointBuilder::new(locked)
-                .local_frame1(to_pose(&frame1))
-                .local_frame2(to_pose(&frame2));
-            if let (true, JointKind::Revolute { lower, upper }) =
-                (config.enforce_position_limits, joint.kind)
-            {
-                // The joint coordinate is the angle about the frame's x axis, which is q itself
-                // (not wrapped: `coords()[3]` accumulates), so the URDF limits apply unchanged.
-                builder = builder.limits(JointAxis::AngX, [lower, upper]);
-            }
+            let (builder, a) = revolute_joint(joint, config.enforce_position_limits);
             let data = builder.build();
             let handle = multibody_joints
                 .insert(link_bodies[i], link_bodies[i + 1], data, true)
@@ -461,6 +480,17 @@ impl Plant {
     /// Joint velocities from the encoders (rad/s).
     pub fn dq(&self) -> Vec<f64> {
         (0..self.dof()).map(|j| self.joint_state(j).1).collect()
+    }
+
+    /// [`Self::q`] and [`Self::dq`] into existing buffers (no allocation in the loop).
+    pub fn read_encoders(&self, q: &mut Vec<f64>, dq: &mut Vec<f64>) {
+        q.clear();
+        dq.clear();
+        for j in 0..self.dof() {
+            let (a, b) = self.joint_state(j);
+            q.push(a);
+            dq.push(b);
+        }
     }
 
     /// Joint accelerations of the last step (rad/s²), as rapier computed them.

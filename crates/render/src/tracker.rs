@@ -2,7 +2,7 @@
 //! centroid of each square's blob, followed in a region of interest and searched in the whole
 //! image when lost. A blob that cannot be measured cleanly is reported LOST with the reason.
 
-use image::{GrayImage, Luma, RgbImage};
+use image::{GrayImage, ImageBuffer, Luma, RgbImage};
 use imageproc::region_labelling::{Connectivity, connected_components};
 use nalgebra::Point2;
 
@@ -397,9 +397,48 @@ impl Tracker {
         if rw == 0 || rh == 0 {
             return ks.iter().map(|_| Search::None).collect();
         }
+        let (mask, mb) = self.colour_mask(img, ks, rect);
+        if mb[0] == usize::MAX {
+            return ks.iter().map(|_| Search::None).collect();
+        }
+        let (crop, sub, labels) = label_marked_box(&mask, rect, mb);
+        let lab = labels.as_raw();
+        let stats = label_stats(lab, &sub, crop);
+        let mut out = Vec::with_capacity(ks.len());
+        'features: for (slot, &k) in ks.iter().enumerate() {
+            let mut blobs = Vec::new();
+            for (c, &(value, count, b)) in stats.iter().enumerate() {
+                if usize::from(value) != slot + 1 || count < self.config.min_blob_px {
+                    continue;
+                }
+                // A blob at an edge of a partial region that is not the image border may
+                // continue outside it: search wider.
+                let interior_edge = (b[0] == u0 && u0 > 0)
+                    || (b[2] == v0 && v0 > 0)
+                    || (b[1] == u1 && u1 < self.w)
+                    || (b[3] == v1 && v1 < self.h);
+                if interior_edge {
+                    out.push(Search::Extend);
+                    continue 'features;
+                }
+                blobs.push(self.analyse(img, k, b, count, (c + 1) as u32, lab, crop));
+            }
+            out.push(match blobs.len() {
+                0 => Search::None,
+                1 => Search::One(blobs[0]),
+                _ => Search::Many(blobs),
+            });
+        }
+        out
+    }
+
+    /// Mask value per pixel of `rect`: 1 + the position in `ks` of the feature the pixel
+    /// belongs to (0: none); and the box of the marked pixels, to label only that
+    /// ([`usize::MAX`] first entry when nothing is marked).
+    fn colour_mask(&self, img: &RgbImage, ks: &[usize], rect: [usize; 4]) -> (Vec<u8>, [usize; 4]) {
+        let [u0, u1, v0, v1] = rect;
+        let (rw, rh) = (u1 - u0, v1 - v0);
         let raw = img.as_raw();
-        // Mask value: 1 + the position in `ks` of the feature the pixel belongs to; and the box
-        // of the marked pixels, to label only that.
         // The colour lines in f32, and the smallest |d| a member can have: α ≤ |d| / |e|, so
         // a pixel with |d| < min_coverage · min |e| belongs to none (the board's own pixels).
         let lines: Vec<([f32; 3], f32)> = ks
@@ -463,74 +502,7 @@ impl Tracker {
                 }
             }
         }
-        if mb[0] == usize::MAX {
-            return ks.iter().map(|_| Search::None).collect();
-        }
-        // The labelled crop: the marked box grown by 1 px inside the search region.
-        let crop = [
-            mb[0].saturating_sub(1).max(u0),
-            (mb[1] + 1).min(u1),
-            mb[2].saturating_sub(1).max(v0),
-            (mb[3] + 1).min(v1),
-        ];
-        let (cw, ch) = (crop[1] - crop[0], crop[3] - crop[2]);
-        let mut sub = GrayImage::new(cw as u32, ch as u32);
-        {
-            let m: &mut [u8] = &mut sub;
-            for y in 0..ch {
-                let src = (crop[2] + y - v0) * rw + (crop[0] - u0);
-                m[y * cw..(y + 1) * cw].copy_from_slice(&mask[src..src + cw]);
-            }
-        }
-        let labels = connected_components(&sub, Connectivity::Eight, Luma([0u8]));
-        let lab = labels.as_raw();
-        // Per label: feature slot, count and box (image coordinates).
-        let mut stats: Vec<(u8, u32, [usize; 4])> = Vec::new();
-        for (i, &l) in lab.iter().enumerate() {
-            if l == 0 {
-                continue;
-            }
-            let l = l as usize;
-            if stats.len() < l {
-                stats.resize(l, (0, 0, [usize::MAX, 0, usize::MAX, 0]));
-            }
-            let (x, y) = (i % cw + crop[0], i / cw + crop[2]);
-            let s = &mut stats[l - 1];
-            s.0 = sub.as_raw()[i];
-            s.1 += 1;
-            s.2 = [
-                s.2[0].min(x),
-                s.2[1].max(x + 1),
-                s.2[2].min(y),
-                s.2[3].max(y + 1),
-            ];
-        }
-        let mut out = Vec::with_capacity(ks.len());
-        'features: for (slot, &k) in ks.iter().enumerate() {
-            let mut blobs = Vec::new();
-            for (c, &(value, count, b)) in stats.iter().enumerate() {
-                if usize::from(value) != slot + 1 || count < self.config.min_blob_px {
-                    continue;
-                }
-                // A blob at an edge of a partial region that is not the image border may
-                // continue outside it: search wider.
-                let interior_edge = (b[0] == u0 && u0 > 0)
-                    || (b[2] == v0 && v0 > 0)
-                    || (b[1] == u1 && u1 < self.w)
-                    || (b[3] == v1 && v1 < self.h);
-                if interior_edge {
-                    out.push(Search::Extend);
-                    continue 'features;
-                }
-                blobs.push(self.analyse(img, k, b, count, (c + 1) as u32, lab, crop));
-            }
-            out.push(match blobs.len() {
-                0 => Search::None,
-                1 => Search::One(blobs[0]),
-                _ => Search::Many(blobs),
-            });
-        }
-        out
+        (mask, mb)
     }
 
     /// Ring, border and weighted centroid of one blob (label `label` of `lab` over `rect`).
@@ -642,4 +614,60 @@ impl Tracker {
             merged_with,
         }
     }
+}
+
+/// The connected components (8-connectivity) of the marked box `mb` grown by 1 px inside the
+/// search region `rect`: the crop ([u0, u1, v0, v1]), its mask and its labels.
+fn label_marked_box(
+    mask: &[u8],
+    rect: [usize; 4],
+    mb: [usize; 4],
+) -> ([usize; 4], GrayImage, ImageBuffer<Luma<u32>, Vec<u32>>) {
+    let [u0, u1, v0, v1] = rect;
+    let rw = u1 - u0;
+    // The labelled crop: the marked box grown by 1 px inside the search region.
+    let crop = [
+        mb[0].saturating_sub(1).max(u0),
+        (mb[1] + 1).min(u1),
+        mb[2].saturating_sub(1).max(v0),
+        (mb[3] + 1).min(v1),
+    ];
+    let (cw, ch) = (crop[1] - crop[0], crop[3] - crop[2]);
+    let mut sub = GrayImage::new(cw as u32, ch as u32);
+    {
+        let m: &mut [u8] = &mut sub;
+        for y in 0..ch {
+            let src = (crop[2] + y - v0) * rw + (crop[0] - u0);
+            m[y * cw..(y + 1) * cw].copy_from_slice(&mask[src..src + cw]);
+        }
+    }
+    let labels = connected_components(&sub, Connectivity::Eight, Luma([0u8]));
+    (crop, sub, labels)
+}
+
+/// Per label of `lab` over `crop`: feature slot (the mask value), pixel count and box (image
+/// coordinates).
+fn label_stats(lab: &[u32], sub: &GrayImage, crop: [usize; 4]) -> Vec<(u8, u32, [usize; 4])> {
+    let cw = crop[1] - crop[0];
+    let mut stats: Vec<(u8, u32, [usize; 4])> = Vec::new();
+    for (i, &l) in lab.iter().enumerate() {
+        if l == 0 {
+            continue;
+        }
+        let l = l as usize;
+        if stats.len() < l {
+            stats.resize(l, (0, 0, [usize::MAX, 0, usize::MAX, 0]));
+        }
+        let (x, y) = (i % cw + crop[0], i / cw + crop[2]);
+        let s = &mut stats[l - 1];
+        s.0 = sub.as_raw()[i];
+        s.1 += 1;
+        s.2 = [
+            s.2[0].min(x),
+            s.2[1].max(x + 1),
+            s.2[2].min(y),
+            s.2[3].max(y + 1),
+        ];
+    }
+    stats
 }

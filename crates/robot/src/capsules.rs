@@ -96,123 +96,138 @@ pub(crate) fn parse_sidecar(text: &str, path: &Path) -> Result<Sidecar, RobotMod
             "unknown key (the file holds only [[capsule]] tables)",
         ));
     }
-    let entries = match table.get("capsule") {
-        None => return Err(err(path, "capsule", "no [[capsule]] table")),
-        Some(toml::Value::Array(a)) if a.is_empty() => {
-            return Err(err(path, "capsule", "no [[capsule]] table"));
-        }
-        Some(toml::Value::Array(a)) => a,
-        Some(v) => {
-            return Err(err(
-                path,
-                "capsule",
-                format!(
-                    "must be an array of tables ([[capsule]]), got a {}",
-                    v.type_str()
-                ),
-            ));
-        }
-    };
     let mut by_link: BTreeMap<String, (usize, Vec<CollisionShape>)> = BTreeMap::new();
-    for (i, entry) in entries.iter().enumerate() {
-        let at = |key: &str| format!("capsule[{i}].{key}");
-        let toml::Value::Table(t) = entry else {
-            return Err(err(
-                path,
-                format!("capsule[{i}]"),
-                format!("must be a table, got a {}", entry.type_str()),
-            ));
-        };
-        const KEYS: [&str; 5] = ["link", "xyz", "rpy", "length", "radius"];
-        if let Some(key) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
-            return Err(err(
-                path,
-                at(key),
-                format!("unknown key (expected {})", KEYS.join(", ")),
-            ));
-        }
-        let get = |key: &str| t.get(key).ok_or_else(|| err(path, at(key), "missing"));
-        let link = match get("link")? {
-            toml::Value::String(s) if !s.is_empty() => s.clone(),
-            toml::Value::String(_) => return Err(err(path, at("link"), "empty link name")),
-            v => {
-                return Err(err(
-                    path,
-                    at("link"),
-                    format!(
-                        "must be a string (a URDF link name), got a {}",
-                        v.type_str()
-                    ),
-                ));
-            }
-        };
-        let number = |key: &str, v: &toml::Value| -> Result<f64, RobotModelError> {
-            let x = match v {
-                toml::Value::Float(x) => *x,
-                // Integers as small as a geometry's convert exactly; larger ones fail the range.
-                toml::Value::Integer(n) => *n as f64,
-                v => {
-                    return Err(err(
-                        path,
-                        at(key),
-                        format!("must be a number, got a {}", v.type_str()),
-                    ));
-                }
-            };
-            if !x.is_finite() {
-                Err(err(path, at(key), format!("not a finite number: {x:?}")))
-            } else if x.abs() > MAX_MAGNITUDE {
-                Err(err(
-                    path,
-                    at(key),
-                    format!("out of range (magnitude above {MAX_MAGNITUDE:e}): {x:?}"),
-                ))
-            } else {
-                Ok(x)
-            }
-        };
-        let triple = |key: &str| -> Result<[f64; 3], RobotModelError> {
-            match get(key)? {
-                toml::Value::Array(a) if a.len() == 3 => Ok([
-                    number(key, &a[0])?,
-                    number(key, &a[1])?,
-                    number(key, &a[2])?,
-                ]),
-                toml::Value::Array(a) => Err(err(
-                    path,
-                    at(key),
-                    format!("must hold 3 numbers, got {}", a.len()),
-                )),
-                v => Err(err(
-                    path,
-                    at(key),
-                    format!("must be an array of 3 numbers, got a {}", v.type_str()),
-                )),
-            }
-        };
-        // Normal, not subnormal, as for URDF sizes: half of a subnormal length rounds to 0.
-        let size = |key: &str| -> Result<f64, RobotModelError> {
-            let v = number(key, get(key)?)?;
-            if v.is_normal() && v > 0.0 {
-                Ok(v)
-            } else {
-                Err(err(
-                    path,
-                    at(key),
-                    format!("must be a positive number up to {MAX_MAGNITUDE:e}, got {v:?}"),
-                ))
-            }
-        };
-        let (xyz, rpy) = (triple("xyz")?, triple("rpy")?);
-        let (length, radius) = (size("length")?, size("radius")?);
+    for (i, entry) in capsule_entries(&table, path)?.iter().enumerate() {
+        let (link, shape) = parse_capsule(entry, i, path)?;
         by_link
             .entry(link)
             .or_insert_with(|| (i, Vec::new()))
             .1
-            .push(capsule(&pose_from(xyz, rpy), length, radius));
+            .push(shape);
     }
     Ok(Sidecar {
         path: path.to_path_buf(),
         by_link,
     })
+}
+
+/// The `[[capsule]]` tables of a sidecar: a non-empty array.
+fn capsule_entries<'t>(
+    table: &'t toml::Table,
+    path: &Path,
+) -> Result<&'t Vec<toml::Value>, RobotModelError> {
+    match table.get("capsule") {
+        None => Err(err(path, "capsule", "no [[capsule]] table")),
+        Some(toml::Value::Array(a)) if a.is_empty() => {
+            Err(err(path, "capsule", "no [[capsule]] table"))
+        }
+        Some(toml::Value::Array(a)) => Ok(a),
+        Some(v) => Err(err(
+            path,
+            "capsule",
+            format!(
+                "must be an array of tables ([[capsule]]), got a {}",
+                v.type_str()
+            ),
+        )),
+    }
+}
+
+/// `[[capsule]]` number `i`: its link and the capsule in the link's frame.
+fn parse_capsule(
+    entry: &toml::Value,
+    i: usize,
+    path: &Path,
+) -> Result<(String, CollisionShape), RobotModelError> {
+    let at = |key: &str| format!("capsule[{i}].{key}");
+    let toml::Value::Table(t) = entry else {
+        return Err(err(
+            path,
+            format!("capsule[{i}]"),
+            format!("must be a table, got a {}", entry.type_str()),
+        ));
+    };
+    const KEYS: [&str; 5] = ["link", "xyz", "rpy", "length", "radius"];
+    if let Some(key) = t.keys().find(|k| !KEYS.contains(&k.as_str())) {
+        return Err(err(
+            path,
+            at(key),
+            format!("unknown key (expected {})", KEYS.join(", ")),
+        ));
+    }
+    let get = |key: &str| t.get(key).ok_or_else(|| err(path, at(key), "missing"));
+    let link = match get("link")? {
+        toml::Value::String(s) if !s.is_empty() => s.clone(),
+        toml::Value::String(_) => return Err(err(path, at("link"), "empty link name")),
+        v => {
+            return Err(err(
+                path,
+                at("link"),
+                format!(
+                    "must be a string (a URDF link name), got a {}",
+                    v.type_str()
+                ),
+            ));
+        }
+    };
+    let number = |key: &str, v: &toml::Value| -> Result<f64, RobotModelError> {
+        let x = match v {
+            toml::Value::Float(x) => *x,
+            // Integers as small as a geometry's convert exactly; larger ones fail the range.
+            toml::Value::Integer(n) => *n as f64,
+            v => {
+                return Err(err(
+                    path,
+                    at(key),
+                    format!("must be a number, got a {}", v.type_str()),
+                ));
+            }
+        };
+        if !x.is_finite() {
+            Err(err(path, at(key), format!("not a finite number: {x:?}")))
+        } else if x.abs() > MAX_MAGNITUDE {
+            Err(err(
+                path,
+                at(key),
+                format!("out of range (magnitude above {MAX_MAGNITUDE:e}): {x:?}"),
+            ))
+        } else {
+            Ok(x)
+        }
+    };
+    let triple = |key: &str| -> Result<[f64; 3], RobotModelError> {
+        match get(key)? {
+            toml::Value::Array(a) if a.len() == 3 => Ok([
+                number(key, &a[0])?,
+                number(key, &a[1])?,
+                number(key, &a[2])?,
+            ]),
+            toml::Value::Array(a) => Err(err(
+                path,
+                at(key),
+                format!("must hold 3 numbers, got {}", a.len()),
+            )),
+            v => Err(err(
+                path,
+                at(key),
+                format!("must be an array of 3 numbers, got a {}", v.type_str()),
+            )),
+        }
+    };
+    // Normal, not subnormal, as for URDF sizes: half of a subnormal length rounds to 0.
+    let size = |key: &str| -> Result<f64, RobotModelError> {
+        let v = number(key, get(key)?)?;
+        if v.is_normal() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(err(
+                path,
+                at(key),
+                format!("must be a positive number up to {MAX_MAGNITUDE:e}, got {v:?}"),
+            ))
+        }
+    };
+    let (xyz, rpy) = (triple("xyz")?, triple("rpy")?);
+    let (length, radius) = (size("length")?, size("radius")?);
+    Ok((link, capsule(&pose_from(xyz, rpy), length, radius)))
 }

@@ -324,11 +324,22 @@ fn transform_inertial(i: &LinkInertial, t: &Isometry3<f64>) -> LinkInertial {
     }
 }
 
-fn build(
-    robot: &urdf_rs::Robot,
+/// The URDF's links by name, the child joint of each link and the root link, after checking
+/// that the joints form one serial chain over the URDF's links (and that every link the
+/// sidecar names exists).
+#[allow(clippy::type_complexity)]
+fn serial_chain<'r>(
+    robot: &'r urdf_rs::Robot,
     src: &str,
     sidecar: Option<&Sidecar>,
-) -> Result<RobotModel, RobotModelError> {
+) -> Result<
+    (
+        HashMap<&'r str, &'r urdf_rs::Link>,
+        HashMap<&'r str, &'r urdf_rs::Joint>,
+        &'r str,
+    ),
+    RobotModelError,
+> {
     let not_chain = |reason: String| RobotModelError::NotSerialChain {
         source_name: src.to_string(),
         reason,
@@ -386,7 +397,110 @@ fn build(
         [] => return Err(not_chain("no root link (the joints form a loop)".into())),
         many => return Err(not_chain(format!("several root links: {many:?}"))),
     };
+    Ok((links, child_joint, root))
+}
 
+/// The model of a revolute or continuous joint `j` at `origin` (in the frame of the last chain
+/// link), with the inertial of its child link, after checking its axis, limits and dynamics.
+fn moving_joint(
+    src: &str,
+    j: &urdf_rs::Joint,
+    origin: Isometry3<f64>,
+    child: &urdf_rs::Link,
+) -> Result<(JointModel, LinkInertial), RobotModelError> {
+    let axis = Vector3::from(j.axis.xyz.0);
+    finite(src, "joint", &j.name, "axis", axis.as_slice())?;
+    let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| RobotModelError::BadNumber {
+        source_name: src.to_string(),
+        element: "joint",
+        name: j.name.clone(),
+        field: "axis",
+        reason: "zero-length axis".into(),
+    })?;
+    let l = &j.limit;
+    finite(src, "joint", &j.name, "limit", &[l.effort, l.velocity])?;
+    let bad = |field: &'static str, reason: String| RobotModelError::BadNumber {
+        source_name: src.to_string(),
+        element: "joint",
+        name: j.name.clone(),
+        field,
+        reason,
+    };
+    if l.effort <= 0.0 {
+        return Err(bad(
+            "limit/effort",
+            format!("effort limit must be positive, got {}", l.effort),
+        ));
+    }
+    if l.velocity <= 0.0 {
+        return Err(bad(
+            "limit/velocity",
+            format!("velocity limit must be positive, got {}", l.velocity),
+        ));
+    }
+    let kind = if j.joint_type == urdf_rs::JointType::Revolute {
+        finite(
+            src,
+            "joint",
+            &j.name,
+            "limit/lower,upper",
+            &[l.lower, l.upper],
+        )?;
+        if l.lower >= l.upper {
+            return Err(bad(
+                "limit",
+                format!("lower {} is not below upper {}", l.lower, l.upper),
+            ));
+        }
+        JointKind::Revolute {
+            lower: l.lower,
+            upper: l.upper,
+        }
+    } else {
+        JointKind::Continuous
+    };
+    let (damping, friction) = j
+        .dynamics
+        .as_ref()
+        .map_or((0.0, 0.0), |d| (d.damping, d.friction));
+    finite(src, "joint", &j.name, "dynamics", &[damping, friction])?;
+    if damping < 0.0 || friction < 0.0 {
+        return Err(bad(
+            "dynamics",
+            "damping and friction must be non-negative".into(),
+        ));
+    }
+    let inertial = link_inertial(src, child)?;
+    if inertial.mass <= 0.0 {
+        return Err(RobotModelError::BadInertial {
+            source_name: src.to_string(),
+            link: child.name.clone(),
+            reason: "a moving link needs an <inertial> with positive mass".into(),
+        });
+    }
+    let joint = JointModel {
+        name: j.name.clone(),
+        parent_from_joint: origin,
+        axis,
+        kind,
+        effort_limit: l.effort,
+        velocity_limit: l.velocity,
+        damping,
+        friction,
+    };
+    Ok((joint, inertial))
+}
+
+fn build(
+    robot: &urdf_rs::Robot,
+    src: &str,
+    sidecar: Option<&Sidecar>,
+) -> Result<RobotModel, RobotModelError> {
+    let not_chain = |reason: String| RobotModelError::NotSerialChain {
+        source_name: src.to_string(),
+        reason,
+    };
+    let (links, child_joint, root) = serial_chain(robot, src, sidecar)?;
     let mut skipped = Vec::new();
     let mut out_links = vec![LinkModel {
         name: root.to_string(),
@@ -428,86 +542,8 @@ fn build(
                 tool_name = child.name.clone();
             }
             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
-                let axis = Vector3::from(j.axis.xyz.0);
-                finite(src, "joint", &j.name, "axis", axis.as_slice())?;
-                let axis = Unit::try_new(axis, 1e-9).ok_or_else(|| RobotModelError::BadNumber {
-                    source_name: src.to_string(),
-                    element: "joint",
-                    name: j.name.clone(),
-                    field: "axis",
-                    reason: "zero-length axis".into(),
-                })?;
-                let l = &j.limit;
-                finite(src, "joint", &j.name, "limit", &[l.effort, l.velocity])?;
-                let bad = |field: &'static str, reason: String| RobotModelError::BadNumber {
-                    source_name: src.to_string(),
-                    element: "joint",
-                    name: j.name.clone(),
-                    field,
-                    reason,
-                };
-                if l.effort <= 0.0 {
-                    return Err(bad(
-                        "limit/effort",
-                        format!("effort limit must be positive, got {}", l.effort),
-                    ));
-                }
-                if l.velocity <= 0.0 {
-                    return Err(bad(
-                        "limit/velocity",
-                        format!("velocity limit must be positive, got {}", l.velocity),
-                    ));
-                }
-                let kind = if j.joint_type == urdf_rs::JointType::Revolute {
-                    finite(
-                        src,
-                        "joint",
-                        &j.name,
-                        "limit/lower,upper",
-                        &[l.lower, l.upper],
-                    )?;
-                    if l.lower >= l.upper {
-                        return Err(bad(
-                            "limit",
-                            format!("lower {} is not below upper {}", l.lower, l.upper),
-                        ));
-                    }
-                    JointKind::Revolute {
-                        lower: l.lower,
-                        upper: l.upper,
-                    }
-                } else {
-                    JointKind::Continuous
-                };
-                let (damping, friction) = j
-                    .dynamics
-                    .as_ref()
-                    .map_or((0.0, 0.0), |d| (d.damping, d.friction));
-                finite(src, "joint", &j.name, "dynamics", &[damping, friction])?;
-                if damping < 0.0 || friction < 0.0 {
-                    return Err(bad(
-                        "dynamics",
-                        "damping and friction must be non-negative".into(),
-                    ));
-                }
-                let inertial = link_inertial(src, child)?;
-                if inertial.mass <= 0.0 {
-                    return Err(RobotModelError::BadInertial {
-                        source_name: src.to_string(),
-                        link: child.name.clone(),
-                        reason: "a moving link needs an <inertial> with positive mass".into(),
-                    });
-                }
-                out_joints.push(JointModel {
-                    name: j.name.clone(),
-                    parent_from_joint: origin,
-                    axis,
-                    kind,
-                    effort_limit: l.effort,
-                    velocity_limit: l.velocity,
-                    damping,
-                    friction,
-                });
+                let (joint, inertial) = moving_joint(src, j, origin, child)?;
+                out_joints.push(joint);
                 out_links.push(LinkModel {
                     name: child.name.clone(),
                     inertial,

@@ -427,6 +427,23 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         sc.controller.rate_hz,
         sc.sensor.frame_rate_hz
     );
+    component_timings(&mut out, &base, seconds, &want)?;
+    closed_loop_rates(&mut out, &base, seconds, &want)?;
+    if !want("stage shares") {
+        return Ok(out);
+    }
+    stage_shares(&mut out, &base, seconds)?;
+    Ok(out)
+}
+
+/// The per-call timings of the plant step, the camera frame, each controller's update and a
+/// trace row.
+fn component_timings(
+    out: &mut String,
+    base: &LoadedScenario,
+    seconds: f64,
+    want: &dyn Fn(&str) -> bool,
+) -> Result<()> {
     let _ = writeln!(out, "{:<58} {:>12} {:>12}", "item", "µs per call", "calls");
     let line = |out: &mut String, name: &str, (n, d): (u64, Duration)| {
         let _ = writeln!(
@@ -436,28 +453,28 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         );
     };
     eprintln!("bench: recording 1 s of closed-loop inputs");
-    let inputs = std::sync::Arc::new(record_inputs(&base, 1.0)?);
+    let inputs = std::sync::Arc::new(record_inputs(base, 1.0)?);
     for substeps in [1, 2, 4] {
         if !want(&format!("plant step, substeps {substeps}")) {
             continue;
         }
         eprintln!("bench: plant step, substeps {substeps}");
-        let mut b = PlantBench::new(&base, substeps)?;
+        let mut b = PlantBench::new(base, substeps)?;
         let r = time_for(seconds, 100, || timed(|| b.step()))?;
-        line(&mut out, &format!("plant step, substeps {substeps}"), r);
+        line(out, &format!("plant step, substeps {substeps}"), r);
     }
     if want("camera frame") {
         eprintln!("bench: camera frame");
-        let mut cam = CameraBench::new(&base, &inputs)?;
+        let mut cam = CameraBench::new(base, &inputs)?;
         let r = time_for(seconds, 100, || timed(|| cam.frame().map(|_| ())))?;
-        line(&mut out, "camera frame with occlusion rays (4 features)", r);
+        line(out, "camera frame with occlusion rays (4 features)", r);
     }
     for kind in BenchController::ALL {
         if !want(&format!("controller {}", kind.name())) {
             continue;
         }
         eprintln!("bench: controller {}", kind.name());
-        let mut b = ControllerBench::new(&base, kind, inputs.clone())?;
+        let mut b = ControllerBench::new(base, kind, inputs.clone())?;
         let r = time_for(seconds, 100, || {
             if b.needs_restart() {
                 b.restart()?;
@@ -465,22 +482,33 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
             timed(|| b.update())
         })?;
         line(
-            &mut out,
+            out,
             &format!("controller update, {} (4 features)", kind.name()),
             r,
         );
     }
     if want("trace row") {
         eprintln!("bench: trace row");
-        let mut tb = TraceBench::new(&base)?;
+        let mut tb = TraceBench::new(base)?;
         let r = time_for(seconds, 100, || timed(|| tb.row()))?;
         line(
-            &mut out,
+            out,
             &format!("trace row (telemetry + CSV line, {} columns)", tb.columns()),
             r,
         );
     }
 
+    Ok(())
+}
+
+/// The real-time factor of closed loops through run() itself, trace and Lyapunov check on or
+/// off.
+fn closed_loop_rates(
+    out: &mut String,
+    base: &LoadedScenario,
+    seconds: f64,
+    want: &dyn Fn(&str) -> bool,
+) -> Result<()> {
     // Closed loop through run() itself.
     let rtf = |trace: bool, lyapunov: bool| -> Result<(f64, f64)> {
         let start = Instant::now();
@@ -524,15 +552,17 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         let _ = writeln!(out, "{name:<58} {f:>12.2} {sim:>12.1}");
     }
 
-    if !want("stage shares") {
-        return Ok(out);
-    }
+    Ok(())
+}
+
+/// The share of each stage in a profiled closed-loop second.
+fn stage_shares(out: &mut String, base: &LoadedScenario, seconds: f64) -> Result<()> {
     eprintln!("bench: stage shares");
     // 1 s chunks from a fresh world (the first second of eth_cam2, transient included) until
     // `seconds` of wall time have passed.
     let mut st = StageTimes::default();
     while st.wall_s < seconds {
-        st.add(&profiled_loop(&base, 1.0, true)?);
+        st.add(&profiled_loop(base, 1.0, true)?);
     }
     let _ = writeln!(out);
     let _ = writeln!(
@@ -565,5 +595,5 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         "everything but the plant step / plant step: {:.3} (target ≤ 0.25)",
         (total - plant) / plant.max(1.0)
     );
-    Ok(out)
+    Ok(())
 }

@@ -9,7 +9,9 @@ use vs_control::regressor::{self, P1, P2};
 use vs_control::{Controller, Ibuvs, InitialEstimates};
 use vs_plant::{Plant, PlantConfig};
 use vs_robot::{CameraMounting, RobotModel};
-use vs_scenario::{CirclePlane, LoadedScenario, MountingKind, Placement, SchemeSpec, Transform3x4};
+use vs_scenario::{
+    CirclePlane, LoadedScenario, MountingKind, Placement, Scenario, SchemeSpec, Transform3x4,
+};
 use vs_vision::{
     Board, BoxObstacle, Camera, CameraSensor, Mounting, OcclusionScene, Rig, SensorConfig,
     rotation_from_rows,
@@ -127,6 +129,226 @@ pub fn rig_parameters(
     )
 }
 
+/// The box obstacles of `[[obstacles]]`, in the base frame.
+fn obstacles_of(sc: &Scenario, file: &str, notes: &mut Vec<String>) -> Result<Vec<BoxObstacle>> {
+    let mut obstacles = Vec::new();
+    for (i, o) in sc.obstacles.iter().enumerate() {
+        obstacles.push(BoxObstacle {
+            name: format!("obstacle{i}"),
+            base_from_box: isometry(&o.pose, &format!("obstacles[{i}].pose"), notes)
+                .with_context(|| file.to_string())?,
+            half_extents: Vector3::from(o.half_extents),
+        });
+    }
+    Ok(obstacles)
+}
+
+/// The rapier plant of `[plant]` at the initial state of `[robot]`.
+fn initial_plant(sc: &Scenario, model: &RobotModel, file: &str) -> Result<Plant> {
+    let plant_cfg = PlantConfig {
+        dt: sc.plant.dt,
+        substeps: sc.plant.substeps,
+        damping: sc.plant.damping.clone(),
+        friction: sc.plant.friction.clone(),
+        armature: sc.plant.armature.clone(),
+        clamp_to_effort_limits: sc.plant.clamp_to_effort_limits,
+        enforce_position_limits: sc.plant.enforce_position_limits,
+    };
+    let mut plant =
+        Plant::new(model, &plant_cfg).with_context(|| format!("{file}: field `plant`"))?;
+    let dq0 = sc
+        .robot
+        .initial_dq
+        .clone()
+        .unwrap_or_else(|| vec![0.0; model.dof()]);
+    plant
+        .set_state(&sc.robot.initial_q, &dq0)
+        .with_context(|| format!("{file}: field `robot`"))?;
+    Ok(plant)
+}
+
+/// The camera sensor's settings; a continuous camera delivers every control update, at once.
+fn sensor_config(sc: &Scenario) -> SensorConfig {
+    let continuous = sc.sensor.continuous;
+    SensorConfig {
+        frame_rate_hz: if continuous {
+            sc.controller.rate_hz
+        } else {
+            sc.sensor.frame_rate_hz
+        },
+        latency_frames: if continuous {
+            0
+        } else {
+            sc.sensor.latency_frames as u32
+        },
+        noise_sigma_px: sc.sensor.noise_sigma_px,
+        quantise: sc.sensor.quantise,
+        drop_probability: sc.sensor.drop_probability,
+    }
+}
+
+/// The desired trajectory: a Cartesian circle of the tool about its pose at centre_q.
+fn desired_trajectory(
+    sc: &Scenario,
+    model: &RobotModel,
+    rig: &Rig,
+    file: &str,
+) -> Result<CircleTrajectory> {
+    let tr = &sc.trajectory;
+    let centre = model
+        .tool_pose(&tr.center_q)
+        .with_context(|| format!("{file}: field `trajectory.center_q`"))?;
+    let normal = match &tr.plane {
+        CirclePlane::ImagePlane => {
+            rig.base_from_camera(&tr.center_q)
+                .map_err(|e| anyhow!("{e}"))?
+                .rotation
+                * Vector3::z()
+        }
+        CirclePlane::Normal(v) => Vector3::from(*v),
+    };
+    Ok(CircleTrajectory::new(
+        centre, normal, tr.radius, tr.period, tr.phase,
+    ))
+}
+
+/// The controller's prior rig: believed intrinsics, transforms and feature positions.
+fn believed_rig(
+    sc: &Scenario,
+    model: &RobotModel,
+    (camera, board): (&Camera, &Board),
+    file: &str,
+    notes: &mut Vec<String>,
+) -> Result<Rig> {
+    let prior = &sc.controller.prior;
+    let prior_mounting = mounting_of(
+        sc.mounting.kind,
+        &prior.placement,
+        "controller.prior.placement",
+        notes,
+    )
+    .with_context(|| file.to_string())?;
+    let mut prior_camera = camera.clone();
+    [
+        prior_camera.fx,
+        prior_camera.fy,
+        prior_camera.u0,
+        prior_camera.v0,
+    ] = prior.intrinsics;
+    prior_camera.skew = 0.0;
+    prior_camera.distortion = None;
+    let mut prior_board = board.clone();
+    if let Some(f) = &prior.features {
+        if f.len() != board.features.len() {
+            bail!(
+                "{file}: field `controller.prior.features`: {} given, the board has {}",
+                f.len(),
+                board.features.len()
+            );
+        }
+        for (feat, p) in prior_board.features.iter_mut().zip(f) {
+            feat.position = Point3::from(*p);
+        }
+    }
+    Ok(Rig::new(
+        model.clone(),
+        prior_camera,
+        prior_board,
+        prior_mounting,
+    ))
+}
+
+/// The controller of `scheme`, started from the prior (IBUVS, Broyden) or from the true
+/// calibration (the calibrated baseline).
+fn build_controller(
+    scheme: &SchemeSpec,
+    (sc, model, kind): (&Scenario, &RobotModel, CameraMounting),
+    prior_rig: &Rig,
+    (camera, mounting): (&Camera, &Mounting),
+    theta_d0: DVector<f64>,
+    file: &str,
+) -> Result<Box<dyn Controller>> {
+    let n = model.dof();
+    let controller: Box<dyn Controller> = match scheme {
+        SchemeSpec::Ibuvs(cfg) => {
+            let (theta_k0, theta_z0) = rig_parameters(prior_rig);
+            let init = InitialEstimates {
+                theta_d: theta_d0,
+                theta_k: theta_k0,
+                theta_z: theta_z0,
+            };
+            Box::new(
+                Ibuvs::new(model.clone(), kind, cfg.clone(), init)
+                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+            )
+        }
+        SchemeSpec::CalibratedIbvs(cfg) => {
+            let calib = Calibration {
+                intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
+                mounting: kind,
+                camera_from_mount: mounting.fixed,
+            };
+            Box::new(
+                CalibratedIbvs::new(model.clone(), calib, cfg.clone(), theta_d0)
+                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+            )
+        }
+        SchemeSpec::Broyden(cfg) => {
+            // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
+            let (theta_k0, theta_z0) = rig_parameters(prior_rig);
+            let t = model.unified_transform(&sc.robot.initial_q, kind)?;
+            let proj = prior_rig.project_with(&t);
+            let mut j0 = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
+            for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
+                let px = [proj[i].pixel.x, proj[i].pixel.y];
+                let (d, _) = regressor::jacobians(&t, px, tk);
+                let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
+                j0.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
+            }
+            Box::new(
+                BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
+                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+            )
+        }
+    };
+    Ok(controller)
+}
+
+/// The camera's entry of the resolved scenario.
+fn camera_json(camera: &Camera) -> serde_json::Value {
+    json!({
+        "name": camera.name, "width": camera.width, "height": camera.height,
+        "fx": camera.fx, "fy": camera.fy, "u0": camera.u0, "v0": camera.v0, "skew": camera.skew,
+        "distortion": camera.distortion.map(|d| vec![d.k1, d.k2, d.p1, d.p2, d.k3]),
+    })
+}
+
+/// The board's entry of the resolved scenario.
+fn board_json(board: &Board) -> serde_json::Value {
+    json!({
+        "name": board.name,
+        "features": board.features.iter().map(|f| json!({"name": f.name, "colour": f.colour, "position_in_board": [f.position.x, f.position.y, f.position.z]})).collect::<Vec<_>>(),
+    })
+}
+
+/// The mounting's entry of the resolved scenario: both transforms with their meaning, and the
+/// unified feature positions x_i.
+fn mounting_json(
+    spec_kind: MountingKind,
+    mounting: &Mounting,
+    kind: CameraMounting,
+    rig: &Rig,
+) -> serde_json::Value {
+    json!({
+        "kind": format!("{:?}", spec_kind),
+        "camera_from_mount": matrix_json(&mounting.fixed),
+        "camera_from_mount_meaning": match kind { CameraMounting::EyeToHand => "camera_from_base, T_b^c: p_camera = T p_base", CameraMounting::EyeInHand => "camera_from_tool, T_e^c: p_camera = T p_tool" },
+        "board_in_feature_frame": matrix_json(&mounting.board),
+        "board_in_feature_frame_meaning": match kind { CameraMounting::EyeToHand => "tool_from_board = (T_End^ColorBoard)^-1: p_tool = T p_board", CameraMounting::EyeInHand => "base_from_board = (T_b^B)^-1: p_base = T p_board" },
+        "unified_features_x_i": rig.unified_features().iter().map(|x| [x.x, x.y, x.z]).collect::<Vec<_>>(),
+    })
+}
+
 impl World {
     /// Builds the world of a loaded scenario.
     pub fn build(loaded: LoadedScenario) -> Result<Self> {
@@ -160,67 +382,17 @@ impl World {
         )
         .with_context(|| file.clone())?;
         let rig = Rig::new(model.clone(), camera.clone(), board.clone(), mounting);
-        let mut obstacles = Vec::new();
-        for (i, o) in sc.obstacles.iter().enumerate() {
-            obstacles.push(BoxObstacle {
-                name: format!("obstacle{i}"),
-                base_from_box: isometry(&o.pose, &format!("obstacles[{i}].pose"), &mut notes)
-                    .with_context(|| file.clone())?,
-                half_extents: Vector3::from(o.half_extents),
-            });
-        }
+        let obstacles = obstacles_of(&sc, &file, &mut notes)?;
         let scene = OcclusionScene::new(rig.clone(), obstacles.clone());
 
-        let plant_cfg = PlantConfig {
-            dt: sc.plant.dt,
-            substeps: sc.plant.substeps,
-            damping: sc.plant.damping.clone(),
-            friction: sc.plant.friction.clone(),
-            armature: sc.plant.armature.clone(),
-            clamp_to_effort_limits: sc.plant.clamp_to_effort_limits,
-            enforce_position_limits: sc.plant.enforce_position_limits,
-        };
-        let mut plant =
-            Plant::new(&model, &plant_cfg).with_context(|| format!("{file}: field `plant`"))?;
-        let dq0 = sc.robot.initial_dq.clone().unwrap_or_else(|| vec![0.0; n]);
-        plant
-            .set_state(&sc.robot.initial_q, &dq0)
-            .with_context(|| format!("{file}: field `robot`"))?;
+        let plant = initial_plant(&sc, &model, &file)?;
 
         let continuous = sc.sensor.continuous;
-        let sensor_cfg = SensorConfig {
-            frame_rate_hz: if continuous {
-                sc.controller.rate_hz
-            } else {
-                sc.sensor.frame_rate_hz
-            },
-            latency_frames: if continuous {
-                0
-            } else {
-                sc.sensor.latency_frames as u32
-            },
-            noise_sigma_px: sc.sensor.noise_sigma_px,
-            quantise: sc.sensor.quantise,
-            drop_probability: sc.sensor.drop_probability,
-        };
+        let sensor_cfg = sensor_config(&sc);
         let sensor = CameraSensor::new(sensor_cfg, sc.seed)
             .with_context(|| format!("{file}: field `sensor`"))?;
 
-        // The desired trajectory: a Cartesian circle of the tool about its pose at centre_q.
-        let tr = &sc.trajectory;
-        let centre = model
-            .tool_pose(&tr.center_q)
-            .with_context(|| format!("{file}: field `trajectory.center_q`"))?;
-        let normal = match &tr.plane {
-            CirclePlane::ImagePlane => {
-                rig.base_from_camera(&tr.center_q)
-                    .map_err(|e| anyhow!("{e}"))?
-                    .rotation
-                    * Vector3::z()
-            }
-            CirclePlane::Normal(v) => Vector3::from(*v),
-        };
-        let trajectory = CircleTrajectory::new(centre, normal, tr.radius, tr.period, tr.phase);
+        let trajectory = desired_trajectory(&sc, &model, &rig, &file)?;
 
         // Truth, for evaluation only.
         let (theta_k, theta_z) = rig_parameters(&rig);
@@ -230,39 +402,8 @@ impl World {
             theta_z,
         };
 
-        // The controller's prior: believed intrinsics, transforms and feature positions.
-        let prior = &sc.controller.prior;
-        let prior_mounting = mounting_of(
-            sc.mounting.kind,
-            &prior.placement,
-            "controller.prior.placement",
-            &mut notes,
-        )
-        .with_context(|| file.clone())?;
-        let mut prior_camera = camera.clone();
-        [
-            prior_camera.fx,
-            prior_camera.fy,
-            prior_camera.u0,
-            prior_camera.v0,
-        ] = prior.intrinsics;
-        prior_camera.skew = 0.0;
-        prior_camera.distortion = None;
-        let mut prior_board = board.clone();
-        if let Some(f) = &prior.features {
-            if f.len() != board.features.len() {
-                bail!(
-                    "{file}: field `controller.prior.features`: {} given, the board has {}",
-                    f.len(),
-                    board.features.len()
-                );
-            }
-            for (feat, p) in prior_board.features.iter_mut().zip(f) {
-                feat.position = Point3::from(*p);
-            }
-        }
-        let prior_rig = Rig::new(model.clone(), prior_camera, prior_board, prior_mounting);
-        let theta_d0 = model.inertial_parameters() * prior.dynamics_scale;
+        let prior_rig = believed_rig(&sc, &model, (&camera, &board), &file, &mut notes)?;
+        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
         let kind = match sc.mounting.kind {
             MountingKind::EyeToHand => CameraMounting::EyeToHand,
             MountingKind::EyeInHand => CameraMounting::EyeInHand,
@@ -271,48 +412,14 @@ impl World {
         // the true camera: the resolver sees only the controller spec.
         let (scheme, unit_provenance) = vs_scenario::resolve_controller_units(&sc.controller)
             .map_err(|e| anyhow!("{file}: {e}"))?;
-        let controller: Box<dyn Controller> = match &scheme {
-            SchemeSpec::Ibuvs(cfg) => {
-                let (theta_k0, theta_z0) = rig_parameters(&prior_rig);
-                let init = InitialEstimates {
-                    theta_d: theta_d0,
-                    theta_k: theta_k0,
-                    theta_z: theta_z0,
-                };
-                Box::new(
-                    Ibuvs::new(model.clone(), kind, cfg.clone(), init)
-                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
-                )
-            }
-            SchemeSpec::CalibratedIbvs(cfg) => {
-                let calib = Calibration {
-                    intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
-                    mounting: kind,
-                    camera_from_mount: mounting.fixed,
-                };
-                Box::new(
-                    CalibratedIbvs::new(model.clone(), calib, cfg.clone(), theta_d0)
-                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
-                )
-            }
-            SchemeSpec::Broyden(cfg) => {
-                // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
-                let (theta_k0, theta_z0) = rig_parameters(&prior_rig);
-                let t = model.unified_transform(&sc.robot.initial_q, kind)?;
-                let proj = prior_rig.project_with(&t);
-                let mut j0 = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
-                for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
-                    let px = [proj[i].pixel.x, proj[i].pixel.y];
-                    let (d, _) = regressor::jacobians(&t, px, tk);
-                    let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
-                    j0.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
-                }
-                Box::new(
-                    BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
-                        .with_context(|| format!("{file}: field `controller.scheme`"))?,
-                )
-            }
-        };
+        let controller = build_controller(
+            &scheme,
+            (&sc, &model, kind),
+            &prior_rig,
+            (&camera, &mounting),
+            theta_d0,
+            &file,
+        )?;
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
 
         let resolved = json!({
@@ -325,23 +432,9 @@ impl World {
                 "joints": model.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
                 "effort_limits": model.effort_limits(),
             },
-            "camera": {
-                "name": camera.name, "width": camera.width, "height": camera.height,
-                "fx": camera.fx, "fy": camera.fy, "u0": camera.u0, "v0": camera.v0, "skew": camera.skew,
-                "distortion": camera.distortion.map(|d| vec![d.k1, d.k2, d.p1, d.p2, d.k3]),
-            },
-            "board": {
-                "name": board.name,
-                "features": board.features.iter().map(|f| json!({"name": f.name, "colour": f.colour, "position_in_board": [f.position.x, f.position.y, f.position.z]})).collect::<Vec<_>>(),
-            },
-            "mounting": {
-                "kind": format!("{:?}", sc.mounting.kind),
-                "camera_from_mount": matrix_json(&mounting.fixed),
-                "camera_from_mount_meaning": match kind { CameraMounting::EyeToHand => "camera_from_base, T_b^c: p_camera = T p_base", CameraMounting::EyeInHand => "camera_from_tool, T_e^c: p_camera = T p_tool" },
-                "board_in_feature_frame": matrix_json(&mounting.board),
-                "board_in_feature_frame_meaning": match kind { CameraMounting::EyeToHand => "tool_from_board = (T_End^ColorBoard)^-1: p_tool = T p_board", CameraMounting::EyeInHand => "base_from_board = (T_b^B)^-1: p_base = T p_board" },
-                "unified_features_x_i": rig.unified_features().iter().map(|x| [x.x, x.y, x.z]).collect::<Vec<_>>(),
-            },
+            "camera": camera_json(&camera),
+            "board": board_json(&board),
+            "mounting": mounting_json(sc.mounting.kind, &mounting, kind, &rig),
             "sensor": {
                 "frame_rate_hz": sensor_cfg.frame_rate_hz, "latency_frames": sensor_cfg.latency_frames,
                 "noise_sigma_px": sensor_cfg.noise_sigma_px, "quantise": sensor_cfg.quantise,

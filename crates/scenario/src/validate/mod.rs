@@ -1,5 +1,9 @@
 //! Field-by-field validation after parsing; every error names the file and the dotted field.
 
+mod toml_error;
+
+pub(crate) use toml_error::parse_error;
+
 use crate::{LoadedScenario, ScenarioError, SchemeSpec, Transform3x4};
 
 struct V<'a> {
@@ -206,6 +210,8 @@ fn joint_count(sc: &crate::Scenario) -> usize {
         )
 }
 
+/// Checks every field of a parsed scenario, in the file's order; the first bad field is
+/// reported.
 pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     let v = V { s };
     let sc = &s.scenario;
@@ -215,6 +221,43 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     if n == 0 {
         return Err(v.err("robot.initial_q", "must list one angle per joint"));
     }
+    robot_and_plant(&v, sc, n)?;
+    v.file("camera.file", &sc.camera.file)?;
+    v.file("board.file", &sc.board.file)?;
+    v.placement("mounting", &sc.mounting.placement(), sc.mounting.kind)?;
+    sensor(&v, sc)?;
+    trajectory(&v, sc, n)?;
+    controller_rate(&v, sc)?;
+    let c = &sc.controller;
+    match &c.scheme {
+        SchemeSpec::Ibuvs(g) => ibuvs_scheme(&v, sc, g, n)?,
+        SchemeSpec::CalibratedIbvs(g) => {
+            v.positive("controller.scheme.lambda", g.lambda)?;
+            v.positive("controller.scheme.depth_estimate", g.depth_estimate)?;
+            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
+        }
+        SchemeSpec::Broyden(g) => {
+            v.positive("controller.scheme.lambda", g.lambda)?;
+            v.positive("controller.scheme.beta", g.beta)?;
+            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
+        }
+    }
+    prior(&v, sc)?;
+    for (i, o) in sc.obstacles.iter().enumerate() {
+        v.transform(&format!("obstacles[{i}].pose"), &o.pose)?;
+        for (k, h) in o.half_extents.iter().enumerate() {
+            v.positive(&format!("obstacles[{i}].half_extents[{k}]"), *h)?;
+        }
+    }
+    v.positive("recording.scene_hz", sc.recording.scene_hz)?;
+    v.positive("recording.series_hz", sc.recording.series_hz)?;
+    faults(&v, sc, n)?;
+    watchdog(&v, sc)?;
+    Ok(())
+}
+
+/// `[robot]` initial state and `[plant]`: one entry per joint, the physics step.
+fn robot_and_plant(v: &V<'_>, sc: &crate::Scenario, n: usize) -> Result<(), ScenarioError> {
     v.len("robot.initial_q", &sc.robot.initial_q, n)?;
     if let Some(dq) = &sc.robot.initial_dq {
         v.len("robot.initial_dq", dq, n)?;
@@ -246,9 +289,11 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             }
         }
     }
-    v.file("camera.file", &sc.camera.file)?;
-    v.file("board.file", &sc.board.file)?;
-    v.placement("mounting", &sc.mounting.placement(), sc.mounting.kind)?;
+    Ok(())
+}
+
+/// `[sensor]`: frame rate, noise, drops, latency.
+fn sensor(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
     let se = &sc.sensor;
     v.positive("sensor.frame_rate_hz", se.frame_rate_hz)?;
     v.non_negative("sensor.noise_sigma_px", se.noise_sigma_px)?;
@@ -264,6 +309,11 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             "more than 100 frames of latency is not a camera",
         ));
     }
+    Ok(())
+}
+
+/// `[trajectory]`: the desired circle.
+fn trajectory(v: &V<'_>, sc: &crate::Scenario, n: usize) -> Result<(), ScenarioError> {
     let tr = &sc.trajectory;
     v.len("trajectory.center_q", &tr.center_q, n)?;
     v.non_negative("trajectory.radius", tr.radius)?;
@@ -275,7 +325,13 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             return Err(v.err("trajectory.plane.normal", "must be a non-zero vector"));
         }
     }
+    Ok(())
+}
+
+/// `controller.rate_hz` and `controller.update_on` against the physics and the camera.
+fn controller_rate(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
     let c = &sc.controller;
+    let se = &sc.sensor;
     v.positive("controller.rate_hz", c.rate_hz)?;
     if c.rate_hz * sc.plant.dt > 1.0 + 1e-9 {
         return Err(v.err(
@@ -316,99 +372,106 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             ),
         ));
     }
-    match &c.scheme {
-        SchemeSpec::Ibuvs(g) => {
-            v.finite("controller.scheme.alpha1", g.alpha1)?;
-            if !(g.alpha1 > 0.0 && g.alpha1 <= 1.0) {
-                return Err(v.err(
-                    "controller.scheme.alpha1",
-                    format!("must be in (0, 1], got {}", g.alpha1),
-                ));
-            }
-            v.positive("controller.scheme.k_y", g.k_y)?;
-            v.len("controller.scheme.k_s", &g.k_s, n)?;
-            for (i, k) in g.k_s.iter().enumerate() {
-                v.positive(&format!("controller.scheme.k_s[{i}]"), *k)?;
-            }
-            v.non_negative("controller.scheme.psi_d_inv", g.psi_d_inv)?;
-            v.non_negative("controller.scheme.psi_k_inv", g.psi_k_inv)?;
-            v.non_negative("controller.scheme.psi_z_inv", g.psi_z_inv)?;
-            if g.units.image_scale == vs_control::UnitSource::Explicit {
-                v.positive("controller.scheme.image_scale", g.image_scale)?;
-            }
-            v.positive("controller.scheme.depth_min", g.depth_min)?;
-            v.positive_or_off("controller.scheme.depth_max", g.depth_max)?;
-            if g.depth_max <= g.depth_min {
-                return Err(v.err(
-                    "controller.scheme.depth_max",
-                    format!(
-                        "must exceed depth_min ({} m), got {}",
-                        g.depth_min, g.depth_max
-                    ),
-                ));
-            }
-            v.positive("controller.scheme.sigma_threshold", g.sigma_threshold)?;
-            v.non_negative("controller.scheme.mu_max", g.mu_max)?;
-            v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
-            v.positive_or_off("controller.scheme.max_pixel_age", g.max_pixel_age)?;
-            // Every frame arrives latency + up to one period after capture: a limit below that
-            // would call every frame stale and switch the image feedback off for good.
-            let newest_age = (sc.sensor.latency_frames as f64 + 1.0) / sc.sensor.frame_rate_hz;
-            if !sc.sensor.continuous && g.max_pixel_age <= newest_age {
-                return Err(v.err(
-                    "controller.scheme.max_pixel_age",
-                    format!(
-                        "must exceed the sensor's latency plus one frame period ({newest_age:.4} s), got {}",
-                        g.max_pixel_age
-                    ),
-                ));
-            }
-            match &g.gain {
-                vs_control::GainSchedule::Constant { lambda } => {
-                    v.positive("controller.scheme.gain.lambda", *lambda)?
-                }
-                vs_control::GainSchedule::Adaptive {
-                    lambda_inf,
-                    lambda_zero,
-                    slope_zero,
-                    error_unit_px,
-                } => {
-                    v.positive("controller.scheme.gain.lambda_inf", *lambda_inf)?;
-                    v.positive("controller.scheme.gain.lambda_zero", *lambda_zero)?;
-                    v.non_negative("controller.scheme.gain.slope_zero", *slope_zero)?;
-                    if g.units.error_unit_px == vs_control::UnitSource::Explicit {
-                        v.positive("controller.scheme.gain.error_unit_px", *error_unit_px)?;
-                    }
-                }
-            }
-            // Law mode, law features, robust adaptation (issue 11); the feature numbers are
-            // checked against the board when the controller is built.
-            g.validate_options(n, None).map_err(|e| match e {
-                vs_control::ControlError::BadConfig { field, reason } => {
-                    v.err(&format!("controller.scheme.{field}"), reason)
-                }
-                other => v.err("controller.scheme", other.to_string()),
-            })?;
-            // "prior" units come from the prior's intrinsics (checked below); resolving here
-            // reports a unit that cannot be resolved at load time.
-            let [fx, fy, ..] = sc.controller.prior.intrinsics;
-            if fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0 {
-                crate::resolve_ibuvs_units(g, &sc.controller.prior)
-                    .map_err(|e| v.err(&e.field, e.reason))?;
-            }
+    Ok(())
+}
+
+/// `[controller.scheme]` of the IBUVS family: gains (36), adaptation (44)-(46), safeguards.
+fn ibuvs_scheme(
+    v: &V<'_>,
+    sc: &crate::Scenario,
+    g: &vs_control::IbuvsConfig,
+    n: usize,
+) -> Result<(), ScenarioError> {
+    v.finite("controller.scheme.alpha1", g.alpha1)?;
+    if !(g.alpha1 > 0.0 && g.alpha1 <= 1.0) {
+        return Err(v.err(
+            "controller.scheme.alpha1",
+            format!("must be in (0, 1], got {}", g.alpha1),
+        ));
+    }
+    v.positive("controller.scheme.k_y", g.k_y)?;
+    v.len("controller.scheme.k_s", &g.k_s, n)?;
+    for (i, k) in g.k_s.iter().enumerate() {
+        v.positive(&format!("controller.scheme.k_s[{i}]"), *k)?;
+    }
+    v.non_negative("controller.scheme.psi_d_inv", g.psi_d_inv)?;
+    v.non_negative("controller.scheme.psi_k_inv", g.psi_k_inv)?;
+    v.non_negative("controller.scheme.psi_z_inv", g.psi_z_inv)?;
+    if g.units.image_scale == vs_control::UnitSource::Explicit {
+        v.positive("controller.scheme.image_scale", g.image_scale)?;
+    }
+    v.positive("controller.scheme.depth_min", g.depth_min)?;
+    v.positive_or_off("controller.scheme.depth_max", g.depth_max)?;
+    if g.depth_max <= g.depth_min {
+        return Err(v.err(
+            "controller.scheme.depth_max",
+            format!(
+                "must exceed depth_min ({} m), got {}",
+                g.depth_min, g.depth_max
+            ),
+        ));
+    }
+    v.positive("controller.scheme.sigma_threshold", g.sigma_threshold)?;
+    v.non_negative("controller.scheme.mu_max", g.mu_max)?;
+    v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
+    v.positive_or_off("controller.scheme.max_pixel_age", g.max_pixel_age)?;
+    // Every frame arrives latency + up to one period after capture: a limit below that
+    // would call every frame stale and switch the image feedback off for good.
+    let newest_age = (sc.sensor.latency_frames as f64 + 1.0) / sc.sensor.frame_rate_hz;
+    if !sc.sensor.continuous && g.max_pixel_age <= newest_age {
+        return Err(v.err(
+            "controller.scheme.max_pixel_age",
+            format!(
+                "must exceed the sensor's latency plus one frame period ({newest_age:.4} s), got {}",
+                g.max_pixel_age
+            ),
+        ));
+    }
+    gain_schedule(v, g)?;
+    // Law mode, law features, robust adaptation (issue 11); the feature numbers are
+    // checked against the board when the controller is built.
+    g.validate_options(n, None).map_err(|e| match e {
+        vs_control::ControlError::BadConfig { field, reason } => {
+            v.err(&format!("controller.scheme.{field}"), reason)
         }
-        SchemeSpec::CalibratedIbvs(g) => {
-            v.positive("controller.scheme.lambda", g.lambda)?;
-            v.positive("controller.scheme.depth_estimate", g.depth_estimate)?;
-            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
+        other => v.err("controller.scheme", other.to_string()),
+    })?;
+    // "prior" units come from the prior's intrinsics (checked below); resolving here
+    // reports a unit that cannot be resolved at load time.
+    let [fx, fy, ..] = sc.controller.prior.intrinsics;
+    if fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0 {
+        crate::resolve_ibuvs_units(g, &sc.controller.prior)
+            .map_err(|e| v.err(&e.field, e.reason))?;
+    }
+    Ok(())
+}
+
+/// `[controller.scheme.gain]`: λ of (31), constant or (66).
+fn gain_schedule(v: &V<'_>, g: &vs_control::IbuvsConfig) -> Result<(), ScenarioError> {
+    match &g.gain {
+        vs_control::GainSchedule::Constant { lambda } => {
+            v.positive("controller.scheme.gain.lambda", *lambda)?
         }
-        SchemeSpec::Broyden(g) => {
-            v.positive("controller.scheme.lambda", g.lambda)?;
-            v.positive("controller.scheme.beta", g.beta)?;
-            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
+        vs_control::GainSchedule::Adaptive {
+            lambda_inf,
+            lambda_zero,
+            slope_zero,
+            error_unit_px,
+        } => {
+            v.positive("controller.scheme.gain.lambda_inf", *lambda_inf)?;
+            v.positive("controller.scheme.gain.lambda_zero", *lambda_zero)?;
+            v.non_negative("controller.scheme.gain.slope_zero", *slope_zero)?;
+            if g.units.error_unit_px == vs_control::UnitSource::Explicit {
+                v.positive("controller.scheme.gain.error_unit_px", *error_unit_px)?;
+            }
         }
     }
-    let p = &c.prior;
+    Ok(())
+}
+
+/// `[controller.prior]`: what the controller is told about the unknowns.
+fn prior(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
+    let p = &sc.controller.prior;
     v.positive("controller.prior.dynamics_scale", p.dynamics_scale)?;
     v.all_finite("controller.prior.intrinsics", &p.intrinsics)?;
     v.positive("controller.prior.intrinsics[0] (fx)", p.intrinsics[0])?;
@@ -419,15 +482,11 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
             v.all_finite(&format!("controller.prior.features[{i}]"), x)?;
         }
     }
-    for (i, o) in sc.obstacles.iter().enumerate() {
-        v.transform(&format!("obstacles[{i}].pose"), &o.pose)?;
-        for (k, h) in o.half_extents.iter().enumerate() {
-            v.positive(&format!("obstacles[{i}].half_extents[{k}]"), *h)?;
-        }
-    }
-    v.positive("recording.scene_hz", sc.recording.scene_hz)?;
-    v.positive("recording.series_hz", sc.recording.series_hz)?;
-    faults(&v, sc, n)?;
+    Ok(())
+}
+
+/// `[watchdog]`: the checks' rate and thresholds.
+fn watchdog(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
     let w = &sc.watchdog;
     v.positive("watchdog.check_hz", w.check_hz)?;
     v.finite("watchdog.estimate_growth_factor", w.estimate_growth_factor)?;
@@ -521,213 +580,4 @@ fn faults(v: &V<'_>, sc: &crate::Scenario, n: usize) -> Result<(), ScenarioError
         }
     }
     Ok(())
-}
-
-/// A TOML error as a [`ScenarioError::Parse`], prefixed with the dotted field it is about where
-/// that can be told from the text. The parser's own message (key, line, column, snippet) names
-/// the key of a wrong value, but inside an internally tagged table (`[controller.scheme]`,
-/// `[controller.scheme.gain]`) serde buffers the table first and the parser can then only point
-/// at the table's header, with a message such as `invalid type: string "3e-4", expected f64`.
-pub(crate) fn parse_error(
-    text: &str,
-    file: &std::path::Path,
-    e: &toml::de::Error,
-) -> ScenarioError {
-    let message = e.to_string();
-    let field = e
-        .span()
-        .and_then(|span| locate_parse_error(text, span.start, e.message()));
-    ScenarioError::Parse {
-        file: file.to_path_buf(),
-        reason: match field {
-            Some(f) => format!("field `{f}`: {message}"),
-            None => message,
-        },
-    }
-}
-
-/// The dotted path of the field a parse error at byte `at` is about, if it can be found.
-fn locate_parse_error(text: &str, at: usize, message: &str) -> Option<String> {
-    let at = at.min(text.len());
-    let line_start = text.get(..at)?.rfind('\n').map_or(0, |i| i + 1);
-    let line = text[line_start..].lines().next().unwrap_or("").trim();
-    let header =
-        table_header(line).map(|(path, array)| resolve_header(text, line_start, path, array));
-    let missing = backticked(message, "missing field `");
-    if let Some(key) = missing {
-        return match header {
-            // A missing field is reported at the header of its table; when the table has
-            // sub-tables it may be one of theirs (tagged tables are buffered whole), so say nothing.
-            Some(path) => {
-                let table = lookup(text, &path)?;
-                (!table.values().any(|v| v.is_table())).then(|| join(&path, key))
-            }
-            None if at == 0 => Some(key.to_owned()),
-            None => key_line(text, line_start, line).map(|k| format!("{k}.{key}")),
-        };
-    }
-    match header {
-        Some(path) => {
-            let table = lookup(text, &path)?;
-            let rel = find_in_table(&table, message)?;
-            Some(join(&path, &rel))
-        }
-        None => key_line(text, line_start, line),
-    }
-}
-
-/// `[a.b]` → (["a", "b"], false), `[[obstacles]]` → (["obstacles"], true).
-fn table_header(line: &str) -> Option<(Vec<String>, bool)> {
-    let line = line.split('#').next().unwrap_or("").trim();
-    let (inner, array) = if let Some(s) = line.strip_prefix("[[") {
-        (s.strip_suffix("]]")?, true)
-    } else {
-        (line.strip_prefix('[')?.strip_suffix(']')?, false)
-    };
-    let ok = |c: char| c.is_ascii_alphanumeric() || "_-. \"'".contains(c);
-    if inner.trim().is_empty() || !inner.chars().all(ok) {
-        return None;
-    }
-    let parts = inner
-        .split('.')
-        .map(|p| p.trim().trim_matches(|c| c == '"' || c == '\'').to_owned())
-        .collect();
-    Some((parts, array))
-}
-
-/// A header's dotted path, with the index of an array-of-tables entry (`obstacles[1]`).
-fn resolve_header(text: &str, line_start: usize, path: Vec<String>, array: bool) -> String {
-    let mut s = path.join(".");
-    if array {
-        let index = text[..line_start]
-            .lines()
-            .filter(|l| table_header(l.trim()) == Some((path.clone(), true)))
-            .count();
-        s = format!("{s}[{index}]");
-    }
-    s
-}
-
-/// For a `key = value` line, the key's dotted path under the nearest table header above it.
-fn key_line(text: &str, line_start: usize, line: &str) -> Option<String> {
-    if line.starts_with('#') {
-        return None;
-    }
-    let (key, _) = line.split_once('=')?;
-    let key = key.trim().trim_matches(|c| c == '"' || c == '\'');
-    let bare = |c: char| c.is_ascii_alphanumeric() || "_-.".contains(c);
-    if key.is_empty() || !key.chars().all(bare) {
-        return None;
-    }
-    // The starts of the lines above (each just after a `\n`, so char boundaries), searched
-    // nearest first.
-    let starts = std::iter::once(0)
-        .chain(text[..line_start].match_indices('\n').map(|(i, _)| i + 1))
-        .filter(|&s| s < line_start)
-        .collect::<Vec<_>>();
-    for &start in starts.iter().rev() {
-        let l = text[start..].lines().next().unwrap_or("");
-        if let Some((path, array)) = table_header(l.trim()) {
-            let table = resolve_header(text, start, path, array);
-            return Some(join(&table, key));
-        }
-    }
-    Some(key.to_owned())
-}
-
-fn join(table: &str, key: &str) -> String {
-    if table.is_empty() {
-        key.to_owned()
-    } else {
-        format!("{table}.{key}")
-    }
-}
-
-/// The untyped table at a dotted header path (arrays of tables by their `[i]`).
-fn lookup(text: &str, path: &str) -> Option<toml::Table> {
-    let doc: toml::Table = toml::from_str(text).ok()?;
-    let mut t = doc;
-    for seg in path.split('.') {
-        let (name, index) = match seg.strip_suffix(']').and_then(|s| s.split_once('[')) {
-            Some((n, i)) => (n, Some(i.parse::<usize>().ok()?)),
-            None => (seg, None),
-        };
-        let v = t.remove(name)?;
-        t = match (v, index) {
-            (toml::Value::Table(t), None) => t,
-            (toml::Value::Array(mut a), Some(i)) if i < a.len() => match a.swap_remove(i) {
-                toml::Value::Table(t) => t,
-                _ => return None,
-            },
-            _ => return None,
-        };
-    }
-    Some(t)
-}
-
-/// The text between `prefix` and the next backtick of `message`.
-fn backticked<'m>(message: &'m str, prefix: &str) -> Option<&'m str> {
-    let rest = &message[message.find(prefix)? + prefix.len()..];
-    Some(&rest[..rest.find('`')?])
-}
-
-/// Inside a table reported as a whole, the one key (dotted, relative) the serde message is about:
-/// the unknown field, or the one value of the unexpected type and value.
-fn find_in_table(table: &toml::Table, message: &str) -> Option<String> {
-    let mut hits = Vec::new();
-    if let Some(key) = backticked(message, "unknown field `") {
-        walk(table, "", &mut |path, k, _| {
-            if k == key {
-                hits.push(path.to_owned());
-            }
-        });
-    } else if let Some(variant) = backticked(message, "unknown variant `") {
-        walk(table, "", &mut |path, _, v| {
-            if v.as_str() == Some(variant) {
-                hits.push(path.to_owned());
-            }
-        });
-    } else {
-        let unexpected = message
-            .strip_prefix("invalid type: ")
-            .or_else(|| message.strip_prefix("invalid value: "))?;
-        let unexpected = unexpected.split(", expected").next()?;
-        let number = |prefix: &str| {
-            unexpected
-                .strip_prefix(prefix)
-                .and_then(|s| s.strip_prefix('`')?.strip_suffix('`'))
-                .map(str::to_owned)
-        };
-        walk(table, "", &mut |path, _, v| {
-            let matches = match v {
-                toml::Value::String(s) => unexpected == format!("string {s:?}"),
-                toml::Value::Float(f) => number("floating point ")
-                    .and_then(|x| x.parse::<f64>().ok())
-                    .is_some_and(|x| x == *f || (x.is_nan() && f.is_nan())),
-                toml::Value::Integer(i) => number("integer ").is_some_and(|x| x == i.to_string()),
-                toml::Value::Boolean(b) => number("boolean ").is_some_and(|x| x == b.to_string()),
-                toml::Value::Array(_) => unexpected == "sequence",
-                toml::Value::Table(_) => unexpected == "map",
-                toml::Value::Datetime(_) => false,
-            };
-            if matches {
-                hits.push(path.to_owned());
-            }
-        });
-    }
-    match hits.as_slice() {
-        [one] => Some(one.clone()),
-        _ => None,
-    }
-}
-
-/// Calls `f(dotted path, key, value)` for every key of `table` and of its sub-tables.
-fn walk(table: &toml::Table, prefix: &str, f: &mut dyn FnMut(&str, &str, &toml::Value)) {
-    for (k, v) in table {
-        let path = join(prefix, k);
-        f(&path, k, v);
-        if let toml::Value::Table(t) = v {
-            walk(t, &path, f);
-        }
-    }
 }

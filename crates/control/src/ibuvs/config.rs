@@ -1,0 +1,526 @@
+//! The configuration of the IBUVS family: λ of (31) and (66), the gains of (36), the adaptive
+//! laws (44)-(46) and their robust modifications, and the numerical safeguards.
+
+use nalgebra::SVector;
+use serde::{Deserialize, Serialize};
+
+use crate::ControlError;
+use crate::config_file::{IbuvsConfigFile, ImageUnits, UnitSource};
+
+/// How λ of (31) is chosen.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum GainSchedule {
+    /// Constant λ.
+    Constant {
+        /// λ of (31) (1/s).
+        lambda: f64,
+    },
+    /// The adaptive gain (66) of IBUVS-AAG: λ(x) = a·exp(−b·x) + c with a = λ(0) − λ(∞),
+    /// b = λ'(0)/a, c = λ(∞), x = ‖Δy‖∞ / `error_unit_px` (the paper's infinity norm of the image
+    /// error; in normalised image units when `error_unit_px` is a nominal focal length, as ViSP).
+    Adaptive {
+        /// λ(∞), the gain for large errors.
+        lambda_inf: f64,
+        /// λ(0), the gain at zero error.
+        lambda_zero: f64,
+        /// λ'(0), the slope at zero error (magnitude).
+        slope_zero: f64,
+        /// Pixels per unit of x.
+        error_unit_px: f64,
+    },
+}
+
+impl GainSchedule {
+    /// λ for an image error of infinity norm `err_inf_px` (pixels), (31) or (66).
+    pub fn lambda(&self, err_inf_px: f64) -> f64 {
+        match *self {
+            Self::Constant { lambda } => lambda,
+            Self::Adaptive {
+                lambda_inf,
+                lambda_zero,
+                slope_zero,
+                error_unit_px,
+            } => {
+                let a = lambda_zero - lambda_inf;
+                if a.abs() < 1e-15 {
+                    return lambda_inf;
+                }
+                let b = slope_zero / a;
+                a * (-b * err_inf_px / error_unit_px).exp() + lambda_inf
+            }
+        }
+    }
+}
+
+/// Which features the law of (31)-(36) uses.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LawMode {
+    /// Every visible feature, stacked: Q̂ ∈ R^{2N×n}, q̇_r the damped least-squares solution of
+    /// (33). With 2N > n, Q̂q̇_r = Ẑẏ_r holds only in least squares and V̇ (57) gains
+    /// sig(Δy)^α1ᵀ K_y ρ, ρ = Q̂q̇_r − Ẑẏ_r, which has no sign: the theorem does not cover it.
+    #[default]
+    Stacked,
+    /// n/2 features in the law (3 for a 6-joint arm): Q̂ is n × n and (34) is its exact inverse,
+    /// so ρ = 0 and (57) holds as the paper derives it (while Q̂ is non-singular; the damping
+    /// of [`IbuvsConfig::sigma_threshold`] still acts near singularity). The law's features are
+    /// the first n/2 visible ones in the order of [`IbuvsConfig::law_features`] followed by the
+    /// others in index order: when one of them is lost, the first visible monitored feature
+    /// takes its place (with its own estimates); with fewer than n/2 visible, the law uses the
+    /// ones there are (Q̂ wide, (34) exact). The other features are monitored only: their
+    /// error is reported, ẑ is kept in its bounds, their θ̂_k, θ̂_z do not adapt (they are not in
+    /// V of (52)).
+    Square,
+}
+
+/// When the image laws (45)-(46) integrate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdaptOn {
+    /// At every control update (explicit Euler over the control period), on the held or
+    /// extrapolated pixels ([`IbuvsConfig::predict_pixels`]) between frames.
+    #[default]
+    EveryUpdate,
+    /// Only at updates that bring a new frame (`ControlInput::new_frame`), over the time since
+    /// the previous one (capped at `max_pixel_age`): the laws see measured pixels only, never
+    /// the extrapolation, which is an observer the paper does not have. The dynamics law (44)
+    /// runs on encoders and keeps integrating at every update.
+    Frames,
+}
+
+/// Robust modifications of the adaptive laws (44)-(46) for the stacked case, where the paper's
+/// V̇ (57) does not hold (see [`LawMode::Stacked`]). All off by default. None of them restores
+/// finite-time convergence; what each still guarantees:
+///
+/// - **Projection** (`projection_k`, `projection_z`): after each step of (45) / (46),
+///   θ̂_i is projected (Euclidean, the discrete projection operator) onto the ball
+///   ‖θ̂_i − θ̂_i(0)‖ ≤ r·‖θ̂_i(0)‖ around its prior. The estimates stay in the ball whatever the
+///   inputs; because Ψ = ψI the projection is also the Ψ-weighted one, and a projection onto a
+///   convex set that contains the true θ_i never increases ‖θ̂ − θ‖_Ψ, so it does not increase
+///   V of (52): when the truth is in the ball every property of the unprojected law is kept
+///   (the theorem's in the square case). It does not remove the indefinite ρ term of the
+///   stacked law: there it gives bounded estimates, not convergence.
+/// - **σ-modification** (`sigma_*`): θ̂̇ = law − σ(θ̂ − θ̂(0)) for (44), (45), (46). V̇ gains
+///   −σ‖Δθ‖²_Ψ + σΔθᵀΨ(θ − θ̂(0)): errors and estimates are uniformly ultimately bounded, with
+///   a residual set that grows with σ‖θ − θ̂(0)‖; zero error is no longer an equilibrium unless
+///   θ̂ = θ̂(0) there (bounded errors, not convergence, not finite time).
+/// - **e-modification** (`e_mod_*`): θ̂̇ = law − ν‖w‖(θ̂ − θ̂(0)), with w the law's own error
+///   signal (s_q for (44), K_y sig(Δy_i)^α1 of the feature for (45)-(46)): the leakage vanishes
+///   with the error, so the estimates stop being pulled to the prior at zero error, with the
+///   same kind of ultimate bound as σ-modification away from it.
+///
+/// Each acts only where its law adapts (Ψ⁻¹ > 0).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobustAdaptation {
+    /// r_k of the projection of θ̂_k,i (45), relative to ‖θ̂_k,i(0)‖; absent: off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection_k: Option<f64>,
+    /// r_z of the projection of θ̂_z,i (46), relative to ‖θ̂_z,i(0)‖; absent: off. It acts
+    /// before the depth-bound projection of the next update (both are projections onto convex
+    /// sets, each non-expansive toward a truth inside it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub projection_z: Option<f64>,
+    /// σ of (44) (1/s).
+    pub sigma_d: f64,
+    /// σ of (45) (1/s).
+    pub sigma_k: f64,
+    /// σ of (46) (1/s).
+    pub sigma_z: f64,
+    /// ν of (44) (1/s per unit of ‖s_q‖).
+    pub e_mod_d: f64,
+    /// ν of (45) (1/s per unit of ‖K_y sig(Δy_i)^α1‖).
+    pub e_mod_k: f64,
+    /// ν of (46) (1/s per unit of ‖K_y sig(Δy_i)^α1‖).
+    pub e_mod_z: f64,
+}
+
+impl RobustAdaptation {
+    pub(super) fn leak_d(&self) -> bool {
+        self.sigma_d > 0.0 || self.e_mod_d > 0.0
+    }
+    pub(super) fn leak_k(&self) -> bool {
+        self.sigma_k > 0.0 || self.e_mod_k > 0.0
+    }
+    pub(super) fn leak_z(&self) -> bool {
+        self.sigma_z > 0.0 || self.e_mod_z > 0.0
+    }
+}
+
+/// Projects `est` onto the ball ‖est − center‖ ≤ radius (Euclidean).
+pub(super) fn project_ball<const P: usize>(
+    est: &mut SVector<f64, P>,
+    center: &SVector<f64, P>,
+    radius: f64,
+) -> bool {
+    let dev = *est - center;
+    let d = dev.norm();
+    if d > radius {
+        *est = center + dev * (radius / d);
+        true
+    } else {
+        false
+    }
+}
+
+/// Gains and numerical safeguards of the IBUVS family.
+///
+/// In a scenario file `image_scale` and `gain.error_unit_px` may be `"prior"` and `depth_max`
+/// and `max_pixel_age` may be `"off"` (see [`crate::UnitSpec`]); the options after
+/// `max_pixel_age` default to the behaviour before they existed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(from = "IbuvsConfigFile", into = "IbuvsConfigFile")]
+pub struct IbuvsConfig {
+    /// Display name ("IBUVS-F", "IBUVS-A", "IBUVS-AAG").
+    pub name: String,
+    /// λ of (31), constant or (66).
+    pub gain: GainSchedule,
+    /// α1 of (36), 0 < α1 ≤ 1 (1 gives IBUVS-A); α2 = 2α1/(1 + α1).
+    pub alpha1: f64,
+    /// K_y = k_y·I (36).
+    pub k_y: f64,
+    /// K_s = diag(k_s) (36), one per joint (N·m per (rad/s)^α2).
+    pub k_s: Vec<f64>,
+    /// Ψ_d⁻¹ = psi_d_inv·I (44); 0 freezes θ̂_d.
+    pub psi_d_inv: f64,
+    /// Ψ_k⁻¹ = psi_k_inv·I (45); 0 freezes θ̂_k.
+    pub psi_k_inv: f64,
+    /// Ψ_z⁻¹ = psi_z_inv·I (46); 0 stops the law (46), but not the depth-bound projection: ẑ =
+    /// Y_z(q)θ̂_z still changes with q, and when it leaves [depth_min, depth_max] θ̂_z is
+    /// projected back (a frozen θ̂_z would hand the law a depth outside the bounds).
+    pub psi_z_inv: f64,
+    /// Pixels per controller image unit: the law runs on y / image_scale (NOTES §2: for α1 < 1 the
+    /// unit changes the controller). `"prior"` in a file: the prior's nominal focal length
+    /// √(fx·fy) ([`Self::resolve_prior_units`]); [`Self::units`] says which. Assign a number
+    /// with [`Self::set_image_scale`] so that the source follows.
+    pub image_scale: f64,
+    /// Lower bound on every ẑ_i (m). It cannot be switched off: ẑ divides the extrapolation
+    /// (22) and scales q̇_r (33), and ẑ ≤ 0 would reverse the law.
+    pub depth_min: f64,
+    /// Upper bound on every ẑ_i (m); `"off"` in a file (+∞): no upper bound.
+    pub depth_max: f64,
+    /// Smallest singular value of Q̂ (controller units) below which the pseudo-inverse damps.
+    pub sigma_threshold: f64,
+    /// Largest damping factor μ of the pseudo-inverse.
+    pub mu_max: f64,
+    /// Time constant of the q̈_r filter (s); 0 takes the raw finite difference.
+    pub ddq_r_filter_tau: f64,
+    /// Extrapolate pixels between frames with ŷ̇ = D̂q̇/ẑ.
+    pub predict_pixels: bool,
+    /// Residual ‖Q̂q̇_r − Ẑẏ_r‖ / ‖Ẑẏ_r‖ above which a warning is raised.
+    pub residual_warning: f64,
+    /// Pixels older than this (s) are stale: every feature leaves the law (q̇_r = 0, no
+    /// kinematic or depth adaptation) until a frame arrives. Extrapolating or adapting on old
+    /// pixels diverges: a 2 s camera drop drove ‖θ̂_k‖ to 2500× its initial value in eth_cam2.
+    /// Default 0.1 s; `"off"` in a file (+∞): pixels are never stale.
+    pub max_pixel_age: f64,
+    /// Which features the law uses (default: every visible one, stacked).
+    pub law: LawMode,
+    /// [`LawMode::Square`]: the features (1-based, as `u1`…`u4` of the trace) preferred for the
+    /// law, n/2 of them; empty: the first n/2. Ignored by the stacked law.
+    pub law_features: Vec<usize>,
+    /// Projection, σ- and e-modification of (44)-(46) (default: none).
+    pub robust: RobustAdaptation,
+    /// When (45)-(46) integrate (default: every update).
+    pub adapt_on: AdaptOn,
+    /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
+    /// says it by writing `"prior"` or a number).
+    pub units: ImageUnits,
+}
+
+/// Default [`IbuvsConfig::max_pixel_age`]: three frame periods of a 30 Hz camera.
+pub fn default_max_pixel_age() -> f64 {
+    0.1
+}
+
+impl IbuvsConfig {
+    /// α2 = 2α1/(1 + α1) of (36).
+    pub fn alpha2(&self) -> f64 {
+        2.0 * self.alpha1 / (1.0 + self.alpha1)
+    }
+
+    /// Sets `image_scale` to an explicit number of pixels.
+    pub fn set_image_scale(&mut self, px: f64) {
+        self.image_scale = px;
+        self.units.image_scale = UnitSource::Explicit;
+    }
+
+    /// Sets the adaptive gain's `error_unit_px` to an explicit number of pixels (no effect on a
+    /// constant gain).
+    pub fn set_error_unit_px(&mut self, px: f64) {
+        if let GainSchedule::Adaptive { error_unit_px, .. } = &mut self.gain {
+            *error_unit_px = px;
+            self.units.error_unit_px = UnitSource::Explicit;
+        }
+    }
+
+    /// This configuration with every unit given as `"prior"` set to `prior_focal_px`, the
+    /// nominal focal length of the controller's prior intrinsics (the scenario loader passes
+    /// √(fx·fy) of `controller.prior.intrinsics`: the controller never sees the true camera).
+    /// The sources stay [`UnitSource::Prior`]. A `"prior"` unit that holds a number other than
+    /// the placeholder 0 or `prior_focal_px` was assigned in code without
+    /// [`Self::set_image_scale`]: that is refused rather than silently overwritten.
+    pub fn resolve_prior_units(&self, prior_focal_px: f64) -> Result<IbuvsConfig, ControlError> {
+        if !(prior_focal_px.is_finite() && prior_focal_px > 0.0) {
+            return Err(ControlError::BadConfig {
+                field: "prior intrinsics".into(),
+                reason: format!("nominal focal length must be positive, got {prior_focal_px}"),
+            });
+        }
+        let fill = |field: &str, v: &mut f64| {
+            if *v == 0.0 || *v == prior_focal_px {
+                *v = prior_focal_px;
+                Ok(())
+            } else {
+                Err(ControlError::BadConfig {
+                    field: field.to_string(),
+                    reason: format!(
+                        "is \"prior\" ({prior_focal_px} px) but holds {v}: set a number with \
+                         IbuvsConfig::set_image_scale / set_error_unit_px"
+                    ),
+                })
+            }
+        };
+        let mut out = self.clone();
+        if out.units.image_scale == UnitSource::Prior {
+            fill("image_scale", &mut out.image_scale)?;
+        }
+        if out.units.error_unit_px == UnitSource::Prior
+            && let GainSchedule::Adaptive { error_unit_px, .. } = &mut out.gain
+        {
+            fill("gain.error_unit_px", error_unit_px)?;
+        }
+        Ok(out)
+    }
+
+    /// The checks of the options of issue 11 (law mode, law features, robust adaptation), with
+    /// field names relative to the scheme table; `n_features` when known.
+    pub fn validate_options(
+        &self,
+        dof: usize,
+        n_features: Option<usize>,
+    ) -> Result<(), ControlError> {
+        let bad = |field: String, reason: String| ControlError::BadConfig { field, reason };
+        if self.law == LawMode::Square {
+            if !dof.is_multiple_of(2) {
+                return Err(bad(
+                    "law".into(),
+                    format!("\"square\" needs an even number of joints (n/2 features), got {dof}"),
+                ));
+            }
+            let k = dof / 2;
+            if !self.law_features.is_empty() && self.law_features.len() != k {
+                return Err(bad(
+                    "law_features".into(),
+                    format!(
+                        "needs {k} features (n/2 for {dof} joints), got {}",
+                        self.law_features.len()
+                    ),
+                ));
+            }
+            if let Some(nf) = n_features
+                && nf < k
+            {
+                return Err(bad(
+                    "law".into(),
+                    format!("\"square\" needs at least {k} features, the board has {nf}"),
+                ));
+            }
+            for (i, &f) in self.law_features.iter().enumerate() {
+                let max = n_features.unwrap_or(usize::MAX);
+                if f == 0 || f > max {
+                    return Err(bad(
+                        format!("law_features[{i}]"),
+                        match n_features {
+                            Some(nf) => format!("features are numbered 1 to {nf}, got {f}"),
+                            None => "features are numbered from 1, got 0".into(),
+                        },
+                    ));
+                }
+                if self.law_features[..i].contains(&f) {
+                    return Err(bad(
+                        format!("law_features[{i}]"),
+                        format!("feature {f} is listed twice"),
+                    ));
+                }
+            }
+        } else if !self.law_features.is_empty() {
+            return Err(bad(
+                "law_features".into(),
+                "applies to law = \"square\" only".into(),
+            ));
+        }
+        let r = &self.robust;
+        for (name, v) in [
+            ("projection_k", r.projection_k),
+            ("projection_z", r.projection_z),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(bad(
+                    format!("robust.{name}"),
+                    format!("must be a positive number (relative radius), got {v}"),
+                ));
+            }
+        }
+        for (name, v) in [
+            ("sigma_d", r.sigma_d),
+            ("sigma_k", r.sigma_k),
+            ("sigma_z", r.sigma_z),
+            ("e_mod_d", r.e_mod_d),
+            ("e_mod_k", r.e_mod_k),
+            ("e_mod_z", r.e_mod_z),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(
+                    format!("robust.{name}"),
+                    format!("must be a non-negative number, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn validate(&self, dof: usize) -> Result<(), ControlError> {
+        let bad = |field: &str, reason: String| ControlError::BadConfig {
+            field: field.to_string(),
+            reason,
+        };
+        let positive = |field: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(field, format!("must be a positive number, got {v}")))
+            }
+        };
+        let unresolved = |field: &str| {
+            bad(
+                field,
+                "is \"prior\" and was not resolved: fill it from the prior's intrinsics first \
+                 (IbuvsConfig::resolve_prior_units, vs_scenario::resolve_controller_units)"
+                    .into(),
+            )
+        };
+        if self.units.image_scale == UnitSource::Prior && self.image_scale == 0.0 {
+            return Err(unresolved("image_scale"));
+        }
+        if let GainSchedule::Adaptive { error_unit_px, .. } = self.gain
+            && self.units.error_unit_px == UnitSource::Prior
+            && error_unit_px == 0.0
+        {
+            return Err(unresolved("error_unit_px"));
+        }
+        let positive_or_off = |field: &str, v: f64| {
+            if v > 0.0 && !v.is_nan() {
+                Ok(())
+            } else {
+                Err(bad(
+                    field,
+                    format!("must be a positive number or \"off\", got {v}"),
+                ))
+            }
+        };
+        let non_negative = |field: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(
+                    field,
+                    format!("must be a non-negative number, got {v}"),
+                ))
+            }
+        };
+        if !(self.alpha1.is_finite() && self.alpha1 > 0.0 && self.alpha1 <= 1.0) {
+            return Err(bad(
+                "alpha1",
+                format!("must be in (0, 1], got {}", self.alpha1),
+            ));
+        }
+        match &self.gain {
+            GainSchedule::Constant { lambda } => positive("lambda", *lambda)?,
+            GainSchedule::Adaptive {
+                lambda_inf,
+                lambda_zero,
+                slope_zero,
+                error_unit_px,
+            } => {
+                positive("lambda_inf", *lambda_inf)?;
+                positive("lambda_zero", *lambda_zero)?;
+                non_negative("slope_zero", *slope_zero)?;
+                positive("error_unit_px", *error_unit_px)?;
+                if lambda_zero < lambda_inf {
+                    return Err(bad(
+                        "lambda_zero",
+                        "must not be below lambda_inf (66)".into(),
+                    ));
+                }
+            }
+        }
+        positive("k_y", self.k_y)?;
+        if self.k_s.len() != dof {
+            return Err(bad(
+                "k_s",
+                format!(
+                    "needs {dof} entries (one per joint), got {}",
+                    self.k_s.len()
+                ),
+            ));
+        }
+        for &k in &self.k_s {
+            positive("k_s", k)?;
+        }
+        non_negative("psi_d_inv", self.psi_d_inv)?;
+        non_negative("psi_k_inv", self.psi_k_inv)?;
+        non_negative("psi_z_inv", self.psi_z_inv)?;
+        positive("image_scale", self.image_scale)?;
+        positive("depth_min", self.depth_min)?;
+        positive_or_off("depth_max", self.depth_max)?;
+        if self.depth_max <= self.depth_min {
+            return Err(bad("depth_max", "must exceed depth_min".into()));
+        }
+        positive("sigma_threshold", self.sigma_threshold)?;
+        non_negative("mu_max", self.mu_max)?;
+        non_negative("ddq_r_filter_tau", self.ddq_r_filter_tau)?;
+        positive("residual_warning", self.residual_warning)?;
+        positive_or_off("max_pixel_age", self.max_pixel_age)?;
+        self.validate_options(dof, None)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The projection onto the ball is non-expansive toward any point inside it, so it never
+    /// increases ‖θ̂ − θ‖ (hence V of (52), Ψ = ψI) when the truth θ is in the ball.
+    #[test]
+    fn the_ball_projection_never_moves_away_from_a_truth_inside_it() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let center = SVector::<f64, 4>::from_fn(|_, _| next());
+        let radius = 0.3;
+        let mut projected = 0;
+        for _ in 0..10_000 {
+            let mut truth = SVector::<f64, 4>::from_fn(|_, _| next());
+            let d = (truth - center).norm();
+            if d > radius {
+                truth = center + (truth - center) * (radius / d * next().abs());
+            }
+            let x = center + SVector::<f64, 4>::from_fn(|_, _| 3.0 * next());
+            let mut p = x;
+            if project_ball(&mut p, &center, radius) {
+                projected += 1;
+            }
+            assert!((p - center).norm() <= radius * (1.0 + 1e-12));
+            assert!((p - truth).norm() <= (x - truth).norm() + 1e-12);
+        }
+        assert!(projected > 1000);
+    }
+}

@@ -1,0 +1,569 @@
+//! One update of the IBUVS family: the feature rows of Q̂ (28), (32), the reference velocity
+//! (31), (33)-(34), the torque (36) and the adaptive laws (44)-(46).
+
+use nalgebra::{DMatrix, DVector, Matrix3, RowSVector, SMatrix, Vector3};
+use vs_robot::PoseDerivatives;
+
+use super::config::project_ball;
+use super::{AdaptOn, Ibuvs, LawMode, MAX_DOF, Row, inverse_condition};
+use crate::regressor::{self, P2};
+use crate::{ControlError, ControlInput, ControlOutput, Warning, WarningKind, sig, sig_scalar};
+
+/// T(q) of the update and what the laws derive from it once: A = Σ ∂R/∂q_j q̇_j,
+/// b = Σ ∂p/∂q_j q̇_j and the depth row Y_z(q) of (28).
+struct Pose {
+    t_q: PoseDerivatives,
+    a_dq: Matrix3<f64>,
+    b_dq: Vector3<f64>,
+    depth_row: RowSVector<f64, P2>,
+}
+
+/// ‖Δy‖∞ in pixels over the features that have a pixel, the argument of the gain (66).
+fn largest_pixel_error(input: &ControlInput<'_>) -> f64 {
+    let mut err_inf_px = 0.0_f64;
+    for i in 0..input.pixels.len() {
+        if let (Some(p), yd) = (input.pixels[i], input.desired.y[i]) {
+            err_inf_px = err_inf_px
+                .max((p[0] - yd[0]).abs())
+                .max((p[1] - yd[1]).abs());
+        }
+    }
+    err_inf_px
+}
+
+impl Ibuvs {
+    fn bad_input(&self, reason: String) -> ControlError {
+        ControlError::BadInput {
+            controller: self.cfg.name.clone(),
+            reason,
+        }
+    }
+
+    /// Refuses an input whose sizes do not match the robot and the features, or a bad dt.
+    fn check_input(&self, input: &ControlInput<'_>) -> Result<(), ControlError> {
+        let n = self.model.dof();
+        let nf = self.n_features;
+        if input.q.len() != n || input.dq.len() != n {
+            return Err(self.bad_input(format!("expected {n} joint positions and velocities")));
+        }
+        if input.pixels.len() != nf || input.desired.y.len() != nf || input.desired.dy.len() != nf {
+            return Err(self.bad_input(format!(
+                "expected {nf} features in pixels and desired trajectory"
+            )));
+        }
+        if !(input.dt.is_finite() && input.dt > 0.0) {
+            return Err(self.bad_input(format!("dt must be positive, got {}", input.dt)));
+        }
+        Ok(())
+    }
+
+    /// One control update: τ of (36) for `input`, and one step of the adaptive laws (44)-(46).
+    pub(super) fn control_step(
+        &mut self,
+        input: &ControlInput<'_>,
+    ) -> Result<ControlOutput, ControlError> {
+        self.check_input(input)?;
+        let n = self.model.dof();
+        let a1 = self.cfg.alpha1;
+        let a2 = self.cfg.alpha2();
+        let dt = input.dt;
+        let mut warnings = Vec::new();
+        self.adapt_elapsed += dt;
+
+        let t_q = self
+            .model
+            .unified_transform(input.q, self.mounting)
+            .map_err(|e| self.bad_input(e.to_string()))?;
+        let (a_dq, b_dq) = regressor::directional(&t_q, input.dq);
+        let depth_row = regressor::depth_row(&t_q.r, &t_q.p);
+        let pose = Pose {
+            t_q,
+            a_dq,
+            b_dq,
+            depth_row,
+        };
+
+        // Per visible feature (see [`Row`]). The buffers are the controller's, reused: no
+        // allocation per update once sized.
+        let mut rows = std::mem::take(&mut self.rows);
+        rows.clear();
+        let mut parts = std::mem::take(&mut self.parts);
+        let lambda = self.cfg.gain.lambda(largest_pixel_error(input));
+        let stale = input.pixel_age > self.cfg.max_pixel_age;
+        if stale {
+            warnings.push(Warning::with_values(
+                WarningKind::StalePixels,
+                None,
+                [input.pixel_age, self.cfg.max_pixel_age, 0.0],
+            ));
+        }
+        self.feature_rows(
+            input,
+            &pose,
+            lambda,
+            stale,
+            &mut rows,
+            &mut parts,
+            &mut warnings,
+        );
+        if self.cfg.law == LawMode::Square {
+            self.select_square_law(&mut rows);
+        }
+
+        let mut q_stack = std::mem::take(&mut self.last_q_stack);
+        let mut rhs = std::mem::take(&mut self.rhs);
+        let mut err_stack = std::mem::take(&mut self.err_stack);
+        stack_law_rows(&rows, n, &mut q_stack, &mut rhs, &mut err_stack);
+        let m = q_stack.nrows();
+        let (dq_r, rho) = self.reference_velocity(input.t, &q_stack, &rhs, &mut warnings)?;
+        let residual = if m == 0 { 0.0 } else { rho.norm() };
+        self.filter_ddq_r(&dq_r, dt);
+
+        let dq = DVector::from_column_slice(input.dq);
+        let s_q = &dq - &dq_r;
+        // Y_d θ̂_d for (36) and Y_dᵀ s_q for (44), without forming Y_d.
+        let (y_d_theta, y_d_t_s) = self
+            .model
+            .slotine_li_products(
+                input.q,
+                input.dq,
+                dq_r.as_slice(),
+                self.ddq_r.as_slice(),
+                &self.theta_d,
+                s_q.as_slice(),
+            )
+            .map_err(|e| self.bad_input(e.to_string()))?;
+
+        let sig_e = DVector::from_vec(sig(err_stack.as_slice(), a1));
+        let tau = self.torque(input.t, y_d_theta, &q_stack, &err_stack, &sig_e, &s_q, a2)?;
+
+        self.adapt(input, &rows, &pose, &sig_e, &s_q, y_d_t_s);
+        let estimates_finite = self.theta_d.iter().all(|v| v.is_finite())
+            && self.theta_k.iter().all(|t| t.iter().all(|v| v.is_finite()))
+            && self.theta_z.iter().all(|t| t.iter().all(|v| v.is_finite()));
+        if !estimates_finite {
+            return Err(self.fail(input.t, "θ̂", "an adaptive law diverged".into()));
+        }
+
+        self.write_telemetry(
+            &rows,
+            &pose.depth_row,
+            &s_q,
+            &dq_r,
+            (residual, lambda),
+            &rho,
+            &sig_e,
+        );
+        self.last_q.clear();
+        self.last_q.extend_from_slice(input.q);
+        self.last_q_stack = q_stack;
+        self.rhs = rhs;
+        self.err_stack = err_stack;
+        self.rows = rows;
+        self.parts = parts;
+        Ok(ControlOutput {
+            tau: tau.iter().copied().collect(),
+            warnings,
+        })
+    }
+
+    /// The [`Row`] of every visible feature (none when the pixels are stale): ẑ (28), the pixel
+    /// (extrapolated with (22) when predicting), Δy, ẏ_r (31) and Q̂ (32). Hidden features
+    /// leave the law.
+    #[allow(clippy::too_many_arguments)]
+    fn feature_rows(
+        &mut self,
+        input: &ControlInput<'_>,
+        pose: &Pose,
+        lambda: f64,
+        stale: bool,
+        rows: &mut Vec<Row>,
+        parts: &mut regressor::JacobianParts,
+        warnings: &mut Vec<Warning>,
+    ) {
+        let s = self.cfg.image_scale;
+        let a1 = self.cfg.alpha1;
+        for i in 0..self.n_features {
+            let pixel = if stale { None } else { input.pixels[i] };
+            let Some(p) = pixel else {
+                self.visible[i] = false;
+                self.error_units[i] = [0.0; 2];
+                warnings.push(Warning::new(WarningKind::FeatureLost, Some(i)));
+                continue;
+            };
+            self.visible[i] = true;
+            let z_hat = self.bounded_depth(i, &pose.depth_row, warnings);
+            let mut y = [p[0] / s, p[1] / s];
+            parts.recompute(&pose.t_q, &self.theta_k[i]);
+            if self.cfg.predict_pixels && input.pixel_age > 0.0 {
+                // ŷ̇ = D̂(y) q̇ / ẑ (22) at the measured pixel.
+                let (mut du, mut dv) = (0.0, 0.0);
+                for (pj, &w) in parts.per_joint.iter().zip(input.dq) {
+                    du += (pj[0] - y[0] * pj[2]) * w;
+                    dv += (pj[1] - y[1] * pj[2]) * w;
+                }
+                y = [
+                    y[0] + du / z_hat * input.pixel_age,
+                    y[1] + dv / z_hat * input.pixel_age,
+                ];
+            }
+            let yd = input.desired.y[i];
+            let dyd = input.desired.dy[i];
+            let err = [y[0] - yd[0] / s, y[1] - yd[1] / s];
+            let dy_r = [dyd[0] / s - lambda * err[0], dyd[1] / s - lambda * err[1]];
+            // (32): Q̂ = D̂(y) + Δy d̂ᵀ/(1 + α1), at the extrapolated pixel when predicting.
+            let q_hat = SMatrix::<f64, 2, MAX_DOF>::from_fn(|r, j| {
+                parts
+                    .per_joint
+                    .get(j)
+                    .map_or(0.0, |pj| pj[r] - y[r] * pj[2] + err[r] * pj[2] / (1.0 + a1))
+            });
+            self.error_units[i] = err;
+            self.last_y[i] = Some(y);
+            rows.push(Row {
+                i,
+                in_law: true,
+                y,
+                err,
+                dy_r,
+                z_hat,
+                q_hat,
+            });
+        }
+    }
+
+    /// Depth estimate (28) of feature `i` with projection onto [z_min, z_max].
+    fn bounded_depth(
+        &mut self,
+        i: usize,
+        depth_row: &RowSVector<f64, P2>,
+        warnings: &mut Vec<Warning>,
+    ) -> f64 {
+        let mut z_hat = (depth_row * self.theta_z[i])[0];
+        let bound = if z_hat < self.cfg.depth_min {
+            Some(self.cfg.depth_min)
+        } else if z_hat > self.cfg.depth_max {
+            Some(self.cfg.depth_max)
+        } else {
+            None
+        };
+        if let Some(zb) = bound {
+            let nrm = depth_row.norm_squared();
+            self.theta_z[i] += depth_row.transpose() * ((zb - z_hat) / nrm);
+            z_hat = zb;
+            warnings.push(Warning::with_values(
+                WarningKind::DepthAtBound,
+                Some(i),
+                [zb, 0.0, 0.0],
+            ));
+        }
+        z_hat
+    }
+
+    /// [`LawMode::Square`]: n/2 features in the law, by preference; the others are monitored
+    /// only.
+    fn select_square_law(&mut self, rows: &mut [Row]) {
+        let k = self.model.dof() / 2;
+        for r in rows.iter_mut() {
+            r.in_law = false;
+        }
+        let mut taken = 0;
+        for &f in &self.law_order {
+            if taken == k {
+                break;
+            }
+            if let Some(r) = rows.iter_mut().find(|r| r.i == f) {
+                r.in_law = true;
+                taken += 1;
+            }
+        }
+        for r in rows.iter().filter(|r| !r.in_law) {
+            self.error_units[r.i] = [0.0; 2];
+        }
+    }
+
+    /// (33)-(34): q̇_r = Q̂⁺ Ẑ ẏ_r over the features in the law, and ρ = Q̂q̇_r − Ẑẏ_r.
+    fn reference_velocity(
+        &mut self,
+        t: f64,
+        q_stack: &DMatrix<f64>,
+        rhs: &DVector<f64>,
+        warnings: &mut Vec<Warning>,
+    ) -> Result<(DVector<f64>, DVector<f64>), ControlError> {
+        let (m, n) = q_stack.shape();
+        let (dq_r, rho) = if m == 0 {
+            warnings.push(Warning::new(WarningKind::NoFeatures, None));
+            (DVector::zeros(n), DVector::zeros(0))
+        } else {
+            let sol = self
+                .solver
+                .solve(q_stack, rhs, self.cfg.sigma_threshold, self.cfg.mu_max)
+                .ok_or_else(|| {
+                    self.fail(
+                        t,
+                        "Q̂",
+                        format!("eigen decomposition failed; ‖Q̂‖ = {:.3e}", q_stack.norm()),
+                    )
+                })?;
+            let mut dq_r = sol.x;
+            if sol.damping > 0.0 {
+                warnings.push(Warning::with_values(
+                    WarningKind::NearSingularJacobian,
+                    None,
+                    [
+                        sol.sigma_min.unwrap_or(0.0),
+                        self.cfg.sigma_threshold,
+                        sol.damping,
+                    ],
+                ));
+            } else if self.cfg.law == LawMode::Square && m == n {
+                // (34) for a square Q̂ is Q̂⁻¹: solve with it directly (LU) rather than through
+                // the normal equations, whose rounding grows with cond(Q̂)².
+                if let Some(x) = q_stack.clone().lu().solve(rhs)
+                    && x.iter().all(|v| v.is_finite())
+                {
+                    dq_r = x;
+                }
+            }
+            // ρ = Q̂q̇_r − Ẑẏ_r: zero where (33)-(34) hold exactly.
+            let rho = q_stack * &dq_r - rhs;
+            let residual = rho.norm();
+            if residual > self.cfg.residual_warning * rhs.norm().max(1e-12) {
+                warnings.push(Warning::with_values(
+                    WarningKind::LargeResidual,
+                    None,
+                    [residual, rhs.norm(), 0.0],
+                ));
+            }
+            (dq_r, rho)
+        };
+        if dq_r.iter().any(|v| !v.is_finite()) {
+            return Err(self.fail(
+                t,
+                "q̇_r",
+                format!(
+                    "‖Ẑẏ_r‖ = {:.3e}, 1/cond(Q̂) = {:.3e}",
+                    rhs.norm(),
+                    inverse_condition(q_stack)
+                ),
+            ));
+        }
+        Ok((dq_r, rho))
+    }
+
+    /// q̈_r by a filtered finite difference of q̇_r.
+    fn filter_ddq_r(&mut self, dq_r: &DVector<f64>, dt: f64) {
+        if let Some(prev) = &self.prev_dq_r {
+            let raw = (dq_r - prev) / dt;
+            let w = if self.cfg.ddq_r_filter_tau > 0.0 {
+                dt / (self.cfg.ddq_r_filter_tau + dt)
+            } else {
+                1.0
+            };
+            self.ddq_r = &self.ddq_r + (raw - &self.ddq_r) * w;
+        }
+        self.prev_dq_r = Some(dq_r.clone());
+    }
+
+    /// (36): τ = Y_d θ̂_d − Q̂ᵀ K_y sig(Δy)^α1 − K_s sig(s_q)^α2, refused if not finite.
+    #[allow(clippy::too_many_arguments)]
+    fn torque(
+        &self,
+        t: f64,
+        y_d_theta: DVector<f64>,
+        q_stack: &DMatrix<f64>,
+        err_stack: &DVector<f64>,
+        sig_e: &DVector<f64>,
+        s_q: &DVector<f64>,
+        a2: f64,
+    ) -> Result<DVector<f64>, ControlError> {
+        let n = self.model.dof();
+        let mut tau = y_d_theta;
+        if q_stack.nrows() > 0 {
+            tau -= q_stack.transpose() * (sig_e * self.cfg.k_y);
+        }
+        for j in 0..n {
+            tau[j] -= self.cfg.k_s[j] * sig_scalar(s_q[j], a2);
+        }
+        if let Some(j) = tau.iter().position(|v| !v.is_finite()) {
+            return Err(self.fail(
+                t,
+                "τ",
+                format!(
+                    "joint {j}; ‖Δy‖ = {:.3e}, ‖s_q‖ = {:.3e}, ‖θ̂_d‖ = {:.3e}, 1/cond(Q̂) = {:.3e}",
+                    err_stack.norm(),
+                    s_q.norm(),
+                    self.theta_d.norm(),
+                    inverse_condition(q_stack)
+                ),
+            ));
+        }
+        Ok(tau)
+    }
+
+    /// Adaptive laws (44)-(46), explicit Euler over the control period; the robust
+    /// modifications (leakage from the estimate before the step, projection after it) only
+    /// when configured.
+    fn adapt(
+        &mut self,
+        input: &ControlInput<'_>,
+        rows: &[Row],
+        pose: &Pose,
+        sig_e: &DVector<f64>,
+        s_q: &DVector<f64>,
+        y_d_t_s: DVector<f64>,
+    ) {
+        let dt = input.dt;
+        let robust = &self.cfg.robust;
+        if self.cfg.psi_d_inv > 0.0 {
+            let leak = robust.leak_d().then(|| {
+                let nu = robust.sigma_d + robust.e_mod_d * s_q.norm();
+                (&self.theta_d - &self.theta_d0) * (nu * dt)
+            });
+            self.theta_d -= y_d_t_s * (self.cfg.psi_d_inv * dt);
+            if let Some(l) = leak {
+                self.theta_d -= l;
+            }
+        }
+        let h_image = match self.cfg.adapt_on {
+            AdaptOn::EveryUpdate => Some(dt),
+            AdaptOn::Frames if input.new_frame => {
+                Some(self.adapt_elapsed.min(self.cfg.max_pixel_age))
+            }
+            AdaptOn::Frames => None,
+        };
+        if let Some(h) = h_image {
+            if self.cfg.adapt_on == AdaptOn::Frames {
+                self.adapt_elapsed = 0.0;
+            }
+            self.adapt_image_estimates(rows, pose, sig_e, h);
+        }
+    }
+
+    /// (45)-(46) over a step `h` for the features in the law.
+    fn adapt_image_estimates(&mut self, rows: &[Row], pose: &Pose, sig_e: &DVector<f64>, h: f64) {
+        let a1 = self.cfg.alpha1;
+        let robust = &self.cfg.robust;
+        for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+            let ky_sig = [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]];
+            let w_norm = || (ky_sig[0] * ky_sig[0] + ky_sig[1] * ky_sig[1]).sqrt();
+            if self.cfg.psi_k_inv > 0.0 {
+                let leak = robust.leak_k().then(|| {
+                    let nu = robust.sigma_k + robust.e_mod_k * w_norm();
+                    (self.theta_k[r.i] - self.theta_k0[r.i]) * (nu * h)
+                });
+                let g =
+                    regressor::y_k_transpose_times(r.y, r.err, a1, &pose.a_dq, &pose.b_dq, ky_sig);
+                self.theta_k[r.i] += g * (self.cfg.psi_k_inv * h);
+                if let Some(l) = leak {
+                    self.theta_k[r.i] -= l;
+                }
+                if let Some(rad) = robust.projection_k {
+                    let radius = rad * self.theta_k0[r.i].norm();
+                    project_ball(&mut self.theta_k[r.i], &self.theta_k0[r.i], radius);
+                }
+            }
+            if self.cfg.psi_z_inv > 0.0 {
+                let leak = robust.leak_z().then(|| {
+                    let nu = robust.sigma_z + robust.e_mod_z * w_norm();
+                    (self.theta_z[r.i] - self.theta_z0[r.i]) * (nu * h)
+                });
+                let g = regressor::y_z_transpose_times(r.dy_r, &pose.t_q.r, &pose.t_q.p, ky_sig);
+                self.theta_z[r.i] -= g * (self.cfg.psi_z_inv * h);
+                if let Some(l) = leak {
+                    self.theta_z[r.i] -= l;
+                }
+                if let Some(rad) = robust.projection_z {
+                    let radius = rad * self.theta_z0[r.i].norm();
+                    project_ball(&mut self.theta_z[r.i], &self.theta_z0[r.i], radius);
+                }
+            }
+        }
+    }
+
+    /// Telemetry in place: its buffers keep their allocations between updates.
+    /// `residual_lambda` is ‖ρ‖ and λ of the update.
+    #[allow(clippy::too_many_arguments)]
+    fn write_telemetry(
+        &mut self,
+        rows: &[Row],
+        depth_row: &RowSVector<f64, P2>,
+        s_q: &DVector<f64>,
+        dq_r: &DVector<f64>,
+        (residual, lambda): (f64, f64),
+        rho: &DVector<f64>,
+        sig_e: &DVector<f64>,
+    ) {
+        let nf = self.n_features;
+        let s = self.cfg.image_scale;
+        let tel = &mut self.telemetry;
+        tel.image_error.clear();
+        tel.image_error.resize(2 * nf, 0.0);
+        tel.depth_estimates.clear();
+        tel.depth_estimates.resize(nf, f64::NAN);
+        for r in rows {
+            tel.image_error[2 * r.i] = r.err[0] * s;
+            tel.image_error[2 * r.i + 1] = r.err[1] * s;
+            tel.depth_estimates[r.i] = r.z_hat;
+        }
+        for (d, th) in tel.depth_estimates.iter_mut().zip(&self.theta_z) {
+            if d.is_nan() {
+                *d = (depth_row * th)[0];
+            }
+        }
+        let norm = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>().sqrt();
+        tel.theta_d_norm = Some(self.theta_d.norm());
+        tel.theta_k_norm = Some(norm(&mut self.theta_k.iter().map(|t| t.norm_squared())));
+        tel.theta_z_norm = Some(norm(&mut self.theta_z.iter().map(|t| t.norm_squared())));
+        tel.s_q.clear();
+        tel.s_q.extend(s_q.iter());
+        tel.dq_r.clear();
+        tel.dq_r.extend(dq_r.iter());
+        tel.jacobian_inverse_condition = f64::NAN;
+        tel.residual = residual;
+        tel.lambda = lambda;
+        // ρ per feature, the term sig(Δy)ᵀK_yρ it adds to V̇ (57), and (57)'s image term with ẑ.
+        tel.lsq_residual.clear();
+        tel.lsq_residual.resize(2 * nf, 0.0);
+        tel.law_features.clear();
+        let mut power = 0.0;
+        let mut dissipation = 0.0;
+        for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+            tel.law_features.push(r.i);
+            for c in 0..2 {
+                let w = self.cfg.k_y * sig_e[2 * k + c];
+                tel.lsq_residual[2 * r.i + c] = rho[2 * k + c];
+                power += w * rho[2 * k + c];
+                dissipation += lambda * r.z_hat * r.err[c] * w;
+            }
+        }
+        tel.residual_power = power;
+        tel.image_dissipation = dissipation;
+    }
+}
+
+/// Stacks the law's rows into Q̂, Ẑẏ_r and Δy of (33), reusing the buffers when their size
+/// holds.
+fn stack_law_rows(
+    rows: &[Row],
+    n: usize,
+    q_stack: &mut DMatrix<f64>,
+    rhs: &mut DVector<f64>,
+    err_stack: &mut DVector<f64>,
+) {
+    let m = 2 * rows.iter().filter(|r| r.in_law).count();
+    if q_stack.shape() != (m, n) {
+        *q_stack = DMatrix::zeros(m, n);
+        *rhs = DVector::zeros(m);
+        *err_stack = DVector::zeros(m);
+    }
+    for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+        q_stack
+            .view_mut((2 * k, 0), (2, n))
+            .copy_from(&r.q_hat.columns(0, n));
+        rhs[2 * k] = r.z_hat * r.dy_r[0];
+        rhs[2 * k + 1] = r.z_hat * r.dy_r[1];
+        err_stack[2 * k] = r.err[0];
+        err_stack[2 * k + 1] = r.err[1];
+    }
+}

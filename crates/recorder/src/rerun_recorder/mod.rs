@@ -1,0 +1,394 @@
+//! The Rerun recorder: live viewer or `.rrd` file.
+
+use std::collections::{HashMap, VecDeque};
+use std::net::{TcpStream, ToSocketAddrs as _};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use nalgebra::Point3;
+use rerun::{
+    Boxes3D, Capsules3D, Ellipsoids3D, FillMode, LineStrips2D, LineStrips3D, Pinhole, Points2D,
+    Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, ViewCoordinates,
+};
+
+use crate::convert::{capsule_frame, p2, p3, quat, transform, v3};
+use crate::{
+    FeatureView, Primitive, RecorderError, RerunSink, SceneFrame, SeriesFrame, StaticScene,
+};
+
+/// Entity paths and the timeline used by [`RerunRecorder`].
+///
+/// Public so that tools reading an `.rrd` (and the tests) do not hard-code strings.
+pub mod entity;
+mod frame_log;
+mod static_log;
+
+use entity::*;
+
+/// Default number of points kept per feature trail.
+pub const DEFAULT_TRAIL_LENGTH: usize = 150;
+
+/// A trail point is added only when the feature moved at least this far (pixels), so a
+/// converged run stops re-logging its trails.
+const TRAIL_MIN_STEP_PX: f32 = 0.25;
+
+/// Distance of the drawn image plane from the camera centre (metres), so the frustum is visible
+/// without hiding the board.
+const IMAGE_PLANE_DISTANCE_M: f32 = 0.1;
+
+/// Bound on the final flush of a live (gRPC) stream, so a closed viewer cannot hang `finish`.
+const GRPC_FLUSH_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Bound on the reachability probe of a [`RerunSink::Connect`] URL.
+const CONNECT_PROBE_TIMEOUT: Duration = Duration::from_secs(1);
+
+/// Used for features that the board does not colour.
+const PALETTE: [[u8; 3]; 8] = [
+    [230, 25, 75],
+    [60, 180, 75],
+    [0, 130, 200],
+    [245, 130, 48],
+    [145, 30, 180],
+    [70, 240, 240],
+    [240, 50, 230],
+    [210, 245, 60],
+];
+
+const LINK_COLORS: [[u8; 3]; 2] = [[170, 170, 180], [110, 110, 125]];
+const BOARD_COLOR: [u8; 3] = [45, 45, 50];
+const OBSTACLE_COLOR: [u8; 4] = [200, 90, 60, 150];
+const TRUE_COLOR: [u8; 3] = [255, 255, 255];
+const HIDDEN_COLOR: [u8; 3] = [128, 128, 128];
+
+/// Records a run to Rerun: a spawned viewer, a running viewer, an `.rrd` file, or nothing.
+///
+/// Logging errors are returned, never panicked on; with [`RerunSink::Disabled`] every method
+/// returns `Ok(())` at once without touching its argument.
+#[derive(Debug)]
+pub struct RerunRecorder {
+    inner: Option<Box<Inner>>,
+}
+
+#[derive(Debug)]
+struct Inner {
+    rec: RecordingStream,
+    /// Human-readable sink, for error messages.
+    sink: String,
+    /// `Some` when writing a file (requested or fallback).
+    rrd_path: Option<PathBuf>,
+    trail_length: usize,
+    /// Entity path per link (from [`StaticScene::link_shapes`], extended on demand).
+    link_paths: Vec<String>,
+    feature_colors: Vec<[u8; 3]>,
+    trails: Vec<VecDeque<[f32; 2]>>,
+    last_measured: Vec<Option<[f32; 2]>>,
+    /// Series entity → number of line names logged for it (names are static, logged once).
+    series_names: HashMap<String, usize>,
+}
+
+impl RerunRecorder {
+    /// Opens the recording and sends the default viewer layout.
+    ///
+    /// The notice is `Some` when the requested live sink was unusable and the recording goes to
+    /// `fallback_rrd` instead: [`RerunSink::Spawn`] when no viewer can be spawned (no `rerun`
+    /// on `PATH`), [`RerunSink::Connect`] when nothing listens at the URL. Errors: a malformed
+    /// Connect URL, or an `.rrd` file that cannot be created.
+    pub fn new(
+        sink: RerunSink,
+        application_id: &str,
+        fallback_rrd: &Path,
+    ) -> Result<(Self, Option<String>), RecorderError> {
+        if !sink.is_enabled() {
+            return Ok((Self { inner: None }, None));
+        }
+        let app_id = rerun::ApplicationId::try_new(application_id).map_err(|_| {
+            RecorderError::BadApplicationId {
+                id: application_id.to_owned(),
+            }
+        })?;
+        let builder = || {
+            RecordingStreamBuilder::new(app_id.clone())
+                .enabled(true) // The sink is the switch; the `RERUN` env var must not override it.
+                .with_blueprint(crate::blueprint::default_blueprint())
+        };
+        let (rec, sink_desc, rrd_path, notice) = match sink {
+            RerunSink::Disabled => unreachable!("handled above"),
+            RerunSink::Save { path } => {
+                let rec = save(builder(), &path)?;
+                (rec, path.display().to_string(), Some(path), None)
+            }
+            RerunSink::Spawn => match builder().spawn() {
+                Ok(rec) => (rec, "spawned viewer".to_owned(), None, None),
+                Err(err) => {
+                    let rec = save(builder(), fallback_rrd)?;
+                    let notice = format!(
+                        "could not spawn the Rerun viewer ({}); saving the recording to {} \
+                         instead (view it with `rerun {}`; install the viewer with \
+                         `pip install rerun-sdk==0.36.3`)",
+                        first_line(&err.to_string()),
+                        fallback_rrd.display(),
+                        fallback_rrd.display()
+                    );
+                    let path = fallback_rrd.to_path_buf();
+                    (rec, path.display().to_string(), Some(path), Some(notice))
+                }
+            },
+            RerunSink::Connect { url } => match probe_viewer(&url)? {
+                Ok(()) => {
+                    let rec = builder().connect_grpc_opts(url.clone()).map_err(|source| {
+                        RecorderError::RerunConnect {
+                            url: url.clone(),
+                            source,
+                        }
+                    })?;
+                    (rec, url, None, None)
+                }
+                Err(why) => {
+                    let rec = save(builder(), fallback_rrd)?;
+                    let notice = format!(
+                        "no Rerun viewer reachable at {url} ({why}); saving the recording to {} \
+                         instead (view it with `rerun {}`)",
+                        fallback_rrd.display(),
+                        fallback_rrd.display()
+                    );
+                    let path = fallback_rrd.to_path_buf();
+                    (rec, path.display().to_string(), Some(path), Some(notice))
+                }
+            },
+        };
+        let inner = Inner {
+            rec,
+            sink: sink_desc,
+            rrd_path,
+            trail_length: DEFAULT_TRAIL_LENGTH,
+            link_paths: Vec::new(),
+            feature_colors: Vec::new(),
+            trails: Vec::new(),
+            last_measured: Vec::new(),
+            series_names: HashMap::new(),
+        };
+        Ok((
+            Self {
+                inner: Some(Box::new(inner)),
+            },
+            notice,
+        ))
+    }
+
+    /// Sets how many past measured positions each feature trail keeps (at least 2).
+    #[must_use]
+    pub fn with_trail_length(mut self, points: usize) -> Self {
+        if let Some(inner) = &mut self.inner {
+            inner.trail_length = points.max(2);
+        }
+        self
+    }
+
+    /// `false` for [`RerunSink::Disabled`].
+    pub fn is_enabled(&self) -> bool {
+        self.inner.is_some()
+    }
+
+    /// The `.rrd` file being written (requested or fallback), if any.
+    pub fn rrd_path(&self) -> Option<&Path> {
+        self.inner.as_ref().and_then(|i| i.rrd_path.as_deref())
+    }
+
+    /// Logs what does not move (as static data): link primitives, board, camera pinhole,
+    /// desired image paths, obstacles. Call once, before the first [`Self::log_scene`].
+    pub fn log_static(&mut self, scene: &StaticScene) -> Result<(), RecorderError> {
+        match &mut self.inner {
+            None => Ok(()),
+            Some(inner) => inner.log_static(scene),
+        }
+    }
+
+    /// Logs one snapshot of the moving scene at time `frame.t` on the `sim_time` timeline.
+    pub fn log_scene(&mut self, frame: &SceneFrame) -> Result<(), RecorderError> {
+        match &mut self.inner {
+            None => Ok(()),
+            Some(inner) => inner.log_scene(frame),
+        }
+    }
+
+    /// Logs one sample of the plotted signals (see [`SeriesFrame`] for the entity table).
+    pub fn log_series(&mut self, frame: &SeriesFrame) -> Result<(), RecorderError> {
+        match &mut self.inner {
+            None => Ok(()),
+            Some(inner) => inner.log_series(frame),
+        }
+    }
+
+    /// Flushes everything and closes the stream; for a file sink the `.rrd` is complete when
+    /// this returns. (Dropping the recorder also completes the file, but hides errors.)
+    pub fn finish(self) -> Result<(), RecorderError> {
+        let Some(inner) = self.inner else {
+            return Ok(());
+        };
+        let timeout = if inner.rrd_path.is_some() {
+            Duration::MAX
+        } else {
+            GRPC_FLUSH_TIMEOUT
+        };
+        let result =
+            inner
+                .rec
+                .flush_with_timeout(timeout)
+                .map_err(|err| RecorderError::RerunFlush {
+                    sink: inner.sink.clone(),
+                    message: err.to_string(),
+                });
+        // Dropping the last handle joins the batcher and file-writer threads (writes the footer).
+        drop(inner);
+        result
+    }
+}
+
+/// Creates the parent directory and a file-backed stream.
+fn save(builder: RecordingStreamBuilder, path: &Path) -> Result<RecordingStream, RecorderError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| RecorderError::Io {
+            action: "creating the directory of",
+            path: path.to_path_buf(),
+            source,
+        })?;
+    }
+    builder
+        .save(path)
+        .map_err(|source| RecorderError::RerunSave {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+/// Checks that `url` is a proxy URL (outer error) and that something accepts TCP connections
+/// at its host and port (inner error, a reason). The gRPC sink itself connects lazily and
+/// would silently drop everything, hence the probe.
+fn probe_viewer(url: &str) -> Result<Result<(), String>, RecorderError> {
+    use rerun::external::re_uri::RedapUri;
+    let uri: RedapUri = url.parse().map_err(|err| RecorderError::RerunConnect {
+        url: url.to_owned(),
+        source: rerun::RecordingStreamError::UriError(err),
+    })?;
+    let RedapUri::Proxy(proxy) = uri else {
+        return Err(RecorderError::RerunConnect {
+            url: url.to_owned(),
+            source: rerun::RecordingStreamError::NotAProxyEndpoint,
+        });
+    };
+    let host = proxy.origin.format_host();
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    let addrs = match (host, proxy.origin.port).to_socket_addrs() {
+        Ok(addrs) => addrs.collect::<Vec<_>>(),
+        Err(err) => return Ok(Err(format!("cannot resolve {host}: {err}"))),
+    };
+    let mut last_err = format!("{host} resolves to no address");
+    for addr in addrs {
+        match TcpStream::connect_timeout(&addr, CONNECT_PROBE_TIMEOUT) {
+            Ok(_) => return Ok(Ok(())),
+            Err(err) => last_err = format!("{addr}: {err}"),
+        }
+    }
+    Ok(Err(last_err))
+}
+
+fn first_line(s: &str) -> &str {
+    s.lines().next().unwrap_or(s).trim()
+}
+
+/// Keeps letters, digits, `_`, `-`, `.`; anything else becomes `_`, so names are valid
+/// entity-path parts.
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() || s.chars().all(|c| c == '.') {
+        format!("_{s}")
+    } else {
+        s
+    }
+}
+
+/// Features are numbered from 1, as in the trace (`u1`, `visible1`) and the summary.
+fn feature_label(i: usize) -> String {
+    format!("f{}", i + 1)
+}
+
+impl Inner {
+    fn log_err(entity: &str) -> impl FnOnce(rerun::RecordingStreamError) -> RecorderError + '_ {
+        move |source| RecorderError::RerunLog {
+            entity: entity.to_owned(),
+            source,
+        }
+    }
+
+    fn log_static_at(
+        &self,
+        entity: &str,
+        archetype: &impl rerun::AsComponents,
+    ) -> Result<(), RecorderError> {
+        self.rec
+            .log_static(entity, archetype)
+            .map_err(Self::log_err(entity))
+    }
+
+    fn log_at(
+        &self,
+        entity: &str,
+        archetype: &impl rerun::AsComponents,
+    ) -> Result<(), RecorderError> {
+        self.rec
+            .log(entity, archetype)
+            .map_err(Self::log_err(entity))
+    }
+
+    fn color(&self, i: usize) -> [u8; 3] {
+        self.feature_colors
+            .get(i)
+            .copied()
+            .unwrap_or(PALETTE[i % PALETTE.len()])
+    }
+
+    fn link_path(&mut self, i: usize) -> &str {
+        while self.link_paths.len() <= i {
+            let n = self.link_paths.len();
+            self.link_paths.push(format!("{ROBOT}/link{n}"));
+        }
+        &self.link_paths[i]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sanitize_keeps_valid_parts() {
+        assert_eq!(sanitize("shoulder_link"), "shoulder_link");
+        assert_eq!(sanitize("a b/c"), "a_b_c");
+        assert_eq!(sanitize(""), "_");
+        assert_eq!(sanitize(".."), "_..");
+    }
+
+    #[test]
+    fn malformed_connect_url_is_an_error() {
+        let r = RerunRecorder::new(
+            RerunSink::Connect {
+                url: "not a url".into(),
+            },
+            "test",
+            Path::new("/nonexistent/x.rrd"),
+        );
+        assert!(
+            matches!(r, Err(RecorderError::RerunConnect { .. })),
+            "{r:?}"
+        );
+    }
+}
