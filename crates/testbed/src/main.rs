@@ -97,13 +97,15 @@ struct StudyArgs {
 #[command(
     mut_arg("duration", |a| a.help("Override the study's duration of each run (s)")),
     mut_arg("csv", |a| a.help(
-        "CSV output (default: out/table5.csv under the repository root)"
+        "CSV output (default: out/STUDY.csv under the repository root; with several studies, FILE's name gets _STUDY before its extension)"
     )),
 )]
 struct Table5Args {
-    /// Study file: scenarios/NAME.toml or a path.
-    #[arg(long, default_value = "table5")]
-    study: String,
+    /// Study file: scenarios/NAME.toml or a path; repeat for several (default: both protocols,
+    /// table5 = the paper's 30 Hz loop with the torque held between frames, then table5_1khz =
+    /// the 1 kHz loop on extrapolated pixels).
+    #[arg(long = "study", value_name = "NAME")]
+    studies: Vec<String>,
     #[command(flatten)]
     common: StudyArgs,
 }
@@ -121,7 +123,8 @@ struct SweepArgs {
     scenario: String,
     /// A grid parameter, KEY=V1,V2,... (repeat for a Cartesian product). Keys: lambda, k_y,
     /// k_s_scale, alpha1, noise_px, latency_frames, drop_probability, psi_k_inv, psi_z_inv,
-    /// psi_d_inv, image_scale, dynamics_scale, substeps.
+    /// psi_d_inv, image_scale, dynamics_scale, substeps, image_unit_px (the image unit with K_y
+    /// and the Q̂⁺ damping converted so that IBUVS-A is unchanged; applied last).
     #[arg(long = "param", value_name = "KEY=V1,V2,...")]
     params: Vec<String>,
     /// Monte Carlo runs per grid point: the TRUE camera pose is perturbed, run k seeded with the
@@ -338,44 +341,99 @@ impl StudyArgs {
     }
 }
 
+/// The studies `testbed table5` runs without `--study`: the paper's protocol, then the 1 kHz one.
+const DEFAULT_TABLE5_STUDIES: [&str; 2] = ["table5", "table5_1khz"];
+
+/// The CSV of study `stem` (`index` of `count`): `--csv FILE` for one study, FILE with
+/// `_STEM` before its extension for several, else `out/STEM.csv`.
+fn table5_csv_path(
+    csv: Option<&std::path::Path>,
+    root: &std::path::Path,
+    stem: &str,
+    count: usize,
+) -> PathBuf {
+    match csv {
+        Some(p) if count == 1 => p.to_path_buf(),
+        Some(p) => {
+            let base = p
+                .file_stem()
+                .map_or("table5".into(), |s| s.to_string_lossy());
+            let name = match p.extension() {
+                Some(e) => format!("{base}_{stem}.{}", e.to_string_lossy()),
+                None => format!("{base}_{stem}"),
+            };
+            p.with_file_name(name)
+        }
+        None => root.join("out").join(format!("{stem}.csv")),
+    }
+}
+
 fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
     use testbed::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
     let common = &args.common;
     common.check()?;
-    let t = Table5::load(&args.study, root)?;
-    let duration = common.duration.unwrap_or(t.study.duration);
-    for n in &t.notes {
-        eprintln!("note: {n}");
-    }
-    let jobs = t.jobs();
-    let opts = ParallelOptions {
-        threads: common.jobs,
-        duration: Some(duration),
-        threshold_px: t.study.threshold_px,
-        progress: true,
-        stop: stop_flag(),
-        run_timeout: common.run_timeout(duration)?,
+    let names: Vec<String> = if args.studies.is_empty() {
+        DEFAULT_TABLE5_STUDIES
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    } else {
+        args.studies.clone()
     };
-    eprintln!(
-        "table5: {} runs of {duration} s on {} threads ({} from {})",
-        jobs.len(),
-        testbed::study::thread_count(common.jobs),
-        t.study.base,
-        t.path.display()
-    );
-    let batch = run_parallel(jobs, &opts)?;
-    let (wall, threads, rate) = (batch.wall_s, batch.threads, batch.runs_per_second());
-    let report = Table5Report::new(&t, duration, batch.outcomes);
-    print!("{}", report.render_table());
-    println!();
-    print!("{}", report.render_claims());
-    let csv = common.csv_or(|| root.join("out").join("table5.csv"));
-    write_file(&csv, &report.csv())?;
-    println!(
-        "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
-        report.rows.len() * 3,
-        csv.display()
-    );
+    // Load every study first: a bad file fails before any run.
+    let studies = names
+        .iter()
+        .map(|n| Table5::load(n, root))
+        .collect::<Result<Vec<_>>>()?;
+    let stop = stop_flag();
+    let mut reports = Vec::new();
+    for t in &studies {
+        let duration = common.duration.unwrap_or(t.study.duration);
+        let stem = t
+            .path
+            .file_stem()
+            .map_or("table5".into(), |s| s.to_string_lossy().into_owned());
+        for n in &t.notes {
+            eprintln!("note ({stem}): {n}");
+        }
+        let jobs = t.jobs();
+        let opts = ParallelOptions {
+            threads: common.jobs,
+            duration: Some(duration),
+            threshold_px: t.study.threshold_px,
+            progress: true,
+            stop: stop.clone(),
+            run_timeout: common.run_timeout(duration)?,
+        };
+        eprintln!(
+            "table5 {stem}: {} runs of {duration} s on {} threads ({} from {})",
+            jobs.len(),
+            testbed::study::thread_count(common.jobs),
+            t.study.base,
+            t.path.display()
+        );
+        let batch = run_parallel(jobs, &opts)?;
+        let (wall, threads, rate) = (batch.wall_s, batch.threads, batch.runs_per_second());
+        let report = Table5Report::new(t, duration, batch.outcomes);
+        println!("== {stem}: {}", t.study.description);
+        print!("{}", report.render_table());
+        println!();
+        print!("{}", report.render_claims());
+        let csv = table5_csv_path(common.csv.as_deref(), root, &stem, studies.len());
+        write_file(&csv, &report.csv())?;
+        println!(
+            "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
+            report.rows.len() * 3,
+            csv.display()
+        );
+        println!();
+        reports.push((stem, report));
+    }
+    if reports.len() > 1 {
+        let named: Vec<(&str, &Table5Report)> =
+            reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
+        print!("{}", Table5Report::render_side_by_side(&named));
+    }
     Ok(())
 }
 

@@ -27,4 +27,4 @@ pub use sweep::{
     draw_perturbation, perturb_camera,
 };
 pub use table5::{Table5, Table5Scheme};
-pub use table5_report::{Claim, LOG_LAW_TOLERANCE, Table5Cell, Table5Report};
+pub use table5_report::{Claim, LOG_LAW_TOLERANCE, Table5Cell, Table5Report, WITHIN_PAPER};

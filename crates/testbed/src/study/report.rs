@@ -127,7 +127,7 @@ fn sweep_csv_header(spec: &SweepSpec) -> String {
         s.push_str(g.key.name());
     }
     s.push_str(",noise_px,prior_scale,cam_dx_m,cam_dy_m,cam_dz_m,cam_rx_rad,cam_ry_rad,cam_rz_rad");
-    s.push_str(",success,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,rms_error_last_10s_px,clamp_events,clamp_fraction,features_lost,frames,frames_dropped,warnings,simulated_s,wall_s,real_time_factor,stopped_early,error\n");
+    s.push_str(",success,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,rms_error_last_10s_px,clamp_events,clamp_fraction,features_lost,frames,frames_dropped,warnings,simulated_s,wall_s,real_time_factor,stopped_early,error,peak_torque_max_nm,max_velocity_ratio,steps_over_velocity_limit\n");
     s
 }
 
@@ -158,7 +158,7 @@ fn sweep_csv_results(s: &mut String, o: &Outcome) {
     let sm = st.map(|r| &r.summary);
     let _ = writeln!(
         s,
-        ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        ",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         o.success(),
         csv_num(st.and_then(|r| r.convergent_time_s)),
         csv_num(st.and_then(|r| r.settled_time_s)),
@@ -178,7 +178,27 @@ fn sweep_csv_results(s: &mut String, o: &Outcome) {
         csv_num(sm.map(|s| s.real_time_factor)),
         csv_stopped_early(sm),
         csv_error(o),
+        csv_num(sm.map(|s| s.peak_torque.iter().fold(0.0f64, |m, t| m.max(t.abs())))),
+        csv_num(sm.map(max_velocity_ratio)),
+        sm.map_or(String::new(), |s| s
+            .limits
+            .joints
+            .iter()
+            .map(|j| j.steps_over_velocity_limit)
+            .sum::<u64>()
+            .to_string()),
     );
+}
+
+/// The largest |q̇| / velocity limit over the joints (NaN without limits): above 1 a joint
+/// broke its velocity limit, far above it the loop oscillates or diverges.
+fn max_velocity_ratio(s: &Summary) -> f64 {
+    s.limits
+        .joints
+        .iter()
+        .filter(|j| j.velocity_limit > 0.0)
+        .map(|j| j.max_abs_velocity / j.velocity_limit)
+        .fold(f64::NAN, f64::max)
 }
 
 /// The sweep's printed statistics: overall, and per grid point when there are several.

@@ -40,13 +40,20 @@ pub enum ParamKey {
     ImageScale,
     /// θ̂_d(0) scale (`controller.prior.dynamics_scale`).
     DynamicsScale,
+    /// The image unit (px per controller unit) with the unit-carrying gains converted so that
+    /// the α1 = 1 law (IBUVS-A) is the same law: `image_scale` = v, K_y × (v / s)², the Q̂⁺
+    /// damping (`sigma_threshold`, `mu_max`) × s / v, s = the scenario's unit (the prior's
+    /// nominal focal length for `"prior"`). For α1 < 1 the fractional term still changes, by
+    /// (v / |Δy|)^(1 − α1): the F/A map's unit axis. Applied after every other grid key, so
+    /// `k_y` is the gain in the scenario's own unit.
+    ImageUnitPx,
     /// rapier substeps (`plant.substeps`), an integer.
     Substeps,
 }
 
 impl ParamKey {
     /// Every key with its command-line name.
-    pub const ALL: [(Self, &'static str); 13] = [
+    pub const ALL: [(Self, &'static str); 14] = [
         (Self::Lambda, "lambda"),
         (Self::KY, "k_y"),
         (Self::KsScale, "k_s_scale"),
@@ -59,6 +66,7 @@ impl ParamKey {
         (Self::PsiDInv, "psi_d_inv"),
         (Self::ImageScale, "image_scale"),
         (Self::DynamicsScale, "dynamics_scale"),
+        (Self::ImageUnitPx, "image_unit_px"),
         (Self::Substeps, "substeps"),
     ];
 
@@ -139,6 +147,22 @@ impl ParamKey {
             Self::LatencyFrames => s.sensor.latency_frames = v as usize,
             Self::DropProbability => s.sensor.drop_probability = v,
             Self::DynamicsScale => s.controller.prior.dynamics_scale = v,
+            Self::ImageUnitPx => {
+                if !(v.is_finite() && v > 0.0) {
+                    bail!("sweep parameter `{name}`: must be a positive number of pixels, got {v}");
+                }
+                let prior_f = vs_scenario::prior_focal_px(&s.controller.prior);
+                let c = ibuvs_of(scheme, name, file)?;
+                let old = match c.units.image_scale {
+                    vs_control::UnitSource::Prior => prior_f,
+                    vs_control::UnitSource::Explicit => c.image_scale,
+                };
+                let r = v / old;
+                c.set_image_scale(v);
+                c.k_y *= r * r;
+                c.sigma_threshold /= r;
+                c.mu_max /= r;
+            }
             Self::Substeps => s.plant.substeps = v as usize,
         }
         Ok(())
@@ -233,20 +257,10 @@ pub struct SweepRun {
 /// Stream of the Monte Carlo draws (the sensor uses stream 0 of the same seed).
 const MC_STREAM: u64 = 0x1b0f5;
 
-// TODO(lead): one 3x4→isometry conversion
 /// The isometry of a 3×4 `[R | t]` transform; errors name `field` when R is not a rotation.
 fn isometry_of(t: &Transform3x4, field: &str) -> Result<Isometry3<f64>> {
-    let rows = [
-        [t[0][0], t[0][1], t[0][2]],
-        [t[1][0], t[1][1], t[1][2]],
-        [t[2][0], t[2][1], t[2][2]],
-    ];
-    let (rot, _) =
-        vs_vision::rotation_from_rows(rows).map_err(|e| anyhow!("field `{field}`: {e}"))?;
-    Ok(Isometry3::from_parts(
-        Translation3::new(t[0][3], t[1][3], t[2][3]),
-        UnitQuaternion::from_rotation_matrix(&rot),
-    ))
+    // The testbed's one 3×4 → isometry conversion (its re-orthonormalisation notes unused here).
+    crate::setup::isometry(t, field, &mut Vec::new())
 }
 
 /// The 3×4 `[R | t]` transform of an isometry.
@@ -383,7 +397,11 @@ impl SweepSpec {
         if let Some(f) = self.prior_scale {
             sc.controller.prior.dynamics_scale = f;
         }
-        for (key, v) in params {
+        // The unit conversion last: it converts the K_y the other keys left.
+        let (unit, others): (Vec<_>, Vec<_>) = params
+            .iter()
+            .partition(|(k, _)| *k == ParamKey::ImageUnitPx);
+        for (key, v) in others.iter().chain(&unit) {
             key.apply(sc, *v, file)?;
         }
         let perturbation = match &self.monte_carlo {
@@ -507,6 +525,39 @@ mod tests {
         }
         let e = format!("{:#}", GridParam::parse("nope=1").unwrap_err());
         assert!(e.contains("psi_k_inv"), "{e}");
+    }
+
+    #[test]
+    fn image_unit_converts_the_gains_after_k_y() {
+        let root = crate::repo_root();
+        let path = vs_scenario::resolve("table5_base", &root).unwrap();
+        let base = vs_scenario::load(&path, &root).unwrap();
+        let spec = SweepSpec {
+            // Given unit first: it is still applied after k_y.
+            grid: vec![
+                GridParam::parse("image_unit_px=70").unwrap(),
+                GridParam::parse("k_y=0.5").unwrap(),
+            ],
+            ..SweepSpec::default()
+        };
+        let (_, jobs) = spec.prepare(&base).unwrap();
+        let SchemeSpec::Ibuvs(b) = &base.scenario.controller.scheme else {
+            panic!("not IBUVS")
+        };
+        let SchemeSpec::Ibuvs(c) = &jobs[0].scenario.scenario.controller.scheme else {
+            panic!("not IBUVS")
+        };
+        // The prior's 700 px → 70 px: r = 0.1.
+        assert_eq!(c.units.image_scale, vs_control::UnitSource::Explicit);
+        assert_eq!(c.image_scale, 70.0);
+        assert!((c.k_y - 0.5 * 0.01).abs() < 1e-12, "{}", c.k_y);
+        assert!((c.sigma_threshold - b.sigma_threshold * 10.0).abs() < 1e-12);
+        assert!((c.mu_max - b.mu_max * 10.0).abs() < 1e-12);
+        let bad = SweepSpec {
+            grid: vec![GridParam::parse("image_unit_px=0").unwrap()],
+            ..SweepSpec::default()
+        };
+        assert!(format!("{:#}", bad.prepare(&base).unwrap_err()).contains("positive"));
     }
 
     #[test]

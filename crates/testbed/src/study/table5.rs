@@ -322,3 +322,76 @@ impl Table5 {
         jobs
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{SimOptions, Simulation, World};
+
+    /// Control updates of `t`'s group 1 `scheme` over `seconds` simulated.
+    fn updates_over(t: &Table5, scheme: Table5Scheme, seconds: f64) -> u64 {
+        let world = World::build(t.scenario(0, scheme)).unwrap();
+        let mut sim = Simulation::new(world, SimOptions::default()).unwrap();
+        sim.run_until(seconds).unwrap();
+        sim.state().metrics.updates
+    }
+
+    #[test]
+    fn paper_protocol_study_updates_on_frames() {
+        let root = crate::repo_root();
+        let t = Table5::load("table5", &root).unwrap();
+        let c = &t.base.scenario.controller;
+        assert_eq!(c.update_on, vs_scenario::UpdateOn::Frame);
+        assert_eq!(c.rate_hz, t.base.scenario.sensor.frame_rate_hz);
+        assert_eq!(t.study.groups.len(), 7);
+        assert!(t.notes.is_empty(), "templates drifted: {:?}", t.notes);
+        // One update at t = 0 and one per 30 Hz frame: about 30 per simulated second.
+        for scheme in [Table5Scheme::A, Table5Scheme::F] {
+            let n = updates_over(&t, scheme, 1.0);
+            assert!(
+                (29..=32).contains(&n),
+                "{}: {n} updates in 1 s",
+                scheme.name()
+            );
+        }
+    }
+
+    #[test]
+    fn both_protocols_start_where_experiment_2_starts() {
+        let root = crate::repo_root();
+        let paper = Table5::load("table5", &root).unwrap();
+        let fast = Table5::load("table5_1khz", &root).unwrap();
+        let exp2 = vs_scenario::load(&vs_scenario::resolve("eth_cam2", &root).unwrap(), &root)
+            .unwrap()
+            .scenario;
+        for t in [&paper, &fast] {
+            let s = &t.base.scenario;
+            assert_eq!(s.robot.initial_q, exp2.robot.initial_q);
+            assert_eq!(s.trajectory.center_q, exp2.trajectory.center_q);
+            assert_eq!(s.trajectory.radius, exp2.trajectory.radius);
+            assert_eq!(s.trajectory.phase, exp2.trajectory.phase);
+            // No controller unit from the true camera: both from the prior.
+            for cfg in [&t.study.ibuvs_a, &t.study.ibuvs_aag, &t.study.ibuvs_f] {
+                assert_eq!(cfg.units.image_scale, vs_control::UnitSource::Prior);
+            }
+        }
+        // (66)'s error unit from the prior too, in both studies.
+        for t in [&paper, &fast] {
+            assert!(matches!(
+                t.study.ibuvs_aag.gain,
+                GainSchedule::Adaptive { .. }
+            ));
+            assert_eq!(
+                t.study.ibuvs_aag.units.error_unit_px,
+                vs_control::UnitSource::Prior
+            );
+        }
+        assert_eq!(
+            fast.base.scenario.controller.update_on,
+            vs_scenario::UpdateOn::Clock
+        );
+        // 1 kHz: an update every physics step.
+        let n = updates_over(&fast, Table5Scheme::A, 0.1);
+        assert!((99..=101).contains(&n), "{n} updates in 0.1 s");
+    }
+}

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use vs_control::GainSchedule;
+use vs_control::{GainSchedule, UnitSource};
 use vs_scenario::{Table5Group, Table5Study};
 
 use super::pool::Outcome;
@@ -32,6 +32,9 @@ pub struct Table5Report {
     pub duration: f64,
     /// Per group, the cells of A, AAG, F.
     pub rows: Vec<[Table5Cell; 3]>,
+    /// The AAG gain's error unit as the controller gets it (px): the template's number, or the
+    /// prior's nominal focal length for `"prior"`.
+    pub error_unit_px: Option<f64>,
 }
 
 /// A claim of the paper checked against numbers.
@@ -73,6 +76,9 @@ fn cell_text(c: &Table5Cell) -> String {
 /// Tolerance of claim (d): |t / (ln(e0/threshold)/λ) − 1| within this in every group.
 pub const LOG_LAW_TOLERANCE: f64 = 0.25;
 
+/// The goal of issue 11 for IBUVS-A and IBUVS-AAG: within this fraction of the paper's times.
+pub const WITHIN_PAPER: f64 = 0.25;
+
 impl Table5Report {
     /// Reads the outcomes of [`Table5::jobs`] (same order).
     pub fn new(t: &Table5, duration: f64, outcomes: Vec<Outcome>) -> Self {
@@ -100,11 +106,102 @@ impl Table5Report {
                 })
             })
             .collect();
+        let error_unit_px = match t.study.ibuvs_aag.gain {
+            GainSchedule::Adaptive { error_unit_px, .. } => {
+                Some(match t.study.ibuvs_aag.units.error_unit_px {
+                    UnitSource::Prior => {
+                        vs_scenario::prior_focal_px(&t.base.scenario.controller.prior)
+                    }
+                    UnitSource::Explicit => error_unit_px,
+                })
+            }
+            GainSchedule::Constant { .. } => None,
+        };
         Self {
             study: t.study.clone(),
             duration,
             rows,
+            error_unit_px,
         }
+    }
+
+    /// Several studies' times beside the paper's, one line per group: per scheme the paper's
+    /// time, then each study's time and its deviation from the paper's; under it, per study,
+    /// which claims hold.
+    pub fn render_side_by_side(reports: &[(&str, &Table5Report)]) -> String {
+        let mut s = String::from(
+            "Convergent times (s) beside the paper's; (±%) = deviation from the paper's time\n",
+        );
+        let mut head = format!("{:>5}", "group");
+        for scheme in Table5Scheme::ALL {
+            let _ = write!(head, " | {:>9} paper", scheme.name());
+            for (name, _) in reports {
+                let _ = write!(head, " {:>18}", name);
+            }
+        }
+        let _ = writeln!(s, "{head}");
+        let _ = writeln!(s, "{}", "-".repeat(head.chars().count()));
+        let groups = reports.iter().map(|(_, r)| r.rows.len()).min().unwrap_or(0);
+        for g in 0..groups {
+            let _ = write!(s, "{:>5}", g + 1);
+            for k in 0..3 {
+                let _ = write!(s, " | {:>15.3}", reports[0].1.rows[g][k].paper_s);
+                for (_, r) in reports {
+                    let c = &r.rows[g][k];
+                    let text = match c.ours_s {
+                        Some(t) => format!("{t:.3} ({:+.0} %)", 100.0 * (t / c.paper_s - 1.0)),
+                        None => cell_text(c),
+                    };
+                    let _ = write!(s, " {text:>18}");
+                }
+            }
+            s.push('\n');
+        }
+        for (name, r) in reports {
+            let verdicts: Vec<String> = r
+                .claims()
+                .iter()
+                .map(|c| {
+                    let tag = c.statement.split(' ').next().unwrap_or("?");
+                    format!("{tag} {}/{}", c.ours.0, c.ours.1)
+                })
+                .collect();
+            let within: Vec<String> = ["A", "AAG"]
+                .iter()
+                .enumerate()
+                .map(|(k, n)| {
+                    let ok = r.within_of_paper(k, WITHIN_PAPER);
+                    format!(
+                        "{n} within {:.0} % of the paper in {}/{}",
+                        100.0 * WITHIN_PAPER,
+                        ok.len(),
+                        r.rows.len()
+                    )
+                })
+                .collect();
+            let _ = writeln!(
+                s,
+                "  {name}: claims {}; {}",
+                verdicts.join(", "),
+                within.join(", ")
+            );
+        }
+        s
+    }
+
+    /// The groups (1-based) where scheme column `k`'s time is within `tol` (a fraction) of the
+    /// paper's.
+    pub fn within_of_paper(&self, k: usize, tol: f64) -> Vec<usize> {
+        self.rows
+            .iter()
+            .enumerate()
+            .filter(|(_, row)| {
+                row[k]
+                    .ours_s
+                    .is_some_and(|t| (t / row[k].paper_s - 1.0).abs() <= tol)
+            })
+            .map(|(i, _)| i + 1)
+            .collect()
     }
 
     /// The table in the paper's layout, ours beside the paper's.
@@ -384,10 +481,7 @@ impl Table5Report {
                 Some(g.aag[0]),
                 Some(g.aag[1]),
                 Some(g.aag[2]),
-                match self.study.ibuvs_aag.gain {
-                    GainSchedule::Adaptive { error_unit_px, .. } => Some(error_unit_px),
-                    GainSchedule::Constant { .. } => None,
-                },
+                self.error_unit_px,
             ],
         }
     }
