@@ -133,6 +133,7 @@ def main():
         "IBUVS-F vs IBUVS-A, paper protocol (30 Hz, torque held), Table 5 group 4 gains "
         "(lambda_A 0.23, lambda_F 0.05);\nimage unit 700 px = the prior's nominal focal length, K_y converted with the unit (IBUVS-A unchanged)",
         fontsize=10,
+        y=1.06,
     )
     fig.savefig(stem + ".png", dpi=110, bbox_inches="tight")
     print(f"wrote {stem}.csv and {stem}.png")

@@ -36,7 +36,7 @@ fn world(alpha1: f64, lambda: f64) -> World {
         };
         cfg.gain = GainSchedule::Constant { lambda };
         // The proof's setting in pixel units, independent of eth_cam2's tuning.
-        cfg.image_scale = 1.0;
+        cfg.set_image_scale(1.0);
         cfg.sigma_threshold = 1e-6;
         cfg.k_y = 1e-3;
         cfg.k_s = vec![3.0, 3.0, 3.0, 1.0, 1.0, 1.0];

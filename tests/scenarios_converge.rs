@@ -208,3 +208,39 @@ fn summary_does_not_depend_on_keeping_samples() {
     assert_eq!(with.rms_error_last_10s_px, without.rms_error_last_10s_px);
     assert_eq!(with.convergent_time_s, without.convergent_time_s);
 }
+
+#[test]
+fn paper_scenarios_use_the_calibration_free_frame_adapted_robust_law() {
+    // Issue 11: units from the controller's prior, (45)-(46) on measured frames only, and the
+    // stacked law with σ-modification and projection of θ̂_k (tests/long_run.rs measures why).
+    use vs_control::{AdaptOn, LawMode, UnitSource};
+    use vs_scenario::SchemeSpec;
+    let root = common::repo();
+    let load =
+        |n: &str| vs_scenario::load(&root.join(format!("scenarios/{n}.toml")), &root).unwrap();
+    for n in [
+        "eth_cam1",
+        "eth_cam2",
+        "eth_cam2_long",
+        "eih_pose1",
+        "eih_pose2",
+        "eih_pose3",
+    ] {
+        let l = load(n);
+        let SchemeSpec::Ibuvs(c) = &l.scenario.controller.scheme else {
+            panic!("{n} runs IBUVS")
+        };
+        assert_eq!(c.units.image_scale, UnitSource::Prior, "{n}: image_scale");
+        assert_eq!(c.adapt_on, AdaptOn::Frames, "{n}: adapt_on");
+        assert_eq!(c.law, LawMode::Stacked, "{n}: law");
+        assert!(c.robust.sigma_k > 0.0, "{n}: σ-modification of (45)");
+        assert!(c.robust.projection_k.is_some(), "{n}: projection of θ̂_k");
+    }
+    // The long-run copy runs eth_cam2's controller and set-up, only longer.
+    let (short, long) = (load("eth_cam2").scenario, load("eth_cam2_long").scenario);
+    assert_eq!(short.controller, long.controller);
+    assert_eq!(short.plant, long.plant);
+    assert_eq!(short.trajectory, long.trajectory);
+    assert_eq!(short.robot, long.robot);
+    assert_eq!(short.mounting, long.mounting);
+}

@@ -1,5 +1,5 @@
-//! Issue 12: what rapier's substeps buy on a closed-loop run. eth_cam2 for 10 s with 1, 2 and
-//! 4 substeps; along each run's own trajectory, every 10th physics step is checked against an
+//! Issue 12: what rapier's substeps buy on a closed-loop run. eth_cam2 (eye-to-hand) and
+//! eih_pose1 (eye-in-hand) for 10 s each with 1, 2 and 4 substeps; along each run's own trajectory, every 10th physics step is checked against an
 //! RK4 integration (4 × 0.25 ms) of the URDF's dynamics plus the armature from the same state
 //! with the same held torque: the one-step error in q̇ is the plant's dynamics error where the
 //! controller actually drives it. The closed-loop figures (final and RMS error) are printed
@@ -80,13 +80,13 @@ fn rk4(
     v.as_slice().to_vec()
 }
 
-#[test]
-fn substeps_against_rk4_along_the_closed_loop() {
+fn substeps_against_rk4(scenario: &str) {
     let root = common::repo();
     let model = common::mico();
     let mut rows = Vec::new();
     for substeps in [1usize, 2, 4] {
-        let mut l = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
+        let mut l =
+            vs_scenario::load(&root.join(format!("scenarios/{scenario}.toml")), &root).unwrap();
         l.scenario.plant.substeps = substeps;
         let arm = l.scenario.plant.armature.clone();
         let dt = l.scenario.plant.dt;
@@ -118,7 +118,7 @@ fn substeps_against_rk4_along_the_closed_loop() {
         }
         let rms = (sum_sq / n as f64).sqrt();
         println!(
-            "FIGURES substeps {substeps}: one-step |Δq̇ − Δq̇_RK4| max {max_err:.3e} rad/s, RMS {rms:.3e} rad/s (largest |Δq̇| in a step {max_step:.3e} rad/s); closed loop: final {:.4} px, RMS {:.4} px, RMS last 10 s {:.4} px, convergent {:?} s",
+            "FIGURES {scenario}, substeps {substeps}: one-step |Δq̇ − Δq̇_RK4| max {max_err:.3e} rad/s, RMS {rms:.3e} rad/s (largest |Δq̇| in a step {max_step:.3e} rad/s); closed loop: final {:.4} px, RMS {:.4} px, RMS last 10 s {:.4} px, convergent {:?} s",
             s.final_error_px, s.rms_error_px, s.rms_error_last_10s_px, s.convergent_time_s
         );
         assert!(s.complete);
@@ -127,6 +127,25 @@ fn substeps_against_rk4_along_the_closed_loop() {
     // More substeps track the model better along the same task (a first-order integrator).
     assert!(
         rows[2].2 < rows[0].2,
-        "4 substeps should be closer to RK4 than 1: {rows:?}"
+        "{scenario}: 4 substeps should be closer to RK4 than 1: {rows:?}"
     );
+    // And the closed-loop outcome does not depend on them beyond what a camera could resolve
+    // (0.05 px, a twentieth of the pixel quantum; the scenarios run 1 substep).
+    let spread = rows.iter().map(|r| r.3).fold(f64::NEG_INFINITY, f64::max)
+        - rows.iter().map(|r| r.3).fold(f64::INFINITY, f64::min);
+    println!("FIGURES {scenario}: final error spread over substeps 1/2/4: {spread:.2e} px");
+    assert!(
+        spread < 0.05,
+        "{scenario}: the final error depends on the substeps by {spread} px"
+    );
+}
+
+#[test]
+fn eye_to_hand_substeps_against_rk4_along_the_closed_loop() {
+    substeps_against_rk4("eth_cam2");
+}
+
+#[test]
+fn eye_in_hand_substeps_against_rk4_along_the_closed_loop() {
+    substeps_against_rk4("eih_pose1");
 }

@@ -12,10 +12,16 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// eth_cam2 with the line starting with `key` replaced by `line` (appended to the scheme table
-/// when no line starts with it).
+/// The pre-issue-11 eth_cam2 (explicit units, default options), frozen in tests/data so that
+/// these tests do not follow the shipped scenario's tuning.
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/eth_cam2_explicit_units.toml")
+}
+
+/// The fixture with the line starting with `key` replaced by `line` (appended to the scheme
+/// table when no line starts with it).
 fn eth_cam2_with(key: &str, line: &str) -> Result<LoadedScenario, ScenarioError> {
-    let path = root().join("scenarios/eth_cam2.toml");
+    let path = fixture();
     let text = std::fs::read_to_string(&path).unwrap();
     let text = match text.lines().find(|l| l.starts_with(key)) {
         Some(old) => text.replacen(old, line, 1),
@@ -197,7 +203,7 @@ fn controller_options_parse_with_defaults_and_errors_name_the_field() {
     assert_eq!(today.law, vs_control::LawMode::Stacked);
     assert_eq!(today.adapt_on, vs_control::AdaptOn::EveryUpdate);
     assert_eq!(today.robust, vs_control::RobustAdaptation::default());
-    let path = root().join("scenarios/eth_cam2.toml");
+    let path = fixture();
     let base = std::fs::read_to_string(&path).unwrap();
     let with_robust = |body: &str| {
         let text = base.replacen(
@@ -246,7 +252,7 @@ fn controller_options_parse_with_defaults_and_errors_name_the_field() {
 }
 
 #[test]
-fn every_shipped_scenario_still_parses_with_explicit_units() {
+fn every_shipped_scenario_takes_its_image_unit_from_the_prior() {
     for e in std::fs::read_dir(root().join("scenarios")).unwrap() {
         let p = e.unwrap().path();
         let text = std::fs::read_to_string(&p).unwrap();
@@ -255,9 +261,24 @@ fn every_shipped_scenario_still_parses_with_explicit_units() {
         }
         let l = vs_scenario::load(&p, &root()).unwrap();
         if let SchemeSpec::Ibuvs(c) = &l.scenario.controller.scheme {
-            assert_eq!(c.units.image_scale, UnitSource::Explicit, "{}", p.display());
-            let (r, _) = resolve_controller_units(&l.scenario.controller).unwrap();
-            assert_eq!(r, l.scenario.controller.scheme, "{}", p.display());
+            assert_eq!(c.units.image_scale, UnitSource::Prior, "{}", p.display());
+            let (r, prov) = resolve_controller_units(&l.scenario.controller).unwrap();
+            let SchemeSpec::Ibuvs(r) = r else {
+                panic!("{}: the scheme changed kind", p.display())
+            };
+            let prior = &l.scenario.controller.prior.intrinsics;
+            assert_eq!(
+                r.image_scale,
+                (prior[0] * prior[1]).sqrt(),
+                "{}",
+                p.display()
+            );
+            assert_eq!(
+                prov[0].source,
+                "controller.prior.intrinsics",
+                "{}",
+                p.display()
+            );
         }
     }
 }

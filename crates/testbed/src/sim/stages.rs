@@ -83,8 +83,7 @@ impl Simulation {
     fn sense_encoders(&mut self, t: f64) {
         let s = &mut self.state;
         s.signals.t = t;
-        s.signals.q = s.plant.q();
-        s.signals.dq = s.plant.dq();
+        s.plant.read_encoders(&mut s.signals.q, &mut s.signals.dq);
     }
 
     /// Check: the watchdog on the plant's state, and the energy balance at its check rate.

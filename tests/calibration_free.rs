@@ -1,0 +1,252 @@
+//! Issue 11 part 1: no true calibration value reaches the controller.
+//!
+//! - The leak test: change the TRUE camera of a shipped scenario (focal lengths × 1.2, principal
+//!   point moved 20 px, a camera file written to a temporary directory) and the controller's
+//!   configuration as the World resolves it (the `controller` entry of `World::resolved`, the
+//!   scheme of `vs_scenario::resolve_controller_units`) and its initial estimates θ̂(0) are
+//!   unchanged, bit for bit, while the plant's camera did change.
+//! - No number of any shipped scenario's controller equals (within 0.5 %) a true calibration
+//!   value fx, fy, u0, v0 of `assets/cameras/*.toml`, and every image unit comes from the
+//!   controller's prior.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use testbed::World;
+use vs_scenario::SchemeSpec;
+
+/// The scenarios this test holds to the rule: every single-run file under `scenarios/`.
+fn shipped_scenarios() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(common::repo().join("scenarios"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+/// fx, fy, u0, v0 of every camera asset, with the file's name.
+fn calibration_values() -> Vec<(String, &'static str, f64)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(common::repo().join("assets/cameras"))
+        .unwrap()
+        .flatten()
+    {
+        let p = e.path();
+        if p.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let c = vs_vision::Camera::from_toml_file(&p).unwrap();
+        let name: String = p.file_name().unwrap().to_string_lossy().into();
+        for (key, v) in [("fx", c.fx), ("fy", c.fy), ("u0", c.u0), ("v0", c.v0)] {
+            out.push((name.clone(), key, v));
+        }
+    }
+    assert!(out.len() >= 8, "expected the C310 and C920 files");
+    out
+}
+
+/// The number of a `key = number  # comment` line.
+fn value_of(line: &str, key: &str) -> Option<f64> {
+    let rest = line
+        .trim_start()
+        .strip_prefix(key)?
+        .trim_start()
+        .strip_prefix('=')?;
+    let v = rest.split('#').next()?.trim();
+    v.parse().ok()
+}
+
+/// Every number in a JSON value, with its path.
+fn numbers(v: &serde_json::Value, path: &str, out: &mut Vec<(String, f64)>) {
+    match v {
+        serde_json::Value::Number(n) => out.push((path.to_string(), n.as_f64().unwrap())),
+        serde_json::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                numbers(x, &format!("{path}[{i}]"), out);
+            }
+        }
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                numbers(x, &format!("{path}.{k}"), out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// A copy of the camera file `file` with fx, fy × 1.2 and u0, v0 + 20 px, in a fresh temporary
+/// directory.
+fn perturbed_camera(file: &Path, tag: &str) -> PathBuf {
+    let text = std::fs::read_to_string(file).unwrap();
+    let mut changed = 0;
+    let lines: Vec<String> = text
+        .lines()
+        .map(|l| {
+            for (key, f) in [("fx", 1.2), ("fy", 1.2), ("u0", 0.0), ("v0", 0.0)] {
+                if let Some(v) = value_of(l, key) {
+                    changed += 1;
+                    let new = if f > 0.0 { v * f } else { v + 20.0 };
+                    return format!("{key} = {new:?}");
+                }
+            }
+            l.to_string()
+        })
+        .collect();
+    assert_eq!(changed, 4, "{}: fx, fy, u0, v0 lines", file.display());
+    let dir = std::env::temp_dir().join(format!(
+        "ibuvs_calibration_free_{}_{tag}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("camera.toml");
+    std::fs::write(&out, lines.join("\n") + "\n").unwrap();
+    out
+}
+
+#[test]
+fn changing_the_true_camera_leaves_the_controller_unchanged_bit_for_bit() {
+    let root = common::repo();
+    let mut checked = 0;
+    for path in shipped_scenarios() {
+        let Ok(loaded) = vs_scenario::load(&path, &root) else {
+            continue; // a study file (table5*): checked by the next test's text scan
+        };
+        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let camera_file = loaded.asset(&loaded.scenario.camera.file);
+        let mut other = loaded.clone();
+        other.scenario.camera.file = perturbed_camera(&camera_file, &stem)
+            .to_string_lossy()
+            .into_owned();
+
+        let resolve = |l: &vs_scenario::LoadedScenario| {
+            vs_scenario::resolve_controller_units(&l.scenario.controller).unwrap()
+        };
+        let (scheme_a, prov_a) = resolve(&loaded);
+        let (scheme_b, prov_b) = resolve(&other);
+        assert_eq!(scheme_a, scheme_b, "{stem}: resolved scheme");
+        assert_eq!(
+            serde_json::to_string(&prov_a).unwrap(),
+            serde_json::to_string(&prov_b).unwrap()
+        );
+
+        let a = World::build(loaded).unwrap();
+        let b = World::build(other).unwrap();
+        // The plant's camera did change...
+        for (key, f) in [("fx", 1.2), ("fy", 1.2)] {
+            let (va, vb) = (
+                a.resolved["camera"][key].as_f64().unwrap(),
+                b.resolved["camera"][key].as_f64().unwrap(),
+            );
+            assert!((vb - f * va).abs() < 1e-9, "{stem}: true {key} {va} → {vb}");
+        }
+        for key in ["u0", "v0"] {
+            let (va, vb) = (
+                a.resolved["camera"][key].as_f64().unwrap(),
+                b.resolved["camera"][key].as_f64().unwrap(),
+            );
+            assert!(
+                (vb - va - 20.0).abs() < 1e-9,
+                "{stem}: true {key} {va} → {vb}"
+            );
+        }
+        // ...and the controller, as resolved and as built, did not.
+        let (ca, cb) = (&a.resolved["controller"], &b.resolved["controller"]);
+        assert!(
+            ca.is_object(),
+            "{stem}: no controller entry in the resolved JSON"
+        );
+        assert_eq!(
+            serde_json::to_string(ca).unwrap(),
+            serde_json::to_string(cb).unwrap(),
+            "{stem}: the resolved controller depends on the true camera"
+        );
+        let (ea, eb) = (a.controller.estimates(), b.controller.estimates());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
+        assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");
+        assert_eq!(bits(&ea.2), bits(&eb.2), "{stem}: θ̂_z(0)");
+        println!(
+            "{stem}: true camera fx {} → {}, controller unchanged ({} bytes of resolved JSON, {} estimates)",
+            a.resolved["camera"]["fx"],
+            b.resolved["camera"]["fx"],
+            serde_json::to_string(ca).unwrap().len(),
+            ea.0.len() + ea.1.len() + ea.2.len()
+        );
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} scenarios checked");
+}
+
+#[test]
+fn no_controller_number_of_a_shipped_scenario_is_a_true_calibration_value() {
+    let root = common::repo();
+    let calib = calibration_values();
+    let near = |v: f64| {
+        calib
+            .iter()
+            .find(|(_, _, c)| (v - c).abs() <= 0.005 * c.abs())
+            .cloned()
+    };
+    let mut checked = 0;
+    for path in shipped_scenarios() {
+        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+        // Text scan of every file, studies included: the image units as written.
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            for key in ["image_scale", "error_unit_px"] {
+                if let Some(v) = value_of(line, key) {
+                    assert!(
+                        near(v).is_none(),
+                        "{stem}.toml line {}: {key} = {v} is the true calibration value {:?}",
+                        n + 1,
+                        near(v)
+                    );
+                }
+            }
+        }
+        // Every number of the controller as a single-run scenario resolves it.
+        if let Ok(loaded) = vs_scenario::load(&path, &root) {
+            let (scheme, prov) =
+                vs_scenario::resolve_controller_units(&loaded.scenario.controller).unwrap();
+            let mut all = Vec::new();
+            numbers(&serde_json::to_value(&scheme).unwrap(), &stem, &mut all);
+            for (at, v) in &all {
+                assert!(
+                    near(*v).is_none(),
+                    "{at} = {v} is the true calibration value {:?}",
+                    near(*v)
+                );
+            }
+            if let SchemeSpec::Ibuvs(_) = scheme {
+                for p in &prov {
+                    assert!(
+                        near(p.value).is_none(),
+                        "{stem}: {} = {} is the true calibration value {:?}",
+                        p.parameter,
+                        p.value,
+                        near(p.value)
+                    );
+                    assert_eq!(
+                        p.source, "controller.prior.intrinsics",
+                        "{stem}: {} = {} is not from the prior",
+                        p.parameter, p.value
+                    );
+                }
+                assert!(!prov.is_empty(), "{stem}: no unit provenance");
+            }
+            println!(
+                "{stem}: {} controller numbers, none a calibration value; units {:?}",
+                all.len(),
+                prov.iter()
+                    .map(|p| (p.parameter.as_str(), p.value, p.source.as_str()))
+                    .collect::<Vec<_>>()
+            );
+            checked += 1;
+        }
+    }
+    assert!(checked >= 6, "only {checked} scenarios checked");
+}
