@@ -447,7 +447,8 @@ impl World {
             "controller": {
                 "scheme_as_run": serde_json::to_value(&scheme)?,
                 "units": unit_provenance,
-                "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario; gains, depth bounds and ages are explicit numbers of the scenario, in the units its comments state",
+                "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario",
+                "parameters": parameter_provenance(&scheme),
             },
             "seed": sc.seed,
             "duration_s": sc.duration,
@@ -475,4 +476,53 @@ impl World {
     pub fn rig(&self) -> &Rig {
         self.scene.rig()
     }
+}
+
+/// Every other IBUVS parameter that has a physical unit, with its value, unit and source (all
+/// explicit numbers of the scenario: the controller's gains and bounds are chosen, never read
+/// from the plant), for the resolved-scenario JSON.
+fn parameter_provenance(scheme: &SchemeSpec) -> serde_json::Value {
+    let SchemeSpec::Ibuvs(c) = scheme else {
+        return json!([]);
+    };
+    let entry = |name: &str, value: serde_json::Value, unit: &str| {
+        json!({
+            "parameter": format!("controller.scheme.{name}"),
+            "value": value,
+            "unit": unit,
+            "source": "explicit number in the scenario",
+        })
+    };
+    let off = |v: f64| {
+        if v.is_finite() {
+            json!(v)
+        } else {
+            json!("off")
+        }
+    };
+    json!([
+        entry(
+            "k_y",
+            json!(c.k_y),
+            "gain of Q̂ᵀK_y sig(Δy)^α1 in (36), Δy in controller image units"
+        ),
+        entry("k_s", json!(c.k_s), "N·m per (rad/s)^α2, per joint"),
+        entry("psi_d_inv", json!(c.psi_d_inv), "adaptation gain of (44)"),
+        entry("psi_k_inv", json!(c.psi_k_inv), "adaptation gain of (45)"),
+        entry("psi_z_inv", json!(c.psi_z_inv), "adaptation gain of (46)"),
+        entry("depth_min", json!(c.depth_min), "m"),
+        entry("depth_max", off(c.depth_max), "m"),
+        entry(
+            "sigma_threshold",
+            json!(c.sigma_threshold),
+            "controller image units · m / rad"
+        ),
+        entry(
+            "mu_max",
+            json!(c.mu_max),
+            "controller image units · m / rad"
+        ),
+        entry("ddq_r_filter_tau", json!(c.ddq_r_filter_tau), "s"),
+        entry("max_pixel_age", off(c.max_pixel_age), "s"),
+    ])
 }
