@@ -282,18 +282,19 @@ impl Simulation {
 
     /// Runs until simulated time `t` (rounded to a step), the end, or a stop.
     pub fn run_until(&mut self, t: f64) -> Result<StepStatus> {
-        let target = self.models.step_at(t).min(self.end_step);
-        let mut status = self.status();
-        while self.state.step < target && status == StepStatus::Running {
-            status = self.step()?;
-        }
-        Ok(status)
+        self.run_to_step(self.models.step_at(t))
     }
 
     /// Runs to the end (or a stop).
     pub fn run_to_end(&mut self) -> Result<StepStatus> {
+        self.run_to_step(self.end_step)
+    }
+
+    /// Steps until step `target` (at most the end) or a stop.
+    fn run_to_step(&mut self, target: u64) -> Result<StepStatus> {
+        let target = target.min(self.end_step);
         let mut status = self.status();
-        while status == StepStatus::Running {
+        while self.state.step < target && status == StepStatus::Running {
             status = self.step()?;
         }
         Ok(status)
