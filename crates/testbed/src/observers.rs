@@ -301,7 +301,13 @@ impl Observer for RerunObserver {
     fn finish(&mut self, _: &Models, _: &SimState, summary: &mut Summary) -> Result<()> {
         if let Some(rec) = self.recorder.take() {
             summary.rrd = rec.rrd_path().map(|p| p.display().to_string());
-            rec.finish()?;
+            let live = summary.rrd.is_none();
+            match rec.finish() {
+                // A viewer closed during the run loses what it had not received; the run and
+                // its other outputs stand.
+                Err(e) if live => summary.notes.push(format!("Rerun viewer: {e}")),
+                other => other?,
+            }
         }
         Ok(())
     }

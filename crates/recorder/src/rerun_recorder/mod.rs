@@ -39,6 +39,13 @@ const IMAGE_PLANE_DISTANCE_M: f32 = 0.1;
 /// Bound on the final flush of a live (gRPC) stream, so a closed viewer cannot hang `finish`.
 const GRPC_FLUSH_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How long a spawned viewer may take to listen on its port (a cold start from pip's wrapper
+/// takes a few seconds).
+const VIEWER_BIND_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// How long to keep waiting for the port after the spawned process exited.
+const VIEWER_GRACE_AFTER_EXIT: Duration = Duration::from_millis(1500);
+
 /// Bound on the reachability probe of a [`RerunSink::Connect`] URL.
 const CONNECT_PROBE_TIMEOUT: Duration = Duration::from_secs(1);
 
@@ -117,15 +124,22 @@ impl RerunRecorder {
                 let rec = save(builder(), &path)?;
                 (rec, path.display().to_string(), Some(path), None)
             }
-            RerunSink::Spawn => match builder().spawn() {
-                Ok(rec) => (rec, "spawned viewer".to_owned(), None, None),
-                Err(err) => {
+            RerunSink::Spawn => match spawn_viewer() {
+                Ok(url) => {
+                    let rec = builder().connect_grpc_opts(url.clone()).map_err(|source| {
+                        RecorderError::RerunConnect {
+                            url: url.clone(),
+                            source,
+                        }
+                    })?;
+                    (rec, format!("spawned viewer at {url}"), None, None)
+                }
+                Err(why) => {
                     let rec = save(builder(), fallback_rrd)?;
                     let notice = format!(
-                        "could not spawn the Rerun viewer ({}); saving the recording to {} \
+                        "could not spawn the Rerun viewer ({why}); saving the recording to {} \
                          instead (view it with `rerun {}`; install the viewer with \
                          `pip install rerun-sdk==0.36.3`)",
-                        first_line(&err.to_string()),
                         fallback_rrd.display(),
                         fallback_rrd.display()
                     );
@@ -238,6 +252,12 @@ impl RerunRecorder {
                     sink: inner.sink.clone(),
                     message: err.to_string(),
                 });
+        if result.is_err() && inner.rrd_path.is_none() {
+            // A live sink whose viewer went away: dropping the stream would join a gRPC thread
+            // that still waits for it, so the stream is let go instead (the process exits soon).
+            std::mem::forget(inner);
+            return result;
+        }
         // Dropping the last handle joins the batcher and file-writer threads (writes the footer).
         drop(inner);
         result
@@ -259,6 +279,83 @@ fn save(builder: RecordingStreamBuilder, path: &Path) -> Result<RecordingStream,
             path: path.to_path_buf(),
             source,
         })
+}
+
+/// Spawns a native viewer (or finds one already listening on Rerun's default port) and returns
+/// its gRPC proxy URL, or why there is none. Without the checks a viewer that exits at once (no
+/// display on a headless Linux machine) left a gRPC stream waiting for it forever.
+fn spawn_viewer() -> Result<String, String> {
+    // rerun's own `wait_for_bind` debug-asserts (panics in a dev build) when the viewer never
+    // binds, so the wait is done here.
+    let opts = rerun::SpawnOptions::default();
+    let addr = opts.connect_addr();
+    let listening = |addr: &std::net::SocketAddr| {
+        TcpStream::connect_timeout(addr, CONNECT_PROBE_TIMEOUT).is_ok()
+    };
+    if !listening(&addr)
+        && let Some(why) = no_display()
+    {
+        return Err(why);
+    }
+    let info = rerun::spawn(&opts).map_err(|err| first_line(&err.to_string()).to_owned())?;
+    let addr = std::net::SocketAddr::new(addr.ip(), info.port);
+    let start = std::time::Instant::now();
+    let mut exited_at = None;
+    while !listening(&addr) {
+        let waited = start.elapsed();
+        if exited_at.is_none() && info.child_pid.is_some_and(process_exited) {
+            exited_at = Some(waited);
+        }
+        // A launcher may fork the viewer and exit, so an exit alone is not yet a failure.
+        let gave_up = exited_at.is_some_and(|e| waited > e + VIEWER_GRACE_AFTER_EXIT);
+        if gave_up || waited > VIEWER_BIND_TIMEOUT {
+            return Err(format!(
+                "the spawned `rerun` was not listening on {addr} after {:.1} s{}",
+                waited.as_secs_f64(),
+                if exited_at.is_some() {
+                    ": it exited"
+                } else {
+                    ""
+                }
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Ok(format!("rerun+http://{addr}/proxy"))
+}
+
+/// Whether the process `pid` has exited (a zombie: the SDK does not reap it) or is gone; only
+/// known on Linux (`/proc`), elsewhere `false`.
+fn process_exited(pid: u32) -> bool {
+    if !cfg!(target_os = "linux") {
+        return false;
+    }
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the parenthesised command name, which may itself hold spaces.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state == "Z" || state == "X"),
+        Err(_) => true,
+    }
+}
+
+/// On Linux and the BSDs a native viewer needs an X11 or Wayland display: `Some(reason)` when
+/// the environment names none.
+fn no_display() -> Option<String> {
+    if !cfg!(unix) || cfg!(target_os = "macos") {
+        return None;
+    }
+    let set = |k: &str| std::env::var_os(k).is_some_and(|v| !v.is_empty());
+    if set("DISPLAY") || set("WAYLAND_DISPLAY") || set("WAYLAND_SOCKET") {
+        None
+    } else {
+        Some(
+            "no display: none of DISPLAY, WAYLAND_DISPLAY, WAYLAND_SOCKET is set, and nothing \
+             listens on Rerun's port"
+                .to_owned(),
+        )
+    }
 }
 
 /// Checks that `url` is a proxy URL (outer error) and that something accepts TCP connections

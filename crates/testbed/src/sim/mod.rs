@@ -406,10 +406,17 @@ impl Simulation {
     /// attached ([`Self::take_observer`] gets them back).
     pub fn finish(&mut self) -> Result<Summary> {
         let mut summary = self.summary();
+        // Every observer finishes (a trace is renamed) even when an earlier one fails.
+        let mut first_error = None;
         for o in &mut self.observers {
-            o.finish(&self.models, &self.state, &mut summary)?;
+            if let Err(e) = o.finish(&self.models, &self.state, &mut summary) {
+                first_error.get_or_insert(e);
+            }
         }
-        Ok(summary)
+        match first_error {
+            Some(e) => Err(e),
+            None => Ok(summary),
+        }
     }
 
     /// Whether the user's stop flag is set.
