@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# The newcomer's wait (issue 12): clones this repository's HEAD into a fresh directory with its
+# own, empty target directory, then runs the README's two commands in a newcomer's order, timing
+# each, and lists the crates the test command compiles that the run command had not (it should
+# be the workspace's own crates and what the tests add, nothing of rerun's or rapier's tree).
+#
+# Usage: scripts/newcomer.sh [WORKDIR]     (default: a new directory under ${TMPDIR:-/tmp})
+# Crates already in ~/.cargo/registry are not downloaded again; everything is compiled.
+# Headless: the run command's viewer falls back to a saved .rrd as on any machine without a
+# display. Writes WORKDIR/{run,test}.log and prints a summary.
+set -euo pipefail
+src="$(cd "$(dirname "$0")/.." && pwd)"
+work="${1:-$(mktemp -d "${TMPDIR:-/tmp}/ibuvs-newcomer.XXXXXX")}"
+mkdir -p "$work"
+git clone --quiet --no-hardlinks "$src" "$work/repo"
+cd "$work/repo"
+unset CARGO_TARGET_DIR
+export CARGO_TERM_COLOR=never
+
+timed() {
+    local log=$1
+    shift
+    local t0 rc=0
+    t0=$(date +%s.%N)
+    "$@" >"$log" 2>&1 || rc=$?
+    awk -v a="$t0" -v b="$(date +%s.%N)" 'BEGIN { s = b - a; printf "%d min %02d s (%.0f s)", s / 60, s % 60, s }'
+    return "$rc"
+}
+
+echo "clone: $work/repo at $(git rev-parse --short HEAD); $(nproc) cores; load $(cut -d' ' -f1-3 /proc/loadavg)"
+run_time=$(timed "$work/run.log" cargo run --bin testbed -- --scenario eth_cam2) || {
+    echo "run command FAILED after $run_time; see $work/run.log"
+    exit 1
+}
+echo "run command  (cargo run --bin testbed -- --scenario eth_cam2): $run_time"
+test_time=$(timed "$work/test.log" ./scripts/test.sh) || {
+    echo "test command FAILED after $test_time; see $work/test.log"
+    exit 1
+}
+echo "test command (./scripts/test.sh): $test_time"
+echo "crates the test command compiled after the run command:"
+grep -E '^\s*Compiling ' "$work/test.log" | awk '{ print $2 }' | sort -u | tr '\n' ' '
+echo
+grep -E '^test result:' "$work/test.log" | awk '{ p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }'
+grep -E '^=+ .*(passed|failed).* =+$' "$work/test.log" | tail -1 || true
