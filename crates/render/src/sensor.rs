@@ -9,7 +9,9 @@ use vs_vision::{Board, Camera, Rig};
 use crate::{RenderError, RenderedSensorConfig, Renderer, SceneState, TrackedFeature, Tracker};
 
 /// A camera that renders the true scene and tracks the squares in the image: the measured
-/// pixels come from the image, not from the projection.
+/// pixels come from the image, not from the projection. Clone: a fork or checkpoint of a run
+/// carries the renderer's noise stream and the tracker's memory.
+#[derive(Clone)]
 pub struct RenderedSensor {
     renderer: Renderer,
     tracker: Tracker,

@@ -43,16 +43,21 @@ impl LoadedScenario {
     }
 }
 
-/// Finds a scenario by name (`scenarios/NAME.toml` under `root`) or by path.
+/// Finds a scenario by name (`scenarios/NAME.toml` under `root`, NAME may name a
+/// sub-directory: `rendered/eth_cam2`) or by path.
 pub fn resolve(name_or_path: &str, root: &Path) -> Result<PathBuf, ScenarioError> {
     let direct = PathBuf::from(name_or_path);
     if direct.extension().is_some_and(|e| e == "toml") || direct.components().count() > 1 {
-        return if direct.is_file() {
-            Ok(direct)
+        if direct.is_file() {
+            return Ok(direct);
+        }
+        let under = root.join("scenarios").join(format!("{name_or_path}.toml"));
+        return if direct.extension().is_none() && under.is_file() {
+            Ok(under)
         } else {
             Err(ScenarioError::NotFound {
                 name: name_or_path.to_string(),
-                looked_in: vec![direct],
+                looked_in: vec![direct, under],
             })
         };
     }
@@ -97,7 +102,83 @@ pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
             ),
         });
     }
-    parse(&text, path, root)
+    match merged_over_base(&text, path, 0)? {
+        None => parse(&text, path, root),
+        Some((merged, base)) => parse(&merged, path, root).map_err(|e| match e {
+            ScenarioError::Parse { file, reason } => ScenarioError::Parse {
+                file,
+                reason: format!(
+                    "{reason} (lines of the merge of this file over {})",
+                    base.display()
+                ),
+            },
+            other => other,
+        }),
+    }
+}
+
+/// Deepest chain of `extends` a scenario may have.
+const MAX_EXTENDS_DEPTH: usize = 4;
+
+/// A scenario file may start from another: `extends = "eth_cam2.toml"` (a path relative to its
+/// own directory) takes every table of that file and overlays this file's keys on it, tables
+/// merged key by key, any other value (numbers, arrays, strings) replaced. So a variant is
+/// written as data by its differences only (`scenarios/rendered/*.toml`). Returns the merged
+/// TOML and the base's path, or `None` when the file extends nothing (it is parsed as it is).
+fn merged_over_base(
+    text: &str,
+    path: &Path,
+    depth: usize,
+) -> Result<Option<(String, PathBuf)>, ScenarioError> {
+    let table: toml::Table = match toml::from_str(text) {
+        Ok(t) => t,
+        // The syntax error is reported by `parse`, with its line.
+        Err(_) => return Ok(None),
+    };
+    let Some(base) = table.get("extends") else {
+        return Ok(None);
+    };
+    let invalid = |reason: String| ScenarioError::Invalid {
+        file: path.to_path_buf(),
+        field: "extends".into(),
+        reason,
+    };
+    let base = base
+        .as_str()
+        .ok_or_else(|| invalid("must be the path of the scenario file it extends".into()))?;
+    if depth >= MAX_EXTENDS_DEPTH {
+        return Err(invalid(format!(
+            "more than {MAX_EXTENDS_DEPTH} files extend one another (a cycle?)"
+        )));
+    }
+    let base_path = path.parent().unwrap_or(Path::new(".")).join(base);
+    let base_text = std::fs::read_to_string(&base_path)
+        .map_err(|e| invalid(format!("cannot read {}: {e}", base_path.display())))?;
+    let base_text = match merged_over_base(&base_text, &base_path, depth + 1)? {
+        Some((merged, _)) => merged,
+        None => base_text,
+    };
+    let mut merged: toml::Table = toml::from_str(&base_text).map_err(|e| ScenarioError::Parse {
+        file: base_path.clone(),
+        reason: e.to_string(),
+    })?;
+    let mut overlay = table;
+    overlay.remove("extends");
+    overlay_tables(&mut merged, overlay);
+    let text = toml::to_string(&merged).map_err(|e| invalid(format!("cannot merge: {e}")))?;
+    Ok(Some((text, base_path)))
+}
+
+/// `over`'s keys into `base`: tables merged recursively, other values replaced.
+fn overlay_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => overlay_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }
 
 /// Every `scenarios/*.toml` under `root` with its description, sorted by name.

@@ -201,10 +201,34 @@ impl Placement {
     }
 }
 
-/// Sensor realism (defaults: ideal except the 30 Hz frame rate of the paper's cameras).
+/// What the camera delivers (`sensor.kind`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorKind {
+    /// The projection (20) of each feature centre, with the occlusion rays (the default).
+    #[default]
+    Analytic,
+    /// The true camera renders the scene (board squares, link capsules) and a colour-blob
+    /// tracker measures each square's centroid in the image (vs-render, issue 14).
+    Rendered,
+}
+
+impl SensorKind {
+    /// The default.
+    pub fn is_analytic(&self) -> bool {
+        *self == Self::Analytic
+    }
+}
+
+/// Sensor realism (defaults: ideal except the 30 Hz frame rate of the paper's cameras). The
+/// frame clock, latency, drops, noise and quantisation apply to both kinds; with `kind =
+/// "rendered"` the pixels they act on are the tracker's centroids.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSpec {
+    /// `"analytic"` (default) or `"rendered"`.
+    #[serde(skip_serializing_if = "SensorKind::is_analytic")]
+    pub kind: SensorKind,
     /// Frames per second.
     pub frame_rate_hz: f64,
     /// Delay of a frame, in frames.
@@ -217,17 +241,40 @@ pub struct SensorSpec {
     pub drop_probability: f64,
     /// Observe at every control update instead (the "continuous camera" of the tests).
     pub continuous: bool,
+    /// `[sensor.render]`, with `kind = "rendered"` only: how the frame is drawn (square side,
+    /// anti-aliasing, colours, blur, exposure gain, read and shot noise; every field optional,
+    /// documented in [`vs_render::RenderConfig`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub render: Option<vs_render::RenderConfig>,
+    /// `[sensor.tracker]`, with `kind = "rendered"` only: how the squares are segmented and
+    /// followed ([`vs_render::TrackerConfig`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tracker: Option<vs_render::TrackerConfig>,
 }
 
 impl Default for SensorSpec {
     fn default() -> Self {
         Self {
+            kind: SensorKind::Analytic,
             frame_rate_hz: 30.0,
             latency_frames: 0,
             noise_sigma_px: 0.0,
             quantise: false,
             drop_probability: 0.0,
             continuous: false,
+            render: None,
+            tracker: None,
+        }
+    }
+}
+
+impl SensorSpec {
+    /// The rendered camera's settings: `[sensor.render]` and `[sensor.tracker]` with their
+    /// defaults filled in.
+    pub fn rendered_config(&self) -> vs_render::RenderedSensorConfig {
+        vs_render::RenderedSensorConfig {
+            render: self.render.clone().unwrap_or_default(),
+            tracker: self.tracker.clone().unwrap_or_default(),
         }
     }
 }
@@ -343,6 +390,19 @@ pub struct RecordingSpec {
     pub scene_hz: f64,
     /// Time series (Hz).
     pub series_hz: f64,
+    /// With `sensor.kind = "rendered"`: log every n-th rendered frame to the camera view
+    /// (`world/camera/image`, with the tracked blobs); 1 = every frame (the camera rate), 0 =
+    /// none. Default 10 (3 images per second at 30 Hz): each 640 × 480 frame is 0.9 MB of
+    /// raw RGB in the recording, 1.4 GB for a 49.5 s run at every frame.
+    #[serde(skip_serializing_if = "is_default_image_every")]
+    pub image_every: u32,
+}
+
+/// Default of [`RecordingSpec::image_every`].
+pub const DEFAULT_IMAGE_EVERY: u32 = 10;
+
+fn is_default_image_every(v: &u32) -> bool {
+    *v == DEFAULT_IMAGE_EVERY
 }
 
 impl Default for RecordingSpec {
@@ -350,6 +410,7 @@ impl Default for RecordingSpec {
         Self {
             scene_hz: 30.0,
             series_hz: 100.0,
+            image_every: DEFAULT_IMAGE_EVERY,
         }
     }
 }

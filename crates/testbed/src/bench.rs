@@ -329,7 +329,7 @@ impl TraceBench {
     pub fn new(loaded: &LoadedScenario) -> Result<Self> {
         let mut sim = Simulation::new(World::build(loaded.clone())?, SimOptions::default())?;
         sim.run_until(1.0)?;
-        let cols = crate::observers::trace_columns(sim.models().feature_count());
+        let cols = crate::observers::trace_columns_of(sim.models());
         let path = temp_trace_path();
         let writer = TraceWriter::create(&path, cols).context("creating the bench trace")?;
         Ok(Self {

@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod faults;
 pub mod observers;
+pub mod rendered;
 pub mod run;
 pub mod setup;
 pub mod sim;

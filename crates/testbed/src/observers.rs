@@ -53,6 +53,31 @@ pub fn trace_columns(nf: usize) -> Vec<String> {
     c
 }
 
+/// The columns the rendered camera adds after [`trace_columns`] (issue 14): per feature i,
+/// `ui_track`, `vi_track` (the tracker's centroid in the last rendered frame, before the
+/// sensor's latency, drops and noise; empty when lost) and `ui_ref`, `vi_ref` (the exact
+/// centroid of the projected square in that frame, from its four pinhole-projected corners).
+pub fn rendered_trace_columns(nf: usize) -> Vec<String> {
+    let mut c = Vec::with_capacity(4 * nf);
+    for i in 1..=nf {
+        for name in ["u{}_track", "v{}_track", "u{}_ref", "v{}_ref"] {
+            c.push(name.replace("{}", &i.to_string()));
+        }
+    }
+    c
+}
+
+/// The trace's columns of a run: [`trace_columns`], then [`rendered_trace_columns`] when the
+/// sensor is rendered (the analytic sensor's trace is unchanged).
+pub fn trace_columns_of(models: &Models) -> Vec<String> {
+    let nf = models.feature_count();
+    let mut c = trace_columns(nf);
+    if models.loaded.scenario.sensor.kind == vs_scenario::SensorKind::Rendered {
+        c.extend(rendered_trace_columns(nf));
+    }
+    c
+}
+
 /// The angles between the controller's image Jacobian D̂/ẑ and the true D/z at the plant's q
 /// and the true pixels ([`vs_control::jacobian_angles`]), pixel units both; `None` when the
 /// controller has no estimate or a feature is behind the camera. Evaluation only.
@@ -69,7 +94,7 @@ pub fn jacobian_angles(models: &Models, state: &SimState) -> Option<vs_control::
     vs_control::jacobian_angles(&estimated, &truth)
 }
 
-/// One trace row of the state's current step ([`trace_columns`] order).
+/// One trace row of the state's current step ([`trace_columns_of`] order).
 pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) {
     let sig = &state.signals;
     let plant = &state.plant;
@@ -104,6 +129,17 @@ pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) 
     let angles = jacobian_angles(models, state);
     row.push(angles.as_ref().map(|a| a.matrix_angle));
     row.push(angles.as_ref().map(|a| a.largest_principal_angle));
+    if let Some(cam) = &state.rendered {
+        let last = cam.last();
+        for i in 0..models.feature_count() {
+            let tracked = last.and_then(|f| f.tracked.get(i)?.centroid);
+            let reference = last.and_then(|f| *f.reference.get(i)?);
+            row.push(tracked.map(|c| c.x));
+            row.push(tracked.map(|c| c.y));
+            row.push(reference.map(|c| c[0]));
+            row.push(reference.map(|c| c[1]));
+        }
+    }
 }
 
 /// The CSV trace: a row every `every` physics steps, the resolved scenario's JSON beside it.
@@ -122,7 +158,7 @@ impl TraceObserver {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
         vs_recorder::write_json_atomic(&path.with_extension("json"), &models.resolved)?;
-        let writer = TraceWriter::create(path, trace_columns(models.feature_count()))?;
+        let writer = TraceWriter::create(path, trace_columns_of(models))?;
         Ok(Self {
             writer: Some(writer),
             every: every.max(1) as u64,

@@ -146,19 +146,46 @@ impl CameraSensor {
     /// t + latency_frames / frame_rate_hz, or lost with probability `drop_probability`.
     /// Returns the frame number.
     pub fn capture(&mut self, t: f64, camera: &Camera, features: &[Visibility]) -> u64 {
+        self.capture_with(t, camera, features.len(), |k| {
+            let v = &features[k];
+            v.visible
+                .then_some([v.projection.pixel.x, v.projection.pixel.y])
+        })
+    }
+
+    /// [`Self::capture`] of pixels measured elsewhere (a tracker on a rendered image; `None`:
+    /// lost), in feature order: the same frame clock, latency, drops, noise, quantisation and
+    /// random stream (one uniform, then two normals per feature, measured or not), so that a
+    /// measured camera shares the analytic one's timing model exactly. A pixel that is not
+    /// finite is `None`.
+    pub fn capture_measured(
+        &mut self,
+        t: f64,
+        camera: &Camera,
+        pixels: &[Option<[f64; 2]>],
+    ) -> u64 {
+        self.capture_with(t, camera, pixels.len(), |k| {
+            pixels[k].filter(|p| p[0].is_finite() && p[1].is_finite())
+        })
+    }
+
+    fn capture_with(
+        &mut self,
+        t: f64,
+        camera: &Camera,
+        n: usize,
+        measured: impl Fn(usize) -> Option<[f64; 2]>,
+    ) -> u64 {
         let index = self.next_index;
         self.next_index += 1;
         let drop = self.rng.random::<f64>() < self.config.drop_probability;
         let sigma = self.config.noise_sigma_px;
-        let pixels = features
-            .iter()
-            .map(|v| {
+        let pixels = (0..n)
+            .map(|k| {
                 let nu: f64 = StandardNormal.sample(&mut self.rng);
                 let nv: f64 = StandardNormal.sample(&mut self.rng);
-                if !v.visible {
-                    return None;
-                }
-                let mut p = v.projection.pixel;
+                let [u, v] = measured(k)?;
+                let mut p = nalgebra::Point2::new(u, v);
                 p.x += sigma * nu;
                 p.y += sigma * nv;
                 if self.config.quantise {

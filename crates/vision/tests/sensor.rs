@@ -302,3 +302,58 @@ fn invisible_features_never_get_a_pixel() {
         assert!(f.pixels[0].is_none() && f.pixels[1].is_some());
     }
 }
+
+/// Issue 14: pixels measured elsewhere (a tracker) go through the same clock, drops, noise and
+/// random stream as the analytic projection: equal inputs give equal frames, a lost feature
+/// (`None`) is not delivered and does not shift the others' noise, a non-finite pixel is lost.
+#[test]
+fn measured_pixels_share_the_analytic_path() {
+    let cam = camera();
+    let cfg = SensorConfig {
+        latency_frames: 2,
+        noise_sigma_px: 0.7,
+        drop_probability: 0.2,
+        ..SensorConfig::default()
+    };
+    let feats = features();
+    let measured: Vec<Option<[f64; 2]>> = feats
+        .iter()
+        .map(|v| Some([v.projection.pixel.x, v.projection.pixel.y]))
+        .collect();
+    let (mut a, mut b) = (
+        CameraSensor::new(cfg, 5).unwrap(),
+        CameraSensor::new(cfg, 5).unwrap(),
+    );
+    let (mut lost_a, mut lost_b) = (
+        CameraSensor::new(cfg, 5).unwrap(),
+        CameraSensor::new(cfg, 5).unwrap(),
+    );
+    let mut hidden = feats.clone();
+    hidden[1].visible = false;
+    let mut gone = measured.clone();
+    gone[1] = None;
+    let mut nan = measured.clone();
+    nan[1] = Some([f64::NAN, 3.0]);
+    let mut delivered = 0;
+    for k in 0..60u64 {
+        let t = k as f64 / 30.0;
+        assert_eq!(
+            a.capture(t, &cam, &feats),
+            b.capture_measured(t, &cam, &measured)
+        );
+        lost_a.capture(t, &cam, &hidden);
+        let m = if k % 2 == 0 { &gone } else { &nan };
+        lost_b.capture_measured(t, &cam, m);
+        let (fa, fb) = (a.poll(t), b.poll(t));
+        assert_eq!(fa, fb, "frame {k}");
+        let (la, lb) = (lost_a.poll(t), lost_b.poll(t));
+        assert_eq!(la, lb, "frame {k}");
+        if let Some(f) = lb {
+            assert!(f.pixels[1].is_none());
+            assert_eq!(f.pixels[0], fa.as_ref().unwrap().pixels[0]);
+            delivered += 1;
+        }
+    }
+    assert_eq!(a.dropped_frames(), b.dropped_frames());
+    assert!(a.dropped_frames() > 0 && delivered > 30);
+}

@@ -67,7 +67,9 @@ mod frame;
 mod post;
 
 /// The renderer of one camera and board. Holds the undistorted ray of every pixel corner,
-/// the settings and the random stream of the noise.
+/// the settings and the random stream of the noise. Cloning copies the stream: a fork renders
+/// the same noise as the original from there on.
+#[derive(Clone)]
 pub struct Renderer {
     camera: Camera,
     w: usize,

@@ -309,6 +309,44 @@ fn sensor(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
             "more than 100 frames of latency is not a camera",
         ));
     }
+    match se.kind {
+        crate::SensorKind::Analytic => {
+            for (field, given) in [
+                ("sensor.render", se.render.is_some()),
+                ("sensor.tracker", se.tracker.is_some()),
+            ] {
+                if given {
+                    return Err(v.err(
+                        field,
+                        "applies only to a rendered camera: set sensor.kind = \"rendered\" or remove it",
+                    ));
+                }
+            }
+        }
+        crate::SensorKind::Rendered => {
+            if se.continuous {
+                return Err(v.err(
+                    "sensor.continuous",
+                    "a rendered camera renders on its frame clock: continuous = true needs sensor.kind = \"analytic\"",
+                ));
+            }
+            if !sc.obstacles.is_empty() {
+                return Err(v.err(
+                    "sensor.kind",
+                    "the rendered camera draws the board and the arm's capsules but not the scenario's [[obstacles]] boxes: use sensor.kind = \"analytic\" with obstacles",
+                ));
+            }
+            // vs-render names its fields `render.*` / `tracker.*`.
+            if let Err(e) = se.rendered_config().validate("scenario") {
+                return Err(match e {
+                    vs_render::RenderError::Invalid { field, reason, .. } => {
+                        v.err(&format!("sensor.{field}"), reason)
+                    }
+                    other => v.err("sensor", other.to_string()),
+                });
+            }
+        }
+    }
     Ok(())
 }
 

@@ -5,8 +5,9 @@
 //! One physics step, in order (each stage a small function with its own timer, [`STAGES`]):
 //! 1. **sense** the encoders (q, q̇ at t);
 //! 2. **check**: the watchdog on q, q̇ and the energy balance;
-//! 3. **sense** the camera when a frame is due (occlusion rays, faults' occlusion, the sensor's
-//!    noise and queue) and take what it delivers (faults' freeze and drop, the watchdog on the
+//! 3. **sense** the camera when a frame is due (occlusion rays, faults' occlusion; with
+//!    `sensor.kind = "rendered"` the rendered image of the true scene and the tracker's
+//!    centroids; the sensor's noise and queue) and take what it delivers (faults' freeze and drop, the watchdog on the
 //!    pixels);
 //! 4. **truth**: y_d(t) and the true projection, at control updates and where an observer asks;
 //! 5. **control** when an update is due (the torque is held in between, zero-order hold): the
@@ -71,6 +72,7 @@ pub use profile::{PLANT_STAGE, STAGES, Stage, StageTimes};
 pub use state::{LyapunovTrack, Metrics, Models, Rates, Signals, SimState};
 
 use crate::faults::Faults;
+use crate::rendered::RenderedCamera;
 use crate::setup::World;
 use crate::summary::{LimitSummary, Summary};
 use crate::watchdog::Watchdog;
@@ -166,11 +168,31 @@ impl Simulation {
             control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
         };
         let desired = trajectory.sample(scene.rig(), 0.0);
+        let mut resolved = resolved;
+        let rendered = match sc.sensor.kind {
+            vs_scenario::SensorKind::Analytic => None,
+            vs_scenario::SensorKind::Rendered => {
+                let config = sc.sensor.rendered_config();
+                let camera = RenderedCamera::new(&config, scene.rig(), sc.seed)
+                    .with_context(|| format!("{}: field `sensor`", loaded.path.display()))?;
+                // The resolved scenario gains the rendered camera's every setting.
+                if let Some(obj) = resolved.get_mut("sensor").and_then(|v| v.as_object_mut()) {
+                    obj.insert("kind".into(), serde_json::json!("rendered"));
+                    obj.insert("rendered".into(), serde_json::to_value(&config)?);
+                    obj.insert(
+                        "render_seed".into(),
+                        serde_json::json!(sc.seed ^ crate::rendered::RENDER_STREAM),
+                    );
+                }
+                Some(camera)
+            }
+        };
         let state = SimState {
             step: 0,
             theta_d: truth.theta_d.clone(),
             plant,
             sensor,
+            rendered,
             controller,
             faults,
             watchdog,

@@ -119,12 +119,30 @@ impl Simulation {
                 .scene
                 .visibility(&s.signals.q)
                 .map_err(|e| anyhow!("{e}"))?;
-            // Faults: occluded features are captured as not visible.
-            s.faults.occlude(t, &mut s.signals.visibility);
-            s.sensor
-                .capture(t, m.scene.rig().camera(), &s.signals.visibility);
-            s.metrics.features_lost +=
-                s.signals.visibility.iter().filter(|v| !v.visible).count() as u64;
+            if let Some(cam) = s.rendered.as_mut() {
+                // Rendered: the tracker's centroids in the image of the true scene (the
+                // analytic visibility stays in the signals for the viewer); a fault's
+                // occlusion withholds the feature whatever the tracker saw.
+                let mut pixels = cam.capture(m.rig(), &s.signals.q, t)?;
+                let mut faulted = s.signals.visibility.clone();
+                faulted.iter_mut().for_each(|v| v.visible = true);
+                s.faults.occlude(t, &mut faulted);
+                for (p, v) in pixels.iter_mut().zip(&faulted) {
+                    if !v.visible {
+                        *p = None;
+                    }
+                }
+                s.sensor
+                    .capture_measured(t, m.scene.rig().camera(), &pixels);
+                s.metrics.features_lost += pixels.iter().filter(|p| p.is_none()).count() as u64;
+            } else {
+                // Faults: occluded features are captured as not visible.
+                s.faults.occlude(t, &mut s.signals.visibility);
+                s.sensor
+                    .capture(t, m.scene.rig().camera(), &s.signals.visibility);
+                s.metrics.features_lost +=
+                    s.signals.visibility.iter().filter(|v| !v.visible).count() as u64;
+            }
         }
         // Faults: a camera drop withholds the frame, a freeze repeats the last image.
         let mut delivered = false;

@@ -174,6 +174,9 @@ pub struct SimState {
     pub plant: Plant,
     /// The camera's timing, noise and random stream.
     pub sensor: CameraSensor,
+    /// With `sensor.kind = "rendered"`: the renderer, the tracker and the last frame, whose
+    /// tracked centroids `sensor` delivers (issue 14). `None` for the analytic camera.
+    pub rendered: Option<crate::rendered::RenderedCamera>,
     /// The controller and its estimates.
     pub controller: Box<dyn Controller>,
     /// The scenario's faults and their bookkeeping.

@@ -1,0 +1,111 @@
+//! The rendered camera in the loop (issue 14, `sensor.kind = "rendered"`): at each frame the
+//! true camera renders the true scene (board pose, link capsules at the plant's q) with
+//! vs-render, the colour-blob tracker measures each square's centroid in that image, and the
+//! centroids (lost → `None`) enter the same frame clock, latency, drops, noise and faults as
+//! the analytic projection ([`vs_vision::CameraSensor::capture_measured`]). The controller
+//! sees only those pixels.
+
+use anyhow::{Result, anyhow};
+use image::RgbImage;
+use vs_render::{RenderedSensor, SceneState, TrackedFeature, square_reference};
+use vs_vision::Rig;
+
+/// XORed into the scenario seed for the renderer's noise stream, so that the image noise is
+/// not the same ChaCha8 stream as the sensor's drops and pixel noise (seeded with the scenario
+/// seed itself). ASCII "RENDER" in the high bytes.
+pub const RENDER_STREAM: u64 = 0x5245_4e44_4552_0000;
+
+/// One rendered and tracked frame.
+#[derive(Clone, Debug)]
+pub struct RenderedFrame {
+    /// Capture time (s).
+    pub t: f64,
+    /// The 8-bit image the tracker saw.
+    pub image: RgbImage,
+    /// What the tracker reported, per feature.
+    pub tracked: Vec<TrackedFeature>,
+    /// The exact centroid of each projected square (shoelace on its four pinhole-projected
+    /// corners, [`square_reference`]): what a perfect centroid detector reports on an
+    /// undistorted camera; `None` when a corner is behind the camera.
+    pub reference: Vec<Option<[f64; 2]>>,
+    /// Frames rendered before this one (0 for the first).
+    pub index: u64,
+}
+
+impl RenderedFrame {
+    /// The tracked centroids, `None` where lost.
+    pub fn pixels(&self) -> Vec<Option<[f64; 2]>> {
+        self.tracked
+            .iter()
+            .map(|f| f.centroid.map(|c| [c.x, c.y]))
+            .collect()
+    }
+}
+
+/// The rendered camera's state in a run: renderer (with its noise stream), tracker (with its
+/// tracks) and the last frame. Part of [`crate::SimState`]: a fork continues both streams.
+#[derive(Clone)]
+pub struct RenderedCamera {
+    sensor: RenderedSensor,
+    square_side: f64,
+    last: Option<RenderedFrame>,
+    frames: u64,
+}
+
+impl RenderedCamera {
+    /// The rendered camera of the true rig; `seed` is the scenario seed (the stream is
+    /// `seed ^ RENDER_STREAM`).
+    pub fn new(config: &vs_render::RenderedSensorConfig, rig: &Rig, seed: u64) -> Result<Self> {
+        let sensor = RenderedSensor::from_rig(config, rig, seed ^ RENDER_STREAM)
+            .map_err(|e| anyhow!("{e}"))?;
+        Ok(Self {
+            sensor,
+            square_side: config.render.square_side_m,
+            last: None,
+            frames: 0,
+        })
+    }
+
+    /// Renders the true scene at joint positions `q` (the plant's), tracks the squares and
+    /// keeps the frame; returns the tracked centroids (`None`: lost).
+    pub fn capture(&mut self, rig: &Rig, q: &[f64], t: f64) -> Result<Vec<Option<[f64; 2]>>> {
+        let scene = SceneState::from_rig(rig, q).map_err(|e| anyhow!("{e}"))?;
+        let (image, tracked) = self.sensor.measure(&scene);
+        let cfb = scene.camera_from_board();
+        let reference = rig
+            .board()
+            .features
+            .iter()
+            .map(|f| {
+                square_reference(rig.camera(), &cfb, &f.position, self.square_side)
+                    .map(|r| [r.centroid.x, r.centroid.y])
+            })
+            .collect();
+        let frame = RenderedFrame {
+            t,
+            image,
+            tracked,
+            reference,
+            index: self.frames,
+        };
+        self.frames += 1;
+        let pixels = frame.pixels();
+        self.last = Some(frame);
+        Ok(pixels)
+    }
+
+    /// The last rendered frame.
+    pub fn last(&self) -> Option<&RenderedFrame> {
+        self.last.as_ref()
+    }
+
+    /// Frames rendered so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// The renderer and tracker.
+    pub fn sensor(&self) -> &RenderedSensor {
+        &self.sensor
+    }
+}
