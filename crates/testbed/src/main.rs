@@ -6,8 +6,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
-use testbed::{RunOptions, load_world, repo_root, run};
-use vs_recorder::RerunSink;
+use testbed::run::{CliRun, RerunMode};
+use testbed::{load_world, repo_root, run};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -227,33 +227,21 @@ fn real_main() -> Result<i32> {
 fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
     check_output_paths(args)?;
     let world = load_world(name, root)?;
-    let stop = stop_flag();
-    let default_rrd = root.join("out").join(format!("{}.rrd", world.name));
-    let rrd = args.rrd.clone().unwrap_or(default_rrd);
-    let sink = match args.rerun {
-        Viewer::Spawn => RerunSink::Spawn,
-        Viewer::Connect => RerunSink::Connect {
-            url: args.connect_url.clone(),
-        },
-        Viewer::Save => RerunSink::Save { path: rrd.clone() },
-        Viewer::None => RerunSink::Disabled,
+    let mode = match args.rerun {
+        Viewer::Spawn => RerunMode::Spawn,
+        Viewer::Connect => RerunMode::Connect,
+        Viewer::Save => RerunMode::Save,
+        Viewer::None => RerunMode::None,
     };
-    if let Some(dir) = rrd.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let options = RunOptions {
+    let cli_run = CliRun {
+        rerun: mode,
+        connect_url: args.connect_url.clone(),
+        rrd: args.rrd.clone(),
         trace: args.trace.clone(),
-        trace_every: args.trace_every.max(1),
-        rerun: sink,
-        rerun_fallback: rrd,
+        trace_every: args.trace_every,
         duration: args.duration,
-        stop,
-        lyapunov: true,
-        lyapunov_every: 0, // at the series rate (100 Hz): a check, not per-step work
-        profile: false,
-        record_inputs: false,
-        keep_samples: false, // the CLI prints the summary; samples are for tests and studies
     };
+    let options = cli_run.options(&world.name, root, stop_flag())?;
     let result = run(world, &options)?;
     let summary = &result.summary;
     print!("{}", summary.render());
@@ -439,28 +427,20 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
 
 fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
     use testbed::study::{
-        GridParam, MonteCarlo, ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report,
-        write_file,
+        ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report, write_file,
     };
     let common = &args.common;
     common.check()?;
     let path = vs_scenario::resolve(&args.scenario, root)?;
     let base = vs_scenario::load(&path, root)?;
-    let grid = args
-        .params
-        .iter()
-        .map(|p| GridParam::parse(p))
-        .collect::<Result<Vec<_>>>()?;
-    let spec = SweepSpec {
-        grid,
-        monte_carlo: args.monte_carlo.map(|runs| MonteCarlo {
-            runs,
-            camera_sigma_m: args.camera_sigma_m.unwrap_or(0.0),
-            camera_sigma_rad: args.camera_sigma_rad.unwrap_or(0.0),
-        }),
-        noise_px: args.noise_px,
-        prior_scale: args.prior_scale,
-    };
+    let spec = SweepSpec::from_args(
+        &args.params,
+        args.monte_carlo,
+        args.camera_sigma_m,
+        args.camera_sigma_rad,
+        args.noise_px,
+        args.prior_scale,
+    )?;
     let (runs, jobs) = spec.prepare(&base)?;
     let opts = ParallelOptions {
         threads: common.jobs,

@@ -5,11 +5,11 @@
 //! written so far, gives the trace its final name, and the summary says `complete: false` with
 //! the diagnosis.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use vs_recorder::RerunSink;
 
 use crate::observers::{InputRecorder, RerunObserver, SampleObserver, TraceObserver};
@@ -76,6 +76,89 @@ impl RunOptions {
             profile: self.profile,
             stop: self.stop.clone(),
         }
+    }
+}
+
+/// Where a run's Rerun data goes (the CLI's `--rerun`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RerunMode {
+    /// Spawn a viewer (falls back to saving an .rrd when none can be started).
+    Spawn,
+    /// Connect to a running viewer.
+    Connect,
+    /// Save an .rrd file.
+    Save,
+    /// No Rerun output.
+    None,
+}
+
+impl RerunMode {
+    /// The mode of its name: `spawn`, `connect`, `save` or `none`.
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "spawn" => Self::Spawn,
+            "connect" => Self::Connect,
+            "save" => Self::Save,
+            "none" => Self::None,
+            _ => bail!("rerun mode `{s}`: expected spawn, connect, save or none"),
+        })
+    }
+}
+
+/// One run as the CLI asks for it (`testbed --scenario NAME` and its flags); the Python package
+/// makes its runs through the same [`CliRun::options`].
+#[derive(Clone, Debug)]
+pub struct CliRun {
+    /// `--rerun`.
+    pub rerun: RerunMode,
+    /// `--connect-url`, for [`RerunMode::Connect`].
+    pub connect_url: String,
+    /// `--rrd`: the file of [`RerunMode::Save`] and the fallback (default `out/NAME.rrd` under
+    /// the repository root).
+    pub rrd: Option<PathBuf>,
+    /// `--trace`.
+    pub trace: Option<PathBuf>,
+    /// `--trace-every`.
+    pub trace_every: usize,
+    /// `--duration`.
+    pub duration: Option<f64>,
+}
+
+impl CliRun {
+    /// The run options of world `world_name` (the .rrd's directory is created): Rerun as asked,
+    /// the Lyapunov check at the series rate, no samples kept (the CLI prints the summary).
+    pub fn options(
+        &self,
+        world_name: &str,
+        root: &Path,
+        stop: Arc<AtomicBool>,
+    ) -> Result<RunOptions> {
+        let default_rrd = root.join("out").join(format!("{world_name}.rrd"));
+        let rrd = self.rrd.clone().unwrap_or(default_rrd);
+        let sink = match self.rerun {
+            RerunMode::Spawn => RerunSink::Spawn,
+            RerunMode::Connect => RerunSink::Connect {
+                url: self.connect_url.clone(),
+            },
+            RerunMode::Save => RerunSink::Save { path: rrd.clone() },
+            RerunMode::None => RerunSink::Disabled,
+        };
+        if let Some(dir) = rrd.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        Ok(RunOptions {
+            trace: self.trace.clone(),
+            trace_every: self.trace_every.max(1),
+            rerun: sink,
+            rerun_fallback: rrd,
+            duration: self.duration,
+            stop,
+            lyapunov: true,
+            lyapunov_every: 0, // at the series rate (100 Hz): a check, not per-step work
+            profile: false,
+            record_inputs: false,
+            keep_samples: false, // the CLI prints the summary; samples are for tests and studies
+        })
     }
 }
 

@@ -37,7 +37,9 @@ pub struct World {
     pub name: String,
     /// The scenario as loaded.
     pub loaded: LoadedScenario,
-    /// The robot model (URDF): the plant's truth and the controller's kinematic model.
+    /// The plant's true robot model: the URDF as built (`plant.as_built`: link masses, bodies
+    /// mounted on the tool). Its kinematics are the URDF's, which the controller reads; its
+    /// inertials are the truth, which it never does.
     pub model: RobotModel,
     /// The rapier multibody.
     pub plant: Plant,
@@ -144,6 +146,27 @@ fn obstacles_of(sc: &Scenario, file: &str, notes: &mut Vec<String>) -> Result<Ve
 }
 
 /// The rapier plant of `[plant]` at the initial state of `[robot]`.
+/// The arm as built (`plant.as_built`): the URDF's link masses scaled and the mounted bodies
+/// added to the last link; the URDF itself when the section is absent.
+fn as_built_model(sc: &Scenario, model: &RobotModel, file: &str) -> Result<RobotModel> {
+    let Some(ab) = &sc.plant.as_built else {
+        return Ok(model.clone());
+    };
+    let mut out = match &ab.link_mass_scale {
+        Some(scales) => model
+            .with_link_mass_scales(scales)
+            .with_context(|| format!("{file}: field `plant.as_built.link_mass_scale`"))?,
+        None => model.clone(),
+    };
+    for m in &ab.mounted {
+        let inertia = nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::from(
+            m.inertia_kgm2.unwrap_or([0.0; 3]),
+        ));
+        out = out.with_tool_payload(m.mass_kg, Point3::from(m.com_m), inertia);
+    }
+    Ok(out)
+}
+
 fn initial_plant(sc: &Scenario, model: &RobotModel, file: &str) -> Result<Plant> {
     let plant_cfg = PlantConfig {
         dt: sc.plant.dt,
@@ -258,6 +281,88 @@ fn believed_rig(
     ))
 }
 
+/// The image Jacobian D̂/ẑ (22) of the controller's prior rig at `q`: 2 rows per feature (u, v),
+/// one column per joint, px/rad. The Broyden baseline's J0 (at q(0)), and what a controller
+/// written outside the testbed may start from ([`ControllerPrior`]): built from the prior's
+/// intrinsics, placement and features only, never from the true camera.
+pub fn prior_image_jacobian(
+    prior_rig: &Rig,
+    kind: CameraMounting,
+    q: &[f64],
+) -> Result<nalgebra::DMatrix<f64>> {
+    let model = prior_rig.robot();
+    let n = model.dof();
+    let (theta_k0, theta_z0) = rig_parameters(prior_rig);
+    let t = model.unified_transform(q, kind)?;
+    let proj = prior_rig.project_with(&t);
+    let mut j = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
+    for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
+        let px = [proj[i].pixel.x, proj[i].pixel.y];
+        let (d, _) = regressor::jacobians(&t, px, tk);
+        let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
+        j.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
+    }
+    Ok(j)
+}
+
+/// What a controller of a scenario may know besides its inputs, for controllers built outside
+/// the testbed (the Python package's): the robot's kinematic model, the camera mounting kind,
+/// the prior rig (believed intrinsics, placement, features: `controller.prior`) and the dynamics
+/// prior θ̂_d(0) = `controller.prior.dynamics_scale` × θ_d of the URDF, exactly what
+/// [`World::build`] gives the shipped controllers. Nothing of the true camera or board.
+#[derive(Clone, Debug)]
+pub struct ControllerPrior {
+    /// The kinematic model (URDF).
+    pub model: RobotModel,
+    /// Eye-to-hand or eye-in-hand.
+    pub mounting: CameraMounting,
+    /// The prior rig.
+    pub rig: Rig,
+    /// θ̂_d(0).
+    pub theta_d0: DVector<f64>,
+    /// Control rate (Hz).
+    pub rate_hz: f64,
+}
+
+impl ControllerPrior {
+    /// The prior of a loaded scenario; errors name the file and field.
+    pub fn of(loaded: &LoadedScenario) -> Result<Self> {
+        let file = loaded.path.display().to_string();
+        let sc = &loaded.scenario;
+        let model = RobotModel::from_urdf_file(loaded.asset(&sc.robot.urdf))
+            .with_context(|| format!("{file}: field `robot.urdf`"))?;
+        // The true files give only what the prior keeps of them: the image size and feature
+        // layout when `controller.prior.features` is absent (see `believed_rig`).
+        let camera = Camera::from_toml_file(loaded.asset(&sc.camera.file))
+            .with_context(|| format!("{file}: field `camera.file`"))?;
+        let board = Board::from_toml_file(loaded.asset(&sc.board.file))
+            .with_context(|| format!("{file}: field `board.file`"))?;
+        let rig = believed_rig(sc, &model, (&camera, &board), &file, &mut Vec::new())?;
+        let mounting = match sc.mounting.kind {
+            MountingKind::EyeToHand => CameraMounting::EyeToHand,
+            MountingKind::EyeInHand => CameraMounting::EyeInHand,
+        };
+        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
+        Ok(Self {
+            model,
+            mounting,
+            rig,
+            theta_d0,
+            rate_hz: sc.controller.rate_hz,
+        })
+    }
+
+    /// [`prior_image_jacobian`] at `q`.
+    pub fn image_jacobian(&self, q: &[f64]) -> Result<nalgebra::DMatrix<f64>> {
+        prior_image_jacobian(&self.rig, self.mounting, q)
+    }
+
+    /// Gravity torques g(q) of the dynamics prior θ̂_d(0) (N·m).
+    pub fn gravity(&self, q: &[f64]) -> Result<DVector<f64>> {
+        Ok(self.model.gravity_torques(q, &self.theta_d0)?)
+    }
+}
+
 /// The controller of `scheme`, started from the prior (IBUVS, Broyden) or from the true
 /// calibration (the calibrated baseline).
 fn build_controller(
@@ -268,7 +373,6 @@ fn build_controller(
     theta_d0: DVector<f64>,
     file: &str,
 ) -> Result<Box<dyn Controller>> {
-    let n = model.dof();
     let controller: Box<dyn Controller> = match scheme {
         SchemeSpec::Ibuvs(cfg) => {
             let (theta_k0, theta_z0) = rig_parameters(prior_rig);
@@ -295,16 +399,7 @@ fn build_controller(
         }
         SchemeSpec::Broyden(cfg) => {
             // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
-            let (theta_k0, theta_z0) = rig_parameters(prior_rig);
-            let t = model.unified_transform(&sc.robot.initial_q, kind)?;
-            let proj = prior_rig.project_with(&t);
-            let mut j0 = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
-            for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
-                let px = [proj[i].pixel.x, proj[i].pixel.y];
-                let (d, _) = regressor::jacobians(&t, px, tk);
-                let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
-                j0.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
-            }
+            let j0 = prior_image_jacobian(prior_rig, kind, &sc.robot.initial_q)?;
             Box::new(
                 BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
                     .with_context(|| format!("{file}: field `controller.scheme`"))?,
@@ -385,7 +480,9 @@ impl World {
         let obstacles = obstacles_of(&sc, &file, &mut notes)?;
         let scene = OcclusionScene::new(rig.clone(), obstacles.clone());
 
-        let plant = initial_plant(&sc, &model, &file)?;
+        // The plant is the arm as built; the controller reads the URDF (`model`) alone.
+        let true_model = as_built_model(&sc, &model, &file)?;
+        let plant = initial_plant(&sc, &true_model, &file)?;
 
         let continuous = sc.sensor.continuous;
         let sensor_cfg = sensor_config(&sc);
@@ -397,7 +494,7 @@ impl World {
         // Truth, for evaluation only.
         let (theta_k, theta_z) = rig_parameters(&rig);
         let truth = Truth {
-            theta_d: model.inertial_parameters(),
+            theta_d: true_model.inertial_parameters(),
             theta_k,
             theta_z,
         };
@@ -431,6 +528,8 @@ impl World {
                 "name": model.name,
                 "joints": model.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
                 "effort_limits": model.effort_limits(),
+                "link_masses_urdf_kg": model.links.iter().skip(1).map(|l| l.inertial.mass).collect::<Vec<_>>(),
+                "link_masses_as_built_kg": true_model.links.iter().skip(1).map(|l| l.inertial.mass).collect::<Vec<_>>(),
             },
             "camera": camera_json(&camera),
             "board": board_json(&board),
@@ -457,7 +556,7 @@ impl World {
         Ok(Self {
             name,
             loaded,
-            model,
+            model: true_model,
             plant,
             scene,
             obstacles,

@@ -19,9 +19,12 @@ mod table5_report;
 
 pub use pool::{
     Batch, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check, convergence,
-    run_parallel, thread_count,
+    run_one, run_parallel, thread_count,
 };
-pub use report::{fit_through_origin, quartiles, sweep_csv, sweep_report, write_file};
+pub use report::{
+    fit_through_origin, quartiles, sweep_csv, sweep_csv_header, sweep_csv_row, sweep_report,
+    write_file,
+};
 pub use sweep::{
     Aggregate, GridParam, MonteCarlo, ParamKey, Perturbation, SweepRun, SweepSpec,
     draw_perturbation, perturb_camera,

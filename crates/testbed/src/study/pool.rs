@@ -326,6 +326,15 @@ fn watch_run(
     }
 }
 
+/// Runs one job on the calling thread exactly as [`run_parallel`] runs each of its jobs (the
+/// finiteness guard, the per-run timeout, panics caught): what a distributed backend runs per
+/// task (the Python package's Ray sweep), so that its rows are the same as `testbed sweep`'s.
+pub fn run_one(job: Job, opts: &ParallelOptions) -> Outcome {
+    let label = job.label.clone();
+    let result = run_job(job, opts);
+    Outcome { label, result }
+}
+
 /// Runs prepared scenarios in parallel on a pool of `opts.threads` threads, Rerun off, the
 /// Lyapunov check off; returns one outcome per job in the jobs' order. A job that fails becomes
 /// an error outcome; the others still run.

@@ -118,9 +118,18 @@ pub fn sweep_csv(spec: &SweepSpec, runs: &[SweepRun], outcomes: &[Outcome]) -> S
     s
 }
 
+/// One run's line of [`sweep_csv`] (with its newline): for backends that run the runs apart
+/// and gather the lines ([`sweep_csv_header`] first).
+pub fn sweep_csv_row(spec: &SweepSpec, run: &SweepRun, outcome: &Outcome) -> String {
+    let mut s = String::new();
+    sweep_csv_inputs(&mut s, spec, run);
+    sweep_csv_results(&mut s, outcome);
+    s
+}
+
 /// The header line: the run's indices, the grid keys, the fixed settings and perturbation, the
 /// results.
-fn sweep_csv_header(spec: &SweepSpec) -> String {
+pub fn sweep_csv_header(spec: &SweepSpec) -> String {
     let mut s = String::from("run,grid_point,mc_index,seed");
     for g in &spec.grid {
         s.push(',');

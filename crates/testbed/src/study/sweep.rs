@@ -309,6 +309,34 @@ pub fn perturb_camera(s: &mut vs_scenario::Scenario, p: &Perturbation, file: &st
 }
 
 impl SweepSpec {
+    /// The specification of `testbed sweep`'s flags: `--param KEY=V1,V2,...` (each of
+    /// `params`), `--monte-carlo N` with `--camera-sigma-m` / `--camera-sigma-rad` (0 when not
+    /// given), `--noise-px`, `--prior-scale`. The CLI and the Python package's sweep both parse
+    /// through it.
+    pub fn from_args(
+        params: &[String],
+        monte_carlo: Option<usize>,
+        camera_sigma_m: Option<f64>,
+        camera_sigma_rad: Option<f64>,
+        noise_px: Option<f64>,
+        prior_scale: Option<f64>,
+    ) -> Result<Self> {
+        let grid = params
+            .iter()
+            .map(|p| GridParam::parse(p))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            grid,
+            monte_carlo: monte_carlo.map(|runs| MonteCarlo {
+                runs,
+                camera_sigma_m: camera_sigma_m.unwrap_or(0.0),
+                camera_sigma_rad: camera_sigma_rad.unwrap_or(0.0),
+            }),
+            noise_px,
+            prior_scale,
+        })
+    }
+
     /// The runs and their jobs over a base scenario; every modified scenario is checked.
     pub fn prepare(&self, base: &LoadedScenario) -> Result<(Vec<SweepRun>, Vec<Job>)> {
         let file = base.path.display().to_string();

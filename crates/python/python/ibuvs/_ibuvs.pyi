@@ -1,0 +1,220 @@
+"""Type stubs of the extension module ``ibuvs._ibuvs`` (Rust, PyO3)."""
+
+from os import PathLike
+from typing import Any, Callable, Literal, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: The paper's convergence threshold: average pixel error of the four features below 10 px.
+CONVERGENCE_PX: float
+
+class IbuvsError(Exception):
+    """An error of the testbed: a scenario file or field, an override, a sweep specification.
+    The message names the file, the field and the reason."""
+
+class ControlInput:
+    """What a controller receives at one control update: exactly the fields of the Rust
+    ``vs_control::ControlInput``. Read-only."""
+
+    @property
+    def t(self) -> float:
+        """Time (s)."""
+    @property
+    def dt(self) -> float:
+        """Time since the previous update (s); the first update receives the control period."""
+    @property
+    def q(self) -> FloatArray:
+        """Joint positions from the encoders (rad), shape (n,)."""
+    @property
+    def dq(self) -> FloatArray:
+        """Joint velocities from the encoders (rad/s), shape (n,)."""
+    @property
+    def pixels(self) -> FloatArray:
+        """The last measured pixel of each feature (px), shape (nf, 2); NaN while not visible."""
+    @property
+    def visible(self) -> BoolArray:
+        """Whether each feature is visible (its row of ``pixels`` is a measurement), (nf,)."""
+    @property
+    def pixel_age(self) -> float:
+        """Time since those pixels' image was captured (s)."""
+    @property
+    def new_frame(self) -> bool:
+        """Whether the pixels come from a frame delivered since the previous update."""
+    @property
+    def desired(self) -> dict[str, FloatArray]:
+        """The desired trajectory at ``t``: ``y``, ``dy``, ``ddy`` (px, px/s, px/s²), each (nf, 2)."""
+
+class Controller(Protocol):
+    """A controller written in Python."""
+
+    def update(self, inp: ControlInput) -> npt.ArrayLike:
+        """The joint torques (N·m), n values. An exception stops the run (its traceback in the
+        summary's ``stopped_early``); a non-finite torque is refused by the watchdog."""
+
+class Kinematics:
+    """What a controller may know besides its inputs (the Rust controllers get the same): the
+    robot's kinematic model (URDF), the camera mounting kind, the image Jacobian of the
+    controller's prior rig (``controller.prior``: believed intrinsics, placement, features) and
+    gravity of its dynamics prior θ̂_d(0). Nothing of the true camera, board or dynamics."""
+
+    @property
+    def dof(self) -> int: ...
+    @property
+    def feature_count(self) -> int: ...
+    @property
+    def mounting(self) -> Literal["eye_to_hand", "eye_in_hand"]: ...
+    @property
+    def rate_hz(self) -> float:
+        """Control rate (Hz)."""
+    @property
+    def joint_names(self) -> list[str]: ...
+    @property
+    def effort_limits(self) -> FloatArray:
+        """URDF effort limits (N·m)."""
+    @property
+    def velocity_limits(self) -> FloatArray:
+        """URDF velocity limits (rad/s)."""
+    @property
+    def prior_intrinsics(self) -> list[float]:
+        """The prior's [fx, fy, u0, v0] (px), not the true camera's."""
+    @property
+    def image_size(self) -> list[int]:
+        """[width, height] (px)."""
+    def tool_pose(self, q: npt.ArrayLike) -> FloatArray:
+        """T_e^b(q), the tool frame in the base frame, 4 × 4."""
+    def unified_transform(self, q: npt.ArrayLike) -> FloatArray:
+        """T(q) of the unified model (20): T_e^b eye-to-hand, its inverse eye-in-hand, 4 × 4."""
+    def geometric_jacobian(self, q: npt.ArrayLike) -> FloatArray:
+        """Geometric Jacobian of the tool frame in the base frame, 6 × n (linear, angular)."""
+    def prior_image_jacobian(self, q: npt.ArrayLike) -> FloatArray:
+        """D̂/ẑ of the prior rig at q, 2 nf × n (px/rad), rows u1, v1, u2, v2, …"""
+    def prior_gravity(self, q: npt.ArrayLike) -> FloatArray:
+        """g(q) of the dynamics prior θ̂_d(0) = dynamics_scale × θ_d (N·m)."""
+
+class RustController:
+    """A scenario's own Rust controller (IBUVS-F, -A, -AAG, a baseline), started from its prior,
+    callable from Python; as a Simulation's ``controller`` it runs through the Python boundary."""
+
+    def __init__(self, scenario: str, overrides: dict[str, Any] | None = None) -> None: ...
+    @property
+    def name(self) -> str: ...
+    def update(self, inp: ControlInput) -> FloatArray:
+        """One update; a controller error raises :class:`IbuvsError`."""
+    def estimates(self) -> dict[str, FloatArray]:
+        """θ̂_d, θ̂_k, θ̂_z flattened (empty for a scheme without them)."""
+
+Status = Literal["running", "finished", "stopped"]
+
+class Simulation:
+    """One run of a scenario, made as the CLI makes it.
+
+    Args:
+        scenario: a name (``scenarios/NAME.toml``) or a path.
+        overrides: ``{key: value}``: a key of :func:`param_keys` (the ``testbed sweep --param``
+            keys, applied by the sweep's own code) or any scenario field as a dotted path into
+            the TOML (``"duration"``, ``"sensor.noise_sigma_px"``, ``"controller.scheme.k_y"``).
+            The overridden scenario is validated like a file: errors name the field.
+        rerun: ``"spawn"``, ``"connect"``, ``"save"`` or ``"none"`` (the CLI's ``--rerun``).
+        rrd: the ``.rrd`` of ``"save"`` and the fallback (default ``out/NAME.rrd``).
+        connect_url: the viewer of ``"connect"`` (default the CLI's).
+        controller: ``None`` / ``"scenario"``: the scenario's own; ``"external"``: a held torque
+            set by :meth:`set_torque`; an object with ``update(inp) -> tau``; or a callable taking
+            the :class:`Kinematics` and returning one (called again at each reset).
+        trace_every: keep the CSV trace in memory, one row every N physics steps (:meth:`trace`).
+        seed: the scenario seed (camera noise, frame drops), instead of the file's.
+    """
+
+    def __init__(
+        self,
+        scenario: str,
+        overrides: dict[str, Any] | None = None,
+        rerun: Literal["spawn", "connect", "save", "none"] = "none",
+        rrd: str | PathLike[str] | None = None,
+        connect_url: str | None = None,
+        controller: Controller | Callable[[Kinematics], Controller] | str | None = None,
+        trace_every: int | None = None,
+        seed: int | None = None,
+    ) -> None: ...
+    def reset(self, seed: int | None = None) -> None:
+        """Back to t = 0 (a new world; a Python controller's ``reset()`` is called if it has one)."""
+    def step(self, n: int = 1) -> Status:
+        """``n`` physics steps (fewer at the end or a stop)."""
+    def run(self, duration: float | None = None) -> dict[str, Any]:
+        """``duration`` more simulated seconds (``None``: to the end) or until a stop; the summary."""
+    def summary(self) -> dict[str, Any]:
+        """The CLI's summary (``--summary-json``) as a dict: of the run so far, or the final one."""
+    def render_summary(self) -> str:
+        """The summary as the CLI prints it."""
+    def set_torque(self, tau: npt.ArrayLike) -> None:
+        """The held torque (N·m) of ``controller="external"``, from the next control update on."""
+    def state(self) -> dict[str, Any]:
+        """The current step: ``t``, ``step``, ``q``, ``dq`` (plant, n), ``tau`` (applied, after
+        the clamp), ``pixels`` (measured, nf × 2, NaN hidden), ``visible`` (nf), ``pixel_time``,
+        ``true_pixels``, ``desired_pixels``, ``desired_velocity`` (nf × 2), ``depths`` (true),
+        ``err_avg_px`` (true average error; these at the last truth evaluation, every control
+        update), ``depth_estimates``, ``theta_d_hat``, ``theta_k_hat``, ``theta_z_hat``,
+        ``image_jacobian_hat`` (2 nf × n or None), ``stopped_early`` (str or None), ``done``."""
+    def trace(self) -> dict[str, FloatArray]:
+        """The trace kept with ``trace_every``: one array per CSV trace column, NaN = empty cell."""
+    @property
+    def trace_columns(self) -> list[str]: ...
+    @property
+    def kinematics(self) -> Kinematics: ...
+    @property
+    def controller(self) -> Controller | None:
+        """The Python controller in use, if any."""
+    @property
+    def controller_name(self) -> str: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def time(self) -> float: ...
+    @property
+    def steps(self) -> int: ...
+    @property
+    def done(self) -> bool: ...
+    @property
+    def rates(self) -> dict[str, Any]:
+        """``dt``, ``steps_per_control``, ``control_rate_hz``, ``frame_rate_hz``, ``duration``,
+        ``end_step``, ``seed``, ``feature_count``, ``image_size``."""
+    @property
+    def resolved(self) -> dict[str, Any]:
+        """The fully resolved scenario (the JSON beside a trace)."""
+
+class SweepPlan:
+    """``testbed sweep``'s runs, prepared by the testbed's own code; picklable."""
+
+    def __init__(
+        self,
+        scenario: str,
+        params: list[str] = ...,
+        monte_carlo: int | None = None,
+        camera_sigma_m: float | None = None,
+        camera_sigma_rad: float | None = None,
+        noise_px: float | None = None,
+        prior_scale: float | None = None,
+        duration: float | None = None,
+        run_timeout: float | None = None,
+    ) -> None: ...
+    def __len__(self) -> int: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def header(self) -> str:
+        """The CSV header line."""
+    @property
+    def labels(self) -> list[str]: ...
+    @property
+    def seeds(self) -> list[int]: ...
+    def run(self, index: int) -> str:
+        """Runs run ``index`` as ``testbed sweep`` runs each; its CSV line."""
+
+def param_keys() -> list[str]:
+    """The sweep keys (``testbed sweep --param KEY=...``)."""
+
+def repo_root() -> str:
+    """The repository root the scenarios are found under."""

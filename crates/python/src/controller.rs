@@ -1,0 +1,568 @@
+//! Controllers across the boundary.
+//!
+//! - [`PyController`]: a Python object with `update(inp) -> tau` as a Rust [`Controller`],
+//!   called under the GIL at each control update with a [`ControlInput`] that holds exactly the
+//!   fields of [`vs_control::ControlInput`]; an exception becomes [`ControlError::BadInput`] with
+//!   the Python traceback (the run stops, `stopped_early` says `controller failure: …`); τ goes
+//!   back unchanged, so the watchdog refuses a non-finite one before the plant, as in Rust.
+//! - [`HeldTorque`]: the torque set from outside (the Gymnasium environment's action), held.
+//! - [`RustController`]: a scenario's own Rust controller callable from Python.
+//! - [`Kinematics`]: what a controller may know besides its inputs
+//!   ([`testbed::setup::ControllerPrior`]): the kinematic model, the prior rig's image Jacobian,
+//!   the dynamics prior's gravity. Nothing of the true camera, board or dynamics.
+
+use std::sync::{Arc, Mutex};
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use testbed::setup::ControllerPrior;
+use vs_control::{
+    ControlError, ControlInput as RustInput, ControlOutput, Controller, DesiredSample, Telemetry,
+};
+use vs_robot::CameraMounting;
+
+use crate::to_py_err;
+
+/// A vector as a 1-D float64 array.
+pub fn array1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v)
+}
+
+/// `rows` × `cols` row-major values as a 2-D float64 array.
+pub fn array2<'py>(
+    py: Python<'py>,
+    v: Vec<f64>,
+    rows: usize,
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    PyArray1::from_vec(py, v).reshape([rows, cols])
+}
+
+/// Pixels per feature as an nf × 2 array, NaN where `None`.
+pub fn pixels_array<'py>(
+    py: Python<'py>,
+    px: &[Option<[f64; 2]>],
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let v = px.iter().flat_map(|p| p.unwrap_or([f64::NAN; 2])).collect();
+    array2(py, v, px.len(), 2)
+}
+
+/// Points per feature as an nf × 2 array.
+pub fn points_array<'py>(py: Python<'py>, px: &[[f64; 2]]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    array2(py, px.iter().flatten().copied().collect(), px.len(), 2)
+}
+
+/// A DMatrix as a 2-D array.
+pub fn matrix_array<'py>(
+    py: Python<'py>,
+    m: &nalgebra::DMatrix<f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (r, c) = m.shape();
+    array2(py, m.transpose().as_slice().to_vec(), r, c)
+}
+
+/// A float vector from Python: a float64 array without a copy through Python, else any
+/// sequence of numbers.
+pub fn vec_of(v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    if let Ok(a) = v.extract::<PyReadonlyArray1<'_, f64>>() {
+        return Ok(a.as_array().to_vec());
+    }
+    if v.hasattr("tolist")? {
+        return v.call_method0("tolist")?.extract();
+    }
+    v.extract()
+}
+
+/// The desired trajectory sample as a dict of nf × 2 arrays `y`, `dy`, `ddy`.
+fn desired_dict<'py>(py: Python<'py>, d: &DesiredSample) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("y", points_array(py, &d.y)?)?;
+    out.set_item("dy", points_array(py, &d.dy)?)?;
+    out.set_item("ddy", points_array(py, &d.ddy)?)?;
+    Ok(out)
+}
+
+/// The Rust-side copy of an input, for [`RustController`].
+#[derive(Clone, Debug)]
+struct RawInput {
+    t: f64,
+    dt: f64,
+    q: Vec<f64>,
+    dq: Vec<f64>,
+    pixels: Vec<Option<[f64; 2]>>,
+    pixel_age: f64,
+    new_frame: bool,
+    desired: DesiredSample,
+}
+
+/// What a controller receives at one control update (the fields of the Rust `ControlInput`):
+/// `t`, `dt` (s since the previous update), `q`, `dq` (encoders, rad, rad/s), `pixels`
+/// (nf × 2 px, the last measured pixel of each feature, NaN while not visible) with `visible`
+/// (nf bools), `pixel_age` (s since that image was captured), `new_frame` (a frame arrived since
+/// the previous update), `desired` (dict of nf × 2 arrays `y`, `dy`, `ddy`: y_d, ẏ_d, ÿ_d).
+#[pyclass(frozen, module = "ibuvs._ibuvs")]
+pub struct ControlInput {
+    /// Time (s).
+    #[pyo3(get)]
+    t: f64,
+    /// Time since the previous update (s).
+    #[pyo3(get)]
+    dt: f64,
+    /// Joint positions (rad).
+    #[pyo3(get)]
+    q: Py<PyArray1<f64>>,
+    /// Joint velocities (rad/s).
+    #[pyo3(get)]
+    dq: Py<PyArray1<f64>>,
+    /// Measured pixels, nf × 2, NaN while not visible.
+    #[pyo3(get)]
+    pixels: Py<PyArray2<f64>>,
+    /// Whether each feature is visible.
+    #[pyo3(get)]
+    visible: Py<PyArray1<bool>>,
+    /// Age of the pixels (s).
+    #[pyo3(get)]
+    pixel_age: f64,
+    /// A new frame since the previous update.
+    #[pyo3(get)]
+    new_frame: bool,
+    /// y_d, ẏ_d, ÿ_d.
+    #[pyo3(get)]
+    desired: Py<PyDict>,
+    raw: RawInput,
+}
+
+impl ControlInput {
+    fn new(py: Python<'_>, i: &RustInput<'_>) -> PyResult<Self> {
+        let visible: Vec<bool> = i.pixels.iter().map(|p| p.is_some()).collect();
+        Ok(Self {
+            t: i.t,
+            dt: i.dt,
+            q: array1(py, i.q).unbind(),
+            dq: array1(py, i.dq).unbind(),
+            pixels: pixels_array(py, i.pixels)?.unbind(),
+            visible: PyArray1::from_vec(py, visible).unbind(),
+            pixel_age: i.pixel_age,
+            new_frame: i.new_frame,
+            desired: desired_dict(py, i.desired)?.unbind(),
+            raw: RawInput {
+                t: i.t,
+                dt: i.dt,
+                q: i.q.to_vec(),
+                dq: i.dq.to_vec(),
+                pixels: i.pixels.to_vec(),
+                pixel_age: i.pixel_age,
+                new_frame: i.new_frame,
+                desired: i.desired.clone(),
+            },
+        })
+    }
+}
+
+#[pymethods]
+impl ControlInput {
+    fn __repr__(&self) -> String {
+        format!(
+            "ControlInput(t={}, dt={}, pixel_age={}, new_frame={}, visible={:?})",
+            self.t,
+            self.dt,
+            self.pixel_age,
+            self.new_frame,
+            self.raw
+                .pixels
+                .iter()
+                .map(|p| p.is_some())
+                .collect::<Vec<_>>()
+        )
+    }
+}
+
+/// The Python traceback of an exception, as `traceback.format_exception` prints it.
+pub fn traceback_text(py: Python<'_>, e: &PyErr) -> String {
+    let formatted = py.import("traceback").and_then(|tb| {
+        tb.call_method1("format_exception", (e.value(py),))?
+            .extract::<Vec<String>>()
+    });
+    match formatted {
+        Ok(lines) => lines.concat().trim_end().to_string(),
+        Err(_) => e.to_string(),
+    }
+}
+
+/// A Python controller as a Rust one.
+pub struct PyController {
+    obj: Py<PyAny>,
+    name: String,
+}
+
+impl Clone for PyController {
+    fn clone(&self) -> Self {
+        Python::attach(|py| Self {
+            obj: self.obj.clone_ref(py),
+            name: self.name.clone(),
+        })
+    }
+}
+
+impl PyController {
+    /// Wraps `obj` (its `update` method is called); named `python:NAME`, NAME its `name`
+    /// attribute or its class name.
+    pub fn new(obj: &Bound<'_, PyAny>) -> PyResult<Self> {
+        if !obj.getattr("update").is_ok_and(|u| u.is_callable()) {
+            return Err(pyo3::exceptions::PyTypeError::new_err(
+                "controller: expected an object with a method update(inp) -> tau",
+            ));
+        }
+        let name = match obj.getattr("name").and_then(|n| n.extract::<String>()) {
+            Ok(n) => n,
+            Err(_) => obj.get_type().name()?.to_string(),
+        };
+        Ok(Self {
+            obj: obj.clone().unbind(),
+            name: format!("python:{name}"),
+        })
+    }
+
+    /// The Python object.
+    pub fn object(&self) -> &Py<PyAny> {
+        &self.obj
+    }
+
+    fn call(&self, py: Python<'_>, input: &RustInput<'_>) -> PyResult<Vec<f64>> {
+        let inp = Bound::new(py, ControlInput::new(py, input)?)?;
+        let tau = self.obj.bind(py).call_method1("update", (inp,))?;
+        vec_of(&tau)
+    }
+}
+
+impl Controller for PyController {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn update(&mut self, input: &RustInput<'_>) -> Result<ControlOutput, ControlError> {
+        let tau = Python::attach(|py| {
+            self.call(py, input).map_err(|e| ControlError::BadInput {
+                controller: self.name.clone(),
+                reason: format!(
+                    "Python exception in update() at t = {:.4} s:\n{}",
+                    input.t,
+                    traceback_text(py, &e)
+                ),
+            })
+        })?;
+        if tau.len() != input.q.len() {
+            return Err(ControlError::BadInput {
+                controller: self.name.clone(),
+                reason: format!(
+                    "update() returned {} torques for {} joints",
+                    tau.len(),
+                    input.q.len()
+                ),
+            });
+        }
+        // Non-finite entries go on as they are: the watchdog refuses them before the plant.
+        Ok(ControlOutput {
+            tau,
+            warnings: Vec::new(),
+        })
+    }
+
+    fn telemetry(&self) -> Telemetry {
+        Telemetry::default()
+    }
+}
+
+/// A torque set from outside and held: the Gymnasium environment's action.
+#[derive(Clone)]
+pub struct HeldTorque {
+    /// The torque the next updates return.
+    pub tau: Arc<Mutex<Vec<f64>>>,
+}
+
+impl Controller for HeldTorque {
+    fn name(&self) -> &str {
+        "external torque"
+    }
+
+    fn update(&mut self, input: &RustInput<'_>) -> Result<ControlOutput, ControlError> {
+        let tau = self
+            .tau
+            .lock()
+            .map_err(|_| ControlError::BadInput {
+                controller: "external torque".into(),
+                reason: "the torque's lock is poisoned".into(),
+            })?
+            .clone();
+        if tau.len() != input.q.len() {
+            return Err(ControlError::BadInput {
+                controller: "external torque".into(),
+                reason: format!("{} torques for {} joints", tau.len(), input.q.len()),
+            });
+        }
+        Ok(ControlOutput {
+            tau,
+            warnings: Vec::new(),
+        })
+    }
+
+    fn telemetry(&self) -> Telemetry {
+        Telemetry::default()
+    }
+}
+
+/// What a controller may know besides its inputs: the robot's kinematic model (URDF), the camera
+/// mounting kind, the image Jacobian of its prior rig (the believed intrinsics, placement and
+/// features of `controller.prior`: the Broyden baseline's J0), gravity of its dynamics prior
+/// θ̂_d(0) = `controller.prior.dynamics_scale` × θ_d. Nothing of the true camera, board or
+/// dynamics.
+#[pyclass(frozen, module = "ibuvs._ibuvs")]
+pub struct Kinematics {
+    prior: ControllerPrior,
+}
+
+impl Kinematics {
+    /// Of a controller prior.
+    pub fn new(prior: ControllerPrior) -> Self {
+        Self { prior }
+    }
+
+    fn check_q(&self, q: &[f64]) -> PyResult<()> {
+        let n = self.prior.model.dof();
+        if q.len() != n {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "q: {} angles for {n} joints",
+                q.len()
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A 4×4 homogeneous matrix.
+fn homogeneous<'py>(
+    py: Python<'py>,
+    r: &nalgebra::Matrix3<f64>,
+    p: &nalgebra::Vector3<f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let mut m = nalgebra::DMatrix::identity(4, 4);
+    m.view_mut((0, 0), (3, 3)).copy_from(r);
+    m.view_mut((0, 3), (3, 1)).copy_from(p);
+    matrix_array(py, &m)
+}
+
+#[pymethods]
+impl Kinematics {
+    /// Number of joints.
+    #[getter]
+    fn dof(&self) -> usize {
+        self.prior.model.dof()
+    }
+
+    /// Number of features.
+    #[getter]
+    fn feature_count(&self) -> usize {
+        self.prior.rig.feature_count()
+    }
+
+    /// `"eye_to_hand"` or `"eye_in_hand"`.
+    #[getter]
+    fn mounting(&self) -> &'static str {
+        match self.prior.mounting {
+            CameraMounting::EyeToHand => "eye_to_hand",
+            CameraMounting::EyeInHand => "eye_in_hand",
+        }
+    }
+
+    /// Control rate (Hz).
+    #[getter]
+    fn rate_hz(&self) -> f64 {
+        self.prior.rate_hz
+    }
+
+    /// Joint names, base to tip.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.prior
+            .model
+            .joints
+            .iter()
+            .map(|j| j.name.clone())
+            .collect()
+    }
+
+    /// URDF effort limits (N·m).
+    #[getter]
+    fn effort_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array1(py, &self.prior.model.effort_limits())
+    }
+
+    /// URDF velocity limits (rad/s).
+    #[getter]
+    fn velocity_limits<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        array1(py, &self.prior.model.velocity_limits())
+    }
+
+    /// The prior's intrinsics [fx, fy, u0, v0] (px): `controller.prior.intrinsics`.
+    #[getter]
+    fn prior_intrinsics(&self) -> [f64; 4] {
+        let c = self.prior.rig.camera();
+        [c.fx, c.fy, c.u0, c.v0]
+    }
+
+    /// The image size (px) [width, height].
+    #[getter]
+    fn image_size(&self) -> [u32; 2] {
+        let c = self.prior.rig.camera();
+        [c.width, c.height]
+    }
+
+    /// Pose of the tool frame in the base frame, T_e^b(q), 4 × 4.
+    fn tool_pose<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_of(q)?;
+        self.check_q(&q)?;
+        let t = self
+            .prior
+            .model
+            .tool_pose(&q)
+            .map_err(|e| to_py_err(e.into()))?;
+        homogeneous(
+            py,
+            t.rotation.to_rotation_matrix().matrix(),
+            &t.translation.vector,
+        )
+    }
+
+    /// T(q) of the unified model (20), Table 1: T_e^b eye-to-hand, its inverse eye-in-hand, 4 × 4.
+    fn unified_transform<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_of(q)?;
+        self.check_q(&q)?;
+        let t = self
+            .prior
+            .model
+            .unified_transform(&q, self.prior.mounting)
+            .map_err(|e| to_py_err(e.into()))?;
+        homogeneous(py, &t.r, &t.p)
+    }
+
+    /// Geometric Jacobian of the tool frame in the base frame (6 × n: linear, then angular).
+    fn geometric_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_of(q)?;
+        self.check_q(&q)?;
+        let j = self
+            .prior
+            .model
+            .geometric_jacobian(&q)
+            .map_err(|e| to_py_err(e.into()))?;
+        matrix_array(py, &j)
+    }
+
+    /// The prior rig's image Jacobian D̂/ẑ at q (2 nf × n, px/rad; rows u1, v1, u2, …).
+    fn prior_image_jacobian<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let q = vec_of(q)?;
+        self.check_q(&q)?;
+        let j = self.prior.image_jacobian(&q).map_err(to_py_err)?;
+        matrix_array(py, &j)
+    }
+
+    /// Gravity torques of the dynamics prior θ̂_d(0) at q (N·m).
+    fn prior_gravity<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let q = vec_of(q)?;
+        self.check_q(&q)?;
+        let g = self.prior.gravity(&q).map_err(to_py_err)?;
+        Ok(array1(py, g.as_slice()))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Kinematics({}, {} joints, {} features, {})",
+            self.prior.model.name,
+            self.dof(),
+            self.feature_count(),
+            self.mounting()
+        )
+    }
+}
+
+/// A scenario's own Rust controller (IBUVS-F, -A, -AAG or a baseline, as the scenario file
+/// configures it, started from its prior), callable from Python: `update(inp) -> tau`. Passed as
+/// a Simulation's `controller`, it runs through the Python boundary (the comparison of the
+/// examples and the bench).
+#[pyclass(unsendable, module = "ibuvs._ibuvs")]
+pub struct RustController {
+    inner: Box<dyn Controller>,
+}
+
+#[pymethods]
+impl RustController {
+    /// The controller of scenario `scenario` (name or path) with `overrides` applied.
+    #[new]
+    #[pyo3(signature = (scenario, overrides=None))]
+    fn py_new(scenario: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        let ov = crate::overrides::parse(overrides)?;
+        let root = testbed::repo_root();
+        let loaded = crate::overrides::load(scenario, &root, &ov).map_err(to_py_err)?;
+        let world = testbed::World::build(loaded).map_err(to_py_err)?;
+        Ok(Self {
+            inner: world.controller,
+        })
+    }
+
+    /// The controller's name (e.g. "IBUVS-F").
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name().to_string()
+    }
+
+    /// One update: the torque (N·m). A controller error raises `IbuvsError`.
+    fn update<'py>(
+        &mut self,
+        py: Python<'py>,
+        inp: &Bound<'py, ControlInput>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let r = &inp.get().raw;
+        let input = RustInput {
+            t: r.t,
+            dt: r.dt,
+            q: &r.q,
+            dq: &r.dq,
+            pixels: &r.pixels,
+            pixel_age: r.pixel_age,
+            new_frame: r.new_frame,
+            desired: &r.desired,
+        };
+        let out = self.inner.update(&input).map_err(|e| to_py_err(e.into()))?;
+        Ok(array1(py, &out.tau))
+    }
+
+    /// The estimates (θ̂_d, θ̂_k, θ̂_z), flattened (empty arrays for a scheme without one).
+    fn estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (d, k, z) = self.inner.estimates();
+        let out = PyDict::new(py);
+        out.set_item("theta_d", array1(py, &d))?;
+        out.set_item("theta_k", array1(py, &k))?;
+        out.set_item("theta_z", array1(py, &z))?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,438 @@
+//! `ibuvs.Simulation`: one run of a scenario driven from Python, made as the CLI makes its runs
+//! ([`testbed::run::CliRun::options`], [`testbed::run::simulation`]), with the controller
+//! optionally replaced by a Python one or by a held external torque.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use testbed::run::{CliRun, RerunMode};
+use testbed::setup::ControllerPrior;
+use testbed::{StepStatus, Summary, World};
+use vs_scenario::LoadedScenario;
+
+use crate::controller::{
+    HeldTorque, Kinematics, PyController, array1, matrix_array, pixels_array, points_array, vec_of,
+};
+use crate::overrides::{self, Override};
+use crate::trace::TraceBuffer;
+use crate::{to_py_err, to_python};
+
+/// How many physics steps a long `run`/`step` takes between checks for Ctrl-C.
+const SIGNAL_CHECK_STEPS: u64 = 2000;
+
+/// Which controller drives the plant.
+enum Drive {
+    /// The scenario's own.
+    Scenario,
+    /// A Python object's `update` (or a factory called with the `Kinematics`).
+    Python(Py<PyAny>),
+    /// [`HeldTorque`], set by `set_torque`.
+    External(Arc<Mutex<Vec<f64>>>),
+}
+
+/// A run of a scenario (see the Python stub `ibuvs/_ibuvs.pyi` for the whole API).
+#[pyclass(unsendable, module = "ibuvs._ibuvs")]
+pub struct Simulation {
+    loaded: LoadedScenario,
+    root: PathBuf,
+    cli: CliRun,
+    drive: Drive,
+    trace_every: Option<usize>,
+    kinematics: Py<Kinematics>,
+    sim: testbed::Simulation,
+    /// The summary with the observers' additions, once the run has ended.
+    finished: Option<Summary>,
+    controller_obj: Option<Py<PyAny>>,
+}
+
+fn status_name(s: StepStatus) -> &'static str {
+    match s {
+        StepStatus::Running => "running",
+        StepStatus::Finished => "finished",
+        StepStatus::Stopped => "stopped",
+    }
+}
+
+impl Simulation {
+    /// A fresh simulation of `self.loaded` with the drive and observers asked for.
+    fn build(
+        py: Python<'_>,
+        loaded: &LoadedScenario,
+        root: &std::path::Path,
+        cli: &CliRun,
+        drive: &Drive,
+        kinematics: &Py<Kinematics>,
+        trace_every: Option<usize>,
+    ) -> PyResult<(testbed::Simulation, Option<Py<PyAny>>)> {
+        let mut world = World::build(loaded.clone()).map_err(to_py_err)?;
+        let mut obj = None;
+        match drive {
+            Drive::Scenario => {}
+            Drive::External(tau) => {
+                world.controller = Box::new(HeldTorque { tau: tau.clone() });
+            }
+            Drive::Python(c) => {
+                let c = c.bind(py);
+                // An object with `update` is the controller; anything else callable is a
+                // factory given the Kinematics (a class taking it in __init__).
+                let controller = if c.hasattr("update")? {
+                    c.clone()
+                } else if c.is_callable() {
+                    c.call1((kinematics.clone_ref(py),))?
+                } else {
+                    return Err(pyo3::exceptions::PyTypeError::new_err(
+                        "controller: expected an object with update(inp) -> tau, a callable taking the Kinematics and returning one, \"scenario\" or \"external\"",
+                    ));
+                };
+                let wrapped = PyController::new(&controller)?;
+                obj = Some(wrapped.object().clone_ref(py));
+                world.controller = Box::new(wrapped);
+            }
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        let options = cli.options(&world.name, root, stop).map_err(to_py_err)?;
+        let mut sim = testbed::run::simulation(world, &options).map_err(to_py_err)?;
+        if let Some(every) = trace_every {
+            let buffer = TraceBuffer::new(every, sim.models());
+            sim.observe(buffer);
+        }
+        Ok((sim, obj))
+    }
+
+    /// Ends the run once (the observers' `finish`: the Rerun recording flushed, the trace file
+    /// renamed) and keeps the summary.
+    fn finish_if_done(&mut self) -> PyResult<()> {
+        if self.finished.is_none() && self.sim.done() {
+            self.finished = Some(self.sim.finish().map_err(to_py_err)?);
+        }
+        Ok(())
+    }
+
+    /// Steps to physics step `target` (at most the end) or a stop, checking for Ctrl-C.
+    fn run_to(&mut self, py: Python<'_>, target: u64) -> PyResult<StepStatus> {
+        let target = target.min(self.sim.end_step());
+        let mut status = if self.sim.done() {
+            if self.sim.state().stopped() {
+                StepStatus::Stopped
+            } else {
+                StepStatus::Finished
+            }
+        } else {
+            StepStatus::Running
+        };
+        let mut k = 0u64;
+        while status == StepStatus::Running && self.sim.state().step < target {
+            status = self.sim.step().map_err(to_py_err)?;
+            k += 1;
+            if k.is_multiple_of(SIGNAL_CHECK_STEPS) {
+                py.check_signals()?;
+            }
+        }
+        self.finish_if_done()?;
+        Ok(status)
+    }
+
+    fn current_summary(&self) -> Summary {
+        self.finished.clone().unwrap_or_else(|| self.sim.summary())
+    }
+}
+
+#[pymethods]
+impl Simulation {
+    #[new]
+    #[pyo3(signature = (scenario, overrides=None, rerun="none", rrd=None, connect_url=None, controller=None, trace_every=None, seed=None))]
+    #[allow(clippy::too_many_arguments)] // the Python signature
+    fn py_new(
+        py: Python<'_>,
+        scenario: &str,
+        overrides: Option<&Bound<'_, PyDict>>,
+        rerun: &str,
+        rrd: Option<PathBuf>,
+        connect_url: Option<String>,
+        controller: Option<&Bound<'_, PyAny>>,
+        trace_every: Option<usize>,
+        seed: Option<u64>,
+    ) -> PyResult<Self> {
+        let ov: Vec<Override> = overrides::parse(overrides)?;
+        let root = testbed::repo_root();
+        let mut loaded = overrides::load(scenario, &root, &ov).map_err(to_py_err)?;
+        if let Some(s) = seed {
+            loaded.scenario.seed = s;
+        }
+        let cli = CliRun {
+            rerun: RerunMode::parse(rerun).map_err(to_py_err)?,
+            connect_url: connect_url
+                .unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string()),
+            rrd,
+            trace: None,
+            trace_every: 1,
+            duration: None,
+        };
+        let drive = match controller {
+            None => Drive::Scenario,
+            Some(c) => match c.extract::<String>() {
+                Ok(s) if s == "scenario" => Drive::Scenario,
+                Ok(s) if s == "external" => {
+                    let n = loaded.scenario.robot.initial_q.len();
+                    Drive::External(Arc::new(Mutex::new(vec![0.0; n])))
+                }
+                Ok(s) => {
+                    return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                        "controller `{s}`: the strings are \"scenario\" and \"external\"; else give an object with update(inp) -> tau"
+                    )));
+                }
+                Err(_) => Drive::Python(c.clone().unbind()),
+            },
+        };
+        let prior = ControllerPrior::of(&loaded).map_err(to_py_err)?;
+        let kinematics = Py::new(py, Kinematics::new(prior))?;
+        let (sim, controller_obj) =
+            Self::build(py, &loaded, &root, &cli, &drive, &kinematics, trace_every)?;
+        Ok(Self {
+            loaded,
+            root,
+            cli,
+            drive,
+            trace_every,
+            kinematics,
+            sim,
+            finished: None,
+            controller_obj,
+        })
+    }
+
+    /// Starts again from t = 0 (a new world, a new controller state: a Python controller's
+    /// `reset()` is called when it has one, a factory is called again), with scenario seed
+    /// `seed` when given (it seeds the camera noise and frame drops).
+    #[pyo3(signature = (seed=None))]
+    fn reset(&mut self, py: Python<'_>, seed: Option<u64>) -> PyResult<()> {
+        if let Some(s) = seed {
+            self.loaded.scenario.seed = s;
+        }
+        if let (Drive::Python(c), Some(obj)) = (&self.drive, &self.controller_obj) {
+            let obj = obj.bind(py);
+            if c.bind(py).is(obj) && obj.hasattr("reset")? {
+                obj.call_method0("reset")?;
+            }
+        }
+        if let Drive::External(tau) = &self.drive
+            && let Ok(mut t) = tau.lock()
+        {
+            t.iter_mut().for_each(|x| *x = 0.0);
+        }
+        let (sim, obj) = Self::build(
+            py,
+            &self.loaded,
+            &self.root,
+            &self.cli,
+            &self.drive,
+            &self.kinematics,
+            self.trace_every,
+        )?;
+        self.sim = sim;
+        self.controller_obj = obj;
+        self.finished = None;
+        Ok(())
+    }
+
+    /// `n` physics steps (fewer at the end or a stop); returns "running", "finished" or
+    /// "stopped".
+    #[pyo3(signature = (n=1))]
+    fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<&'static str> {
+        let target = self.sim.state().step.saturating_add(n);
+        Ok(status_name(self.run_to(py, target)?))
+    }
+
+    /// Runs `duration` more simulated seconds (rounded to a step; `None`: to the end) or until a
+    /// stop; returns the summary.
+    #[pyo3(signature = (duration=None))]
+    fn run<'py>(&mut self, py: Python<'py>, duration: Option<f64>) -> PyResult<Bound<'py, PyAny>> {
+        let target = match duration {
+            None => self.sim.end_step(),
+            Some(d) if d.is_finite() && d >= 0.0 => {
+                let dt = self.sim.models().rates.dt;
+                self.sim.state().step + (d / dt).round() as u64
+            }
+            Some(d) => {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "run(duration): a non-negative number of seconds, got {d}"
+                )));
+            }
+        };
+        self.run_to(py, target)?;
+        self.summary(py)
+    }
+
+    /// The summary (the CLI's `--summary-json`, as a dict): of the run so far, or the final one
+    /// once it has ended.
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.current_summary())
+    }
+
+    /// The summary's text, as the CLI prints it.
+    fn render_summary(&self) -> String {
+        self.current_summary().render()
+    }
+
+    /// Sets the held torque (N·m) of a simulation made with `controller="external"`: the
+    /// controller's updates return it from the next one on (the watchdog and the effort clamp
+    /// apply as to any controller's).
+    fn set_torque(&mut self, tau: &Bound<'_, PyAny>) -> PyResult<()> {
+        let Drive::External(held) = &self.drive else {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "set_torque: only for a Simulation made with controller=\"external\"",
+            ));
+        };
+        let tau = vec_of(tau)?;
+        let mut h = held
+            .lock()
+            .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("poisoned torque lock"))?;
+        if tau.len() != h.len() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "set_torque: {} torques for {} joints",
+                tau.len(),
+                h.len()
+            )));
+        }
+        *h = tau;
+        Ok(())
+    }
+
+    /// The state at the current step as NumPy arrays (see the stub for the keys).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let st = self.sim.state();
+        let sig = &st.signals;
+        let d = PyDict::new(py);
+        d.set_item("t", self.sim.time())?;
+        d.set_item("step", st.step)?;
+        d.set_item("signals_t", sig.t)?;
+        d.set_item("q", array1(py, &sig.q))?;
+        d.set_item("dq", array1(py, &sig.dq))?;
+        d.set_item("tau", array1(py, st.plant.applied_torque()))?;
+        d.set_item("pixels", pixels_array(py, &sig.pixels)?)?;
+        let visible: Vec<bool> = sig.pixels.iter().map(|p| p.is_some()).collect();
+        d.set_item("visible", PyArray1::from_vec(py, visible))?;
+        d.set_item("pixel_time", sig.pixel_time)?;
+        d.set_item("true_pixels", pixels_array(py, &sig.true_px)?)?;
+        d.set_item("desired_pixels", points_array(py, &sig.desired.y)?)?;
+        d.set_item("desired_velocity", points_array(py, &sig.desired.dy)?)?;
+        d.set_item("depths", array1(py, &sig.depths))?;
+        d.set_item("err_avg_px", sig.err_avg)?;
+        let tel = st.controller.telemetry();
+        d.set_item("depth_estimates", array1(py, &tel.depth_estimates))?;
+        let (td, tk, tz) = st.controller.estimates();
+        d.set_item("theta_d_hat", array1(py, &td))?;
+        d.set_item("theta_k_hat", array1(py, &tk))?;
+        d.set_item("theta_z_hat", array1(py, &tz))?;
+        match st.controller.image_jacobian() {
+            Some(j) => d.set_item("image_jacobian_hat", matrix_array(py, &j)?)?,
+            None => d.set_item("image_jacobian_hat", py.None())?,
+        }
+        d.set_item("stopped_early", st.metrics.stopped_early.clone())?;
+        d.set_item("done", self.sim.done())?;
+        Ok(d)
+    }
+
+    /// The trace kept with `trace_every=N`: a dict of 1-D arrays, one per column of the CSV
+    /// trace (`trace_columns`), NaN for an empty cell. Raises if the simulation keeps none.
+    fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let Some(t) = self.sim.observer::<TraceBuffer>() else {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "trace: make the Simulation with trace_every=N to keep one",
+            ));
+        };
+        let d = PyDict::new(py);
+        for (k, name) in t.columns.iter().enumerate() {
+            d.set_item(name, PyArray1::from_vec(py, t.column(k)))?;
+        }
+        Ok(d)
+    }
+
+    /// The trace's column names.
+    #[getter]
+    fn trace_columns(&self) -> Vec<String> {
+        testbed::observers::trace_columns(self.sim.models().feature_count())
+    }
+
+    /// The controller's prior (kinematic model, prior image Jacobian, dynamics prior's gravity).
+    #[getter]
+    fn kinematics(&self, py: Python<'_>) -> Py<Kinematics> {
+        self.kinematics.clone_ref(py)
+    }
+
+    /// The Python controller object in use (the factory's product), if any.
+    #[getter]
+    fn controller(&self, py: Python<'_>) -> Option<Py<PyAny>> {
+        self.controller_obj.as_ref().map(|o| o.clone_ref(py))
+    }
+
+    /// The controller's name as the summary gives it.
+    #[getter]
+    fn controller_name(&self) -> String {
+        self.sim.state().controller.name().to_string()
+    }
+
+    /// The scenario's name (file stem).
+    #[getter]
+    fn name(&self) -> String {
+        self.sim.models().name.clone()
+    }
+
+    /// Simulated time (s).
+    #[getter]
+    fn time(&self) -> f64 {
+        self.sim.time()
+    }
+
+    /// Physics steps taken.
+    #[getter]
+    fn steps(&self) -> u64 {
+        self.sim.state().step
+    }
+
+    /// Whether the run has ended (its end or a stop).
+    #[getter]
+    fn done(&self) -> bool {
+        self.sim.done()
+    }
+
+    /// The time base: `dt` (s), `steps_per_control`, `control_rate_hz`, `frame_rate_hz`,
+    /// `duration` (s), `end_step`, `seed`, `feature_count`, `image_size` [w, h].
+    #[getter]
+    fn rates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = self.sim.models();
+        let sc = &m.loaded.scenario;
+        let d = PyDict::new(py);
+        d.set_item("dt", m.rates.dt)?;
+        d.set_item("steps_per_control", m.rates.steps_per_control)?;
+        d.set_item("control_rate_hz", sc.controller.rate_hz)?;
+        d.set_item("frame_rate_hz", sc.sensor.frame_rate_hz)?;
+        d.set_item("duration", sc.duration)?;
+        d.set_item("end_step", self.sim.end_step())?;
+        d.set_item("seed", sc.seed)?;
+        d.set_item("feature_count", m.feature_count())?;
+        let cam = m.rig().camera();
+        d.set_item("image_size", [cam.width, cam.height])?;
+        Ok(d)
+    }
+
+    /// The fully resolved scenario (the JSON written beside a trace), as a dict.
+    #[getter]
+    fn resolved<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_python(py, &self.sim.models().resolved)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Simulation({}, controller={}, t={:.3} s of {:.3} s)",
+            self.sim.models().name,
+            self.sim.state().controller.name(),
+            self.sim.time(),
+            self.sim.end_step() as f64 * self.sim.models().rates.dt
+        )
+    }
+}
