@@ -255,3 +255,55 @@ fn bad_sensor_settings_name_the_file_field_and_reason() {
     assert!(e.contains("sensor.continuous"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_rrd_has_the_rendered_image_and_blobs_at_image_every() {
+    use vs_recorder::{RerunSink, entity};
+    let root = common::repo();
+    let mut world = load_world("rendered/eth_cam2", &root).unwrap();
+    world.loaded.scenario.recording.image_every = 3;
+    let dir = temp_dir("rrd");
+    let rrd = dir.join("r.rrd");
+    let r = run(
+        world,
+        &RunOptions {
+            rerun: RerunSink::Save { path: rrd.clone() },
+            rerun_fallback: dir.join("fallback.rrd"),
+            duration: Some(1.0),
+            lyapunov: false,
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    assert!(r.summary.complete);
+    let out = std::process::Command::new(std::env::var("VS_PYTHON").unwrap_or("python3".into()))
+        .arg(root.join("crates/recorder/tests/read_rrd.py"))
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "read_rrd.py (needs `python3 -m pip install rerun-sdk==0.36.3`): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["verified"], true);
+    let rows = |p: &str| v["entities"][format!("/{p}")]["temporal_rows"].as_i64();
+    let bytes = std::fs::metadata(&rrd).unwrap().len();
+    println!(
+        "1 s of rendered/eth_cam2, image_every = 3: {bytes} bytes; rows: image {:?}, blob boxes {:?}, centroids {:?}; components of the image: {}",
+        rows(entity::RENDERED_IMAGE),
+        rows(entity::BLOB_BOXES),
+        rows(entity::BLOB_CENTROIDS),
+        v["entities"][format!("/{}", entity::RENDERED_IMAGE)]["components"]
+    );
+    // Frames 0, 3, …, 27 of the 30 in [0, 1) s.
+    for p in [
+        entity::RENDERED_IMAGE,
+        entity::BLOB_BOXES,
+        entity::BLOB_CENTROIDS,
+    ] {
+        assert_eq!(rows(p), Some(10), "{p}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

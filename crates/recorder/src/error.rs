@@ -88,6 +88,10 @@ pub enum RecorderError {
         source: rerun::RecordingStreamError,
     },
 
+    /// A camera image whose byte count does not match its size.
+    #[error("{0}")]
+    BadImage(String),
+
     /// Flushing the recording sink failed or timed out.
     #[error("failed to flush the Rerun sink ({sink}): {message}")]
     RerunFlush {

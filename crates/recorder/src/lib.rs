@@ -15,6 +15,7 @@
 mod blueprint;
 mod board_geometry;
 mod camera_geometry;
+mod camera_image;
 mod convert;
 mod error;
 mod feature_view;
@@ -30,6 +31,7 @@ mod trace_writer;
 
 pub use board_geometry::BoardGeometry;
 pub use camera_geometry::CameraGeometry;
+pub use camera_image::{BlobView, CameraImage};
 pub use error::RecorderError;
 pub use feature_view::FeatureView;
 pub use json::write_json_atomic;

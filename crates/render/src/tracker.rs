@@ -62,6 +62,9 @@ pub struct TrackedFeature {
     pub area_px: f64,
     /// Pixels in the blob's mask.
     pub pixels: u32,
+    /// The blob's box [u0, u1) × [v0, v1) in pixel indices, as `[u0, u1, v0, v1]` (`None` when
+    /// no single blob was found), delivered or not: what a viewer draws around it.
+    pub bbox: Option<[usize; 4]>,
     /// Tracked or lost, with the reason.
     pub status: TrackStatus,
     /// Whether this frame needed the whole-image search (no blob in the region of interest,
@@ -323,6 +326,7 @@ impl Tracker {
             blob_centroid: None,
             area_px: 0.0,
             pixels: 0,
+            bbox: None,
             status: TrackStatus::Lost(LostReason::NotFound),
             whole_image_search: whole_search,
         };
@@ -352,6 +356,7 @@ impl Tracker {
                 out.blob_centroid = b.centroid;
                 out.area_px = b.area;
                 out.pixels = b.pixels;
+                out.bbox = Some(b.bbox);
                 let contact = b.foreign >= self.config.occluder_contact_px;
                 let fraction = st.clean_area.map(|a| b.area / a);
                 let dropped = fraction.is_some_and(|f| f < self.config.min_area_fraction);

@@ -436,6 +436,39 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
     Ok(out)
 }
 
+/// The rendered-camera variant of [`BENCH_SCENARIO`] (issue 14).
+pub const RENDERED_BENCH_SCENARIO: &str = "rendered/eth_cam2";
+
+/// Loads [`RENDERED_BENCH_SCENARIO`].
+pub fn rendered_scenario(root: &Path) -> Result<LoadedScenario> {
+    let path = vs_scenario::resolve(RENDERED_BENCH_SCENARIO, root)?;
+    Ok(vs_scenario::load(&path, root)?)
+}
+
+/// µs per rendered frame and per tracking step of `loaded`'s rendered camera (its settings:
+/// blur, noise, anti-aliasing) at the recorded closed-loop configurations (the arm's capsules
+/// drawn), `frames` frames after an untimed pass ([`vs_render::time_frames`]).
+pub fn rendered_frame_timing(
+    loaded: &LoadedScenario,
+    inputs: &[RecordedInput],
+    frames: usize,
+) -> Result<vs_render::FrameTiming> {
+    let world = World::build(loaded.clone())?;
+    let rig = world.rig();
+    let config = loaded.scenario.sensor.rendered_config();
+    let mut sensor = vs_render::RenderedSensor::from_rig(&config, rig, loaded.scenario.seed)
+        .map_err(|e| anyhow!("{e}"))?;
+    let mut scenes = Vec::new();
+    for r in inputs.iter().step_by(33) {
+        scenes.push(vs_render::SceneState::from_rig(rig, &r.q).map_err(|e| anyhow!("{e}"))?);
+    }
+    if scenes.is_empty() {
+        let q = &loaded.scenario.robot.initial_q;
+        scenes.push(vs_render::SceneState::from_rig(rig, q).map_err(|e| anyhow!("{e}"))?);
+    }
+    Ok(vs_render::time_frames(&mut sensor, &scenes, frames))
+}
+
 /// The per-call timings of the plant step, the camera frame, each controller's update and a
 /// trace row.
 fn component_timings(
@@ -487,6 +520,43 @@ fn component_timings(
             r,
         );
     }
+    if want("rendered frame") || want("tracking step") {
+        eprintln!("bench: rendered frame and tracking step");
+        let frames = (seconds * 100.0).clamp(30.0, 3000.0) as usize;
+        let rendered = rendered_scenario(&base.root)?;
+        let t = rendered_frame_timing(&rendered, &inputs, frames)?;
+        let us = |v: f64| Duration::from_secs_f64(v * 1e-6 * t.frames as f64);
+        line(
+            out,
+            &format!(
+                "rendered frame, {RENDERED_BENCH_SCENARIO} at 640×480 (ROI {:.0} px)",
+                t.roi_pixels
+            ),
+            (t.frames as u64, us(t.render_us)),
+        );
+        line(
+            out,
+            "tracking step, 4 squares in that frame",
+            (t.frames as u64, us(t.track_us)),
+        );
+        let cam = World::build(rendered.clone())?;
+        let b = vs_render::bench_trajectory(cam.rig().camera(), cam.rig().board(), frames)
+            .map_err(|e| anyhow!("{e}"))?;
+        let us = |v: f64| Duration::from_secs_f64(v * 1e-6 * b.frames as f64);
+        line(
+            out,
+            &format!(
+                "rendered frame, default settings, board 0.6-0.8 m (ROI {:.0} px)",
+                b.roi_pixels
+            ),
+            (b.frames as u64, us(b.render_us)),
+        );
+        line(
+            out,
+            "tracking step, default settings",
+            (b.frames as u64, us(b.track_us)),
+        );
+    }
     if want("trace row") {
         eprintln!("bench: trace row");
         let mut tb = TraceBench::new(base)?;
@@ -510,11 +580,12 @@ fn closed_loop_rates(
     want: &dyn Fn(&str) -> bool,
 ) -> Result<()> {
     // Closed loop through run() itself.
-    let rtf = |trace: bool, lyapunov: bool| -> Result<(f64, f64)> {
+    let rendered = rendered_scenario(&base.root)?;
+    let rtf = |trace: bool, lyapunov: bool, loaded: &LoadedScenario| -> Result<(f64, f64)> {
         let start = Instant::now();
         let (mut sim, mut wall) = (0.0, 0.0);
         while sim == 0.0 || start.elapsed().as_secs_f64() < seconds {
-            let world = World::build(base.clone())?;
+            let world = World::build(loaded.clone())?;
             let path = trace.then(temp_trace_path);
             let s = closed_loop(world, 1.0, path.clone(), lyapunov)?;
             if let Some(p) = &path {
@@ -531,24 +602,37 @@ fn closed_loop_rates(
         "{:<58} {:>12} {:>12}",
         "closed loop through testbed::run (Rerun off)", "real-time ×", "sim. s"
     );
-    for (name, trace, lyap) in [
+    for (name, trace, lyap, loaded) in [
         (
             "eth_cam2, trace off, Lyapunov check on (CLI default)",
             false,
             true,
+            base,
         ),
         (
             "eth_cam2, trace off, Lyapunov check off (as studies run)",
             false,
             false,
+            base,
         ),
-        ("eth_cam2, trace every step, Lyapunov check on", true, true),
+        (
+            "eth_cam2, trace every step, Lyapunov check on",
+            true,
+            true,
+            base,
+        ),
+        (
+            "rendered/eth_cam2 (rendered camera), trace off, Lyapunov on",
+            false,
+            true,
+            &rendered,
+        ),
     ] {
         if !want(&format!("closed loop, {name}")) {
             continue;
         }
         eprintln!("bench: closed loop, {name}");
-        let (f, sim) = rtf(trace, lyap)?;
+        let (f, sim) = rtf(trace, lyap, loaded)?;
         let _ = writeln!(out, "{name:<58} {f:>12.2} {sim:>12.1}");
     }
 

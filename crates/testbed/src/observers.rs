@@ -8,8 +8,8 @@ use anyhow::{Context, Result, anyhow};
 use nalgebra::{Point2, Point3};
 use vs_control::{ControlInput, DesiredSample};
 use vs_recorder::{
-    BoardGeometry, CameraGeometry, FeatureView, LinkShapes, Primitive, RerunRecorder, RerunSink,
-    SceneFrame, SeriesFrame, StaticScene, TraceWriter,
+    BlobView, BoardGeometry, CameraGeometry, CameraImage, FeatureView, LinkShapes, Primitive,
+    RerunRecorder, RerunSink, SceneFrame, SeriesFrame, StaticScene, TraceWriter,
 };
 use vs_robot::CollisionShape;
 
@@ -315,6 +315,45 @@ impl RerunObserver {
     }
 }
 
+impl RerunObserver {
+    /// The rendered camera's frame just captured, every `recording.image_every`-th, with the
+    /// tracker's blobs (issue 14); nothing for the analytic camera.
+    fn camera_image(&mut self, models: &Models, state: &SimState) -> Result<()> {
+        let every = u64::from(models.loaded.scenario.recording.image_every);
+        let (Some(rec), Some(frame)) = (
+            self.recorder.as_mut(),
+            state.rendered.as_ref().and_then(|c| c.last()),
+        ) else {
+            return Ok(());
+        };
+        if every == 0 || !frame.index.is_multiple_of(every) {
+            return Ok(());
+        }
+        let blobs: Vec<BlobView> = frame
+            .tracked
+            .iter()
+            .map(|f| BlobView {
+                feature: f.index,
+                centroid: f.blob_centroid,
+                bbox: f.bbox,
+                tracked: f.is_tracked(),
+                status: match f.status {
+                    vs_render::TrackStatus::Tracked => "tracked".into(),
+                    vs_render::TrackStatus::Lost(r) => format!("lost: {r:?}"),
+                },
+            })
+            .collect();
+        rec.log_camera_image(&CameraImage {
+            t: frame.t,
+            width: frame.image.width(),
+            height: frame.image.height(),
+            rgb: frame.image.as_raw(),
+            blobs: &blobs,
+        })?;
+        Ok(())
+    }
+}
+
 impl Observer for RerunObserver {
     fn start(&mut self, models: &Models, _: &SimState) -> Result<()> {
         if let Some(rec) = self.recorder.as_mut() {
@@ -330,6 +369,9 @@ impl Observer for RerunObserver {
         }
         if event.step.is_multiple_of(self.scene_every) {
             self.scene(models, state)?;
+        }
+        if event.frame_captured {
+            self.camera_image(models, state)?;
         }
         Ok(())
     }

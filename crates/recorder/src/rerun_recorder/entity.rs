@@ -35,6 +35,12 @@ pub const TRUE_PX: &str = "world/camera/image/true";
 pub const HIDDEN: &str = "world/camera/image/hidden";
 /// Bounded trail of past measured positions per feature (logged when it changes).
 pub const TRAILS: &str = "world/camera/image/trails";
+/// The rendered camera image (issue 14, `sensor.kind = "rendered"`; per logged frame).
+pub const RENDERED_IMAGE: &str = "world/camera/image/rendered";
+/// Boxes of the tracker's blobs on that image, labelled with their status (per logged frame).
+pub const BLOB_BOXES: &str = "world/camera/image/blobs";
+/// Centroids of the tracker's blobs (per logged frame).
+pub const BLOB_CENTROIDS: &str = "world/camera/image/blob_centroids";
 /// Rays from the camera centre to the visible features (per frame, world frame).
 pub const RAYS: &str = "world/rays";
 

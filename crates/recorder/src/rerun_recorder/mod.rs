@@ -21,6 +21,7 @@ use crate::{
 /// Public so that tools reading an `.rrd` (and the tests) do not hard-code strings.
 pub mod entity;
 mod frame_log;
+mod image_log;
 mod static_log;
 
 use entity::*;
