@@ -156,6 +156,19 @@ impl RobotModel {
         out
     }
 
+    /// A copy of this model with each moving link's mass and inertia tensor multiplied by
+    /// `scales[i]` (link i + 1, base to tip; centres of mass unchanged): an arm whose links
+    /// weigh other than its URDF says. Errors when the length is not the number of joints.
+    pub fn with_link_mass_scales(&self, scales: &[f64]) -> Result<Self, crate::RobotModelError> {
+        self.check_len("link mass scales", scales.len())?;
+        let mut out = self.clone();
+        for (link, s) in out.links.iter_mut().skip(1).zip(scales) {
+            link.inertial.mass *= s;
+            link.inertial.inertia_com *= *s;
+        }
+        Ok(out)
+    }
+
     pub(crate) fn check_len(
         &self,
         what: &'static str,

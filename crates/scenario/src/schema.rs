@@ -92,6 +92,41 @@ pub struct PlantSpec {
     /// limits); the velocity limits are monitored and reported either way.
     #[serde(default = "default_true")]
     pub enforce_position_limits: bool,
+    /// How the simulated arm differs from the URDF the controller reads (its nominal model):
+    /// the plant's true dynamics. Absent: the plant is the URDF.
+    #[serde(default)]
+    pub as_built: Option<AsBuiltSpec>,
+}
+
+/// The arm as built (`[plant.as_built]`): the plant's true inertials are the URDF's with each
+/// moving link's mass scaled, plus what is mounted on the tool. The controller never sees these
+/// numbers; its dynamics prior comes from the URDF (`controller.prior.dynamics_scale`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AsBuiltSpec {
+    /// Per moving link (base to tip): its mass and inertia tensor are multiplied by this (centre
+    /// of mass unchanged); all 1 when absent.
+    #[serde(default)]
+    pub link_mass_scale: Option<Vec<f64>>,
+    /// Rigid bodies fixed to the tool (a camera, a board and their brackets).
+    #[serde(default)]
+    pub mounted: Vec<MountedMassSpec>,
+}
+
+/// A body fixed to the tool frame (`[[plant.as_built.mounted]]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountedMassSpec {
+    /// What it is (shown in the resolved scenario).
+    pub name: String,
+    /// Mass (kg).
+    pub mass_kg: f64,
+    /// Centre of mass in the tool frame (m).
+    pub com_m: [f64; 3],
+    /// Principal moments about the centre of mass, tool-frame axes (kg·m²); a point mass when
+    /// absent.
+    #[serde(default)]
+    pub inertia_kgm2: Option<[f64; 3]>,
 }
 
 fn default_substeps() -> usize {

@@ -289,6 +289,31 @@ fn robot_and_plant(v: &V<'_>, sc: &crate::Scenario, n: usize) -> Result<(), Scen
             }
         }
     }
+    if let Some(ab) = &sc.plant.as_built {
+        as_built(v, ab, n)?;
+    }
+    Ok(())
+}
+
+/// `[plant.as_built]`: positive mass scales, one per moving link; mounted bodies with a positive
+/// mass and finite, non-negative moments.
+fn as_built(v: &V<'_>, ab: &crate::AsBuiltSpec, n: usize) -> Result<(), ScenarioError> {
+    if let Some(s) = &ab.link_mass_scale {
+        v.len("plant.as_built.link_mass_scale", s, n)?;
+        for (i, x) in s.iter().enumerate() {
+            v.positive(&format!("plant.as_built.link_mass_scale[{i}]"), *x)?;
+        }
+    }
+    for (k, m) in ab.mounted.iter().enumerate() {
+        let f = format!("plant.as_built.mounted[{k}]");
+        v.positive(&format!("{f}.mass_kg"), m.mass_kg)?;
+        v.all_finite(&format!("{f}.com_m"), &m.com_m)?;
+        if let Some(i) = &m.inertia_kgm2 {
+            for (j, x) in i.iter().enumerate() {
+                v.non_negative(&format!("{f}.inertia_kgm2[{j}]"), *x)?;
+            }
+        }
+    }
     Ok(())
 }
 
