@@ -77,9 +77,10 @@ impl Simulation {
             }
             Drive::Python(c) => {
                 let c = c.bind(py);
-                // An object with `update` is the controller; anything else callable is a
-                // factory given the Kinematics (a class taking it in __init__).
-                let controller = if c.hasattr("update")? {
+                // An object with `update` is the controller; a class or anything else callable
+                // is a factory given the Kinematics (a class taking it in __init__).
+                let is_class = c.is_instance_of::<pyo3::types::PyType>();
+                let controller = if !is_class && c.hasattr("update")? {
                     c.clone()
                 } else if c.is_callable() {
                     c.call1((kinematics.clone_ref(py),))?
@@ -302,7 +303,8 @@ impl Simulation {
         Ok(())
     }
 
-    /// The state at the current step as NumPy arrays (see the stub for the keys).
+    /// The state at the current step as NumPy arrays (see the stub for the keys): q, q̇ of the
+    /// plant now, the rest as the last step's stages left it.
     fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let st = self.sim.state();
         let sig = &st.signals;
@@ -310,8 +312,8 @@ impl Simulation {
         d.set_item("t", self.sim.time())?;
         d.set_item("step", st.step)?;
         d.set_item("signals_t", sig.t)?;
-        d.set_item("q", array1(py, &sig.q))?;
-        d.set_item("dq", array1(py, &sig.dq))?;
+        d.set_item("q", array1(py, &st.plant.q()))?;
+        d.set_item("dq", array1(py, &st.plant.dq()))?;
         d.set_item("tau", array1(py, st.plant.applied_torque()))?;
         d.set_item("pixels", pixels_array(py, &sig.pixels)?)?;
         let visible: Vec<bool> = sig.pixels.iter().map(|p| p.is_some()).collect();

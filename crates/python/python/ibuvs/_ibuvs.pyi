@@ -152,7 +152,7 @@ class Simulation:
     def set_torque(self, tau: npt.ArrayLike) -> None:
         """The held torque (N·m) of ``controller="external"``, from the next control update on."""
     def state(self) -> dict[str, Any]:
-        """The current step: ``t``, ``step``, ``q``, ``dq`` (plant, n), ``tau`` (applied, after
+        """The current step: ``t``, ``step``, ``q``, ``dq`` (the plant's now, n), ``tau`` (held, after
         the clamp), ``pixels`` (measured, nf × 2, NaN hidden), ``visible`` (nf), ``pixel_time``,
         ``true_pixels``, ``desired_pixels``, ``desired_velocity`` (nf × 2), ``depths`` (true),
         ``err_avg_px`` (true average error; these at the last truth evaluation, every control
