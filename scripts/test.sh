@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command of the README: installs what the tests need (the Rerun SDK whose CLI and
 # Python reader check saved .rrd files, pinned to the crate's version; urdfdom's URDF tools), then
-# runs every test.
+# runs every test: cargo's, then the Python package's (pytest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 "${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check rerun-sdk==0.36.3
@@ -17,3 +17,10 @@ if ! command -v check_urdf >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1
         echo "scripts/test.sh: could not install liburdfdom-tools (standard_urdf.rs will fail)" >&2
 fi
 cargo test --workspace
+# The Python package (issue 13): its pinned build and test dependencies, the package itself
+# (maturin, dev profile, in this target/: only pyo3, numpy and vs-python compile), then pytest.
+"${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check \
+    maturin==1.16.0 numpy==2.4.6 gymnasium==1.4.0 pytest==9.2.0 ray==2.61.0
+"${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check --no-build-isolation \
+    ./crates/python
+"${VS_PYTHON:-python3}" -m pytest -q -p no:cacheprovider crates/python/tests

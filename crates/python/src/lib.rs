@@ -14,6 +14,7 @@
 //!
 //! Every error reaches Python as an exception ([`IbuvsError`]) with the testbed's message (file,
 //! field, reason); pyo3 turns a panic into `pyo3_runtime.PanicException` at the boundary.
+#![warn(missing_docs)]
 
 use pyo3::prelude::*;
 
