@@ -357,7 +357,7 @@ impl Simulation {
     /// The trace's column names.
     #[getter]
     fn trace_columns(&self) -> Vec<String> {
-        testbed::observers::trace_columns(self.sim.models().feature_count())
+        testbed::observers::trace_columns_of(self.sim.models())
     }
 
     /// The controller's prior (kinematic model, prior image Jacobian, dynamics prior's gravity).

@@ -1,4 +1,4 @@
-//! The CSV trace kept in memory: the same columns ([`testbed::observers::trace_columns`]) and
+//! The CSV trace kept in memory: the same columns ([`testbed::observers::trace_columns_of`]) and
 //! rows ([`testbed::observers::trace_row`]) as `--trace`, one row every `every` physics steps,
 //! an empty cell as NaN.
 
@@ -20,7 +20,7 @@ impl TraceBuffer {
     pub fn new(every: usize, models: &Models) -> Self {
         Self {
             every: every.max(1) as u64,
-            columns: testbed::observers::trace_columns(models.feature_count()),
+            columns: testbed::observers::trace_columns_of(models),
             data: Vec::new(),
             row: Vec::new(),
         }

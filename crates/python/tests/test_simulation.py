@@ -21,21 +21,22 @@ def test_eth_cam2_summary_is_the_clis_to_the_last_digit(tmp_path):
     assert py["convergent_time_s"] > 0 and py["final_error_px"] < 10 and len(py["peak_torque"]) == 6
 
 
-def test_trace_is_the_csv_trace(tmp_path):
+@pytest.mark.parametrize("scenario,duration,rows", [("eth_cam2", 0.3, 43), ("rendered/eth_cam2", 0.1, 15)])
+def test_trace_is_the_csv_trace(tmp_path, scenario, duration, rows):
     path = tmp_path / "t.csv"
-    run_cli("--scenario", "eth_cam2", "--rerun", "none", "--duration", "0.3",
+    run_cli("--scenario", scenario, "--rerun", "none", "--duration", str(duration),
             "--trace", str(path), "--trace-every", "7")
     with open(path) as f:
-        rows = list(csv.reader(f))
-    header, body = rows[0], rows[1:]
-    sim = ibuvs.Simulation("eth_cam2", overrides={"duration": 0.3}, trace_every=7)
+        lines = list(csv.reader(f))
+    header, body = lines[0], lines[1:]
+    sim = ibuvs.Simulation(scenario, overrides={"duration": duration}, trace_every=7)
     sim.run()
     tr = sim.trace()
     assert list(tr) == header == sim.trace_columns
     for k, name in enumerate(header):
         cli = np.array([float(r[k]) if r[k] != "" else np.nan for r in body])
         np.testing.assert_array_equal(tr[name], cli, err_msg=name)
-    assert len(body) == 43 and np.isfinite(tr["err_avg_px"]).all()
+    assert len(body) == rows and np.isfinite(tr["err_avg_px"]).all()
 
 
 def test_overrides_sweep_keys_and_fields():
