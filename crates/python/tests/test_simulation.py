@@ -99,3 +99,7 @@ def test_kinematics_is_consistent():
     assert kin.prior_gravity(q).shape == (6,) and kin.effort_limits.tolist() == [40, 80, 40, 20, 20, 20]
     with pytest.raises(ValueError, match="6 joints"):
         kin.tool_pose([0.0, 1.0])
+    eih = ibuvs.Simulation("eih_pose1").kinematics
+    assert eih.mounting == "eye_in_hand" and kin.mounting == "eye_to_hand"
+    np.testing.assert_allclose(eih.unified_transform(q), np.linalg.inv(eih.tool_pose(q)), atol=1e-12)
+    assert np.isfinite(eih.prior_image_jacobian(q)).all()
