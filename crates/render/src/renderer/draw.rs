@@ -2,7 +2,10 @@
 //! polygon coverage or n × n samples at edges.
 
 use super::frame::FrameGeometry;
-use super::{CAPSULE, FEATURE, PixelRect, RenderStats, Renderer, rgb_f32};
+use super::{
+    BACKGROUND, BOARD_BACK, BOARD_FRONT, CAPSULE, FEATURE, PixelRect, RenderStats, Renderer,
+    rgb_f32,
+};
 use crate::SceneState;
 use crate::geometry::convex_rect_overlap;
 
@@ -60,20 +63,64 @@ struct TileMasks {
 }
 
 impl TileMasks {
-    /// The mask of the tile holding pixel or corner (u, v), clamped to the region.
-    fn of(&self, u: usize, v: usize) -> u64 {
+    /// The index of the tile holding pixel or corner (u, v), clamped to the region.
+    #[inline]
+    fn index(&self, u: usize, v: usize) -> usize {
         let r = self.r;
         let tu = (u.clamp(r.u0, r.u1 - 1) - r.u0) / TILE;
         let tv = (v.clamp(r.v0, r.v1 - 1) - r.v0) / TILE;
-        self.mask[tv * self.tiles_u + tu]
+        tv * self.tiles_u + tu
+    }
+
+    /// The mask of the tile holding pixel or corner (u, v), clamped to the region.
+    fn of(&self, u: usize, v: usize) -> u64 {
+        self.mask[self.index(u, v)]
+    }
+
+    /// The pixel-coordinate box holding every corner whose tile is `k` (the ring corners of
+    /// the region's edge tiles included): [x0, x1, y0, y1].
+    fn corner_box(&self, k: usize) -> [f64; 4] {
+        let (tu, tv) = (k % self.tiles_u, k / self.tiles_u);
+        let r = self.r;
+        let (pu0, pv0) = (r.u0 + tu * TILE, r.v0 + tv * TILE);
+        let (pu1, pv1) = ((pu0 + TILE).min(r.u1), (pv0 + TILE).min(r.v1));
+        // Corner (i, j) sits at (i − ½, j − ½); edge tiles also hold the ring i = u0 − 1 and
+        // i = u1 + 1: one pixel either side covers both.
+        [
+            pu0 as f64 - 1.5,
+            pu1 as f64 + 1.5,
+            pv0 as f64 - 1.5,
+            pv1 as f64 + 1.5,
+        ]
     }
 }
+
+/// Distance (px) by which a tile's corner box must clear an outline for the tile to be
+/// decided without tracing its corners: far above the rounding of the polygon clipping.
+const TILE_CLEARANCE_PX: f64 = 0.01;
 
 impl Renderer {
     /// Draws the geometry into the float buffer (no post-processing); returns the region that
     /// differs from the background, grown by the blur radius.
     pub(super) fn draw(&mut self, scene: &SceneState) -> Option<PixelRect> {
-        self.buf.copy_from_slice(&self.bg_f32);
+        // Back to the background: all of it after the float path's noise, else the last
+        // frame's region only (nothing else was written).
+        if self.buf_all_dirty {
+            self.buf.copy_from_slice(&self.bg_f32);
+            self.buf_all_dirty = false;
+        } else if let Some(d) = self.buf_dirty.take() {
+            for v in d.v0..d.v1 {
+                let span = (v * self.w + d.u0) * 3..(v * self.w + d.u1) * 3;
+                self.buf[span.clone()].copy_from_slice(&self.bg_f32[span]);
+            }
+        }
+        let dirty = self.draw_region(scene);
+        self.buf_dirty = dirty;
+        dirty
+    }
+
+    /// [`Self::draw`] on a buffer that holds the background.
+    fn draw_region(&mut self, scene: &SceneState) -> Option<PixelRect> {
         let g = self.frame_geometry(scene);
         let roi = self.roi(&g);
         self.last_roi = roi;
@@ -88,12 +135,24 @@ impl Renderer {
         ids.clear();
         ids.reserve(cw.cw * (cw.cv1 - cw.cv0 + 1));
         let tiles = self.capsule_tiles(&g, r, &cw);
+        let known = self.known_tiles(&g, &tiles);
+        let mut shades = std::mem::take(&mut self.corner_colours);
+        shades.clear();
+        shades.reserve(ids.capacity());
         for j in cw.cv0..=cw.cv1 {
             for i in cw.cu0..=cw.cu1 {
-                let [x, y] = self.corner(i, j);
-                ids.push(self.eval(&g, x, y, tiles.of(i, j)).0);
+                let (id, colour) = match known[tiles.index(i, j)] {
+                    Some(id) => (id, [0.0; 3]),
+                    None => {
+                        let [x, y] = self.corner(i, j);
+                        self.eval(&g, x, y, tiles.of(i, j))
+                    }
+                };
+                ids.push(id);
+                shades.push(colour);
             }
         }
+        self.corner_colours = shades;
         let mut rowu = std::mem::take(&mut self.rowu);
         uniform_corner_rows(&ids, r, &cw, &mut rowu);
         self.shade_region(&g, (r, &cw), &tiles, (&ids, &rowu), &mut stats);
@@ -101,6 +160,41 @@ impl Renderer {
         self.rowu = rowu;
         self.last_stats = stats;
         Some(r.grow(self.blur_radius(), self.w, self.h))
+    }
+
+    /// The surface every corner of a tile sees when that follows from the exact outlines
+    /// alone (`None`: trace its corners): a tile no capsule can reach whose corners all lie
+    /// off the board polygon sees the background; one whose corners all lie on the board and
+    /// off every square sees the board. Only for exact frames (no distortion, the board in
+    /// front), where the outlines are the projected polygons the rays would find.
+    fn known_tiles(&self, g: &FrameGeometry, tiles: &TileMasks) -> Vec<Option<u16>> {
+        let mut known = vec![None; tiles.mask.len()];
+        let (Some(board), Some(front)) = (g.board_px.as_ref(), g.front()) else {
+            return known;
+        };
+        let board_id = if front { BOARD_FRONT } else { BOARD_BACK };
+        for (k, out) in known.iter_mut().enumerate() {
+            if !g.capsules.is_empty() && tiles.mask[k] != 0 {
+                continue;
+            }
+            let e = TILE_CLEARANCE_PX;
+            let [x0, x1, y0, y1] = tiles.corner_box(k);
+            let (x0, x1, y0, y1) = (x0 - e, x1 + e, y0 - e, y1 + e);
+            let overlap = convex_rect_overlap(board, x0, x1, y0, y1);
+            if overlap == 0.0 {
+                *out = Some(BACKGROUND);
+                continue;
+            }
+            let area = (x1 - x0) * (y1 - y0);
+            let clear_of_squares = g
+                .squares_px
+                .iter()
+                .all(|(_, bb)| bb[1] < x0 || bb[0] > x1 || bb[3] < y0 || bb[2] > y1);
+            if overlap >= area * (1.0 - 1e-9) && clear_of_squares {
+                *out = Some(board_id);
+            }
+        }
+        known
     }
 
     /// Which capsules may show in each 16 × 16 tile of pixels: those whose stadium comes
@@ -179,11 +273,12 @@ impl Renderer {
                 let colour = if uniform {
                     stats.uniform_pixels += 1;
                     if first >= CAPSULE {
-                        let (c00, c10) = (self.corner(u, v), self.corner(u + 1, v));
-                        let (c01, c11) = (self.corner(u, v + 1), self.corner(u + 1, v + 1));
-                        let x = 0.25 * (c00[0] + c10[0] + c01[0] + c11[0]);
-                        let y = 0.25 * (c00[1] + c10[1] + c01[1] + c11[1]);
-                        self.eval(g, x, y, tiles.of(u, v)).1
+                        // Wholly on one link: its shading (smooth over the pixel) is the mean
+                        // of the pixel's four corner samples.
+                        let k = (v - cw.cv0) * cw.cw + (u - cw.cu0);
+                        let cc = &self.corner_colours;
+                        let (a, b, c, d) = (cc[k], cc[k + 1], cc[k + cw.cw], cc[k + cw.cw + 1]);
+                        std::array::from_fn(|ch| 0.25 * (a[ch] + b[ch] + c[ch] + d[ch]))
                     } else {
                         self.colour_of(first, 0.0)
                     }

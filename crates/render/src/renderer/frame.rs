@@ -115,6 +115,13 @@ pub(super) struct FrameGeometry {
     pub(super) squares_px: Vec<([[f64; 2]; 4], [f64; 4])>,
 }
 
+impl FrameGeometry {
+    /// Whether the camera sees the board's printed side (`None`: no board plane).
+    pub(super) fn front(&self) -> Option<bool> {
+        self.plane.as_ref().map(|p| p.front)
+    }
+}
+
 impl Renderer {
     /// The frame's geometry in the camera frame: the board plane (when a corner of the board
     /// is in front of the camera), the exact outlines when they are polygons, and the

@@ -64,6 +64,7 @@ pub struct RenderStats {
 
 mod draw;
 mod frame;
+mod noise;
 mod post;
 
 /// The renderer of one camera and board. Holds the undistorted ray of every pixel corner,
@@ -95,6 +96,17 @@ pub struct Renderer {
     rowu: Vec<u16>,
     last_stats: RenderStats,
     last_roi: Option<PixelRect>,
+    /// The read and shot noise's tables (`None` without noise).
+    noise: Option<noise::NoiseTables>,
+    /// Where `buf` may differ from `bg_f32` (the last frame's drawn and blurred region), or
+    /// everywhere (`buf_all_dirty`, after the float path's noise): the next frame restores only
+    /// that.
+    buf_dirty: Option<PixelRect>,
+    buf_all_dirty: bool,
+    /// The blur's horizontal pass (kept between frames).
+    blur_tmp: Vec<f32>,
+    /// The colour each traced corner of the last frame saw (beside `ids`).
+    corner_colours: Vec<[f32; 3]>,
 }
 
 fn rgb_f32(c: [u8; 3]) -> [f32; 3] {
@@ -149,6 +161,15 @@ impl Renderer {
         let bg_f32: Vec<f32> = (0..w * h).flat_map(|_| bg).collect();
         let bg_q = bg.map(|v| quantise((v * config.gain as f32).min(255.0)));
         let bg_u8: Vec<u8> = (0..w * h).flat_map(|_| bg_q).collect();
+        let noise =
+            (config.read_noise_dn > 0.0 || config.shot_noise_dn_per_electron > 0.0).then(|| {
+                noise::NoiseTables::new(
+                    config.read_noise_dn,
+                    config.shot_noise_dn_per_electron,
+                    config.gain,
+                    bg,
+                )
+            });
         Ok(Self {
             camera: camera.clone(),
             w,
@@ -173,6 +194,11 @@ impl Renderer {
             bg_u8,
             ids: Vec::new(),
             rowu: Vec::new(),
+            noise,
+            buf_dirty: None,
+            buf_all_dirty: false,
+            blur_tmp: Vec::new(),
+            corner_colours: Vec::new(),
             last_stats: RenderStats::default(),
             last_roi: None,
         })
@@ -255,13 +281,11 @@ impl Renderer {
     pub fn render(&mut self, scene: &SceneState) -> RgbImage {
         let dirty = self.draw(scene);
         let (w, h) = (self.w, self.h);
-        let noisy = self.config.read_noise_dn > 0.0 || self.config.shot_noise_dn_per_electron > 0.0;
-        if noisy {
-            self.post_float();
-            let out: Vec<u8> = self.buf.iter().map(|&v| quantise(v)).collect();
+        self.blur(dirty);
+        if self.noise.is_some() {
+            let out = self.noisy_u8(dirty);
             return RgbImage::from_raw(w as u32, h as u32, out).expect("camera size");
         }
-        self.blur(dirty);
         let gain = self.config.gain as f32;
         let mut out = self.bg_u8.clone();
         if let Some(r) = dirty {

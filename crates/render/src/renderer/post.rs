@@ -1,7 +1,6 @@
 //! Post-processing of the drawn float buffer: blur, gain, noise and clipping.
 
-use rand_distr::{Distribution, StandardNormal};
-
+use super::noise::Uniforms16;
 use super::{PixelRect, Renderer};
 
 /// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉, normalised.
@@ -15,25 +14,61 @@ fn gaussian_kernel(sigma: f64) -> Vec<f32> {
 }
 
 impl Renderer {
-    /// Blur, gain, noise and clipping of the whole float buffer.
+    /// Blur, gain, noise and clipping of the whole float buffer: one 16-bit uniform per value
+    /// in raster order ([`super::noise`]), the same draws as [`Self::noisy_u8`] makes.
     pub(super) fn post_float(&mut self) {
         let dirty = self
             .last_roi
             .map(|r| r.grow(self.blur_radius(), self.w, self.h));
         self.blur(dirty);
+        self.buf_all_dirty = true;
         let gain = self.config.gain as f32;
-        let read2 = (self.config.read_noise_dn * self.config.read_noise_dn) as f32;
-        let shot = self.config.shot_noise_dn_per_electron as f32;
-        let noisy = read2 > 0.0 || shot > 0.0;
-        for v in &mut self.buf {
-            let mut x = *v * gain;
-            if noisy {
-                let var = read2 + shot * x.max(0.0);
-                let n: f32 = StandardNormal.sample(&mut self.rng);
-                x += var.sqrt() * n;
+        match &self.noise {
+            Some(t) => {
+                let mut bits = Uniforms16::new();
+                for v in &mut self.buf {
+                    *v = t.noisy(*v, bits.next(&mut self.rng));
+                }
             }
-            *v = x.clamp(0.0, 255.0);
+            None => {
+                for v in &mut self.buf {
+                    *v = (*v * gain).clamp(0.0, 255.0);
+                }
+            }
         }
+    }
+
+    /// The 8-bit image of the drawn (and blurred) buffer with the noise: inside `dirty` each
+    /// value is noised from its float, outside it the background's table gives the value
+    /// (the buffer there is the background). One 16-bit uniform per value in raster order.
+    pub(super) fn noisy_u8(&mut self, dirty: Option<PixelRect>) -> Vec<u8> {
+        let t = self.noise.as_ref().expect("noisy renderer");
+        let (w, h) = (self.w, self.h);
+        let mut out = vec![0u8; w * h * 3];
+        let mut bits = Uniforms16::new();
+        let rng = &mut self.rng;
+        for v in 0..h {
+            let row = v * w * 3;
+            let (a, b) = match dirty {
+                Some(r) if (r.v0..r.v1).contains(&v) => (r.u0 * 3, r.u1 * 3),
+                _ => (0, 0),
+            };
+            let line = &mut out[row..row + w * 3];
+            for o in line[..a].chunks_exact_mut(3) {
+                for (c, o) in o.iter_mut().enumerate() {
+                    *o = t.background_u8(c, bits.next(rng));
+                }
+            }
+            for (o, &x) in line[a..b].iter_mut().zip(&self.buf[row + a..row + b]) {
+                *o = t.noisy_u8(x, bits.next(rng));
+            }
+            for o in line[b..].chunks_exact_mut(3) {
+                for (c, o) in o.iter_mut().enumerate() {
+                    *o = t.background_u8(c, bits.next(rng));
+                }
+            }
+        }
+        out
     }
 
     pub(super) fn blur_radius(&self) -> usize {
@@ -45,7 +80,9 @@ impl Renderer {
     }
 
     /// Separable Gaussian blur of `region` (already grown by the kernel radius), clamping at
-    /// the image border.
+    /// the image border. The horizontal pass covers the region's rows and `radius` rows either
+    /// side (the background there, blurred by the same kernel), the vertical pass reads only
+    /// that: contiguous rows, no per-tap clamping inside the image.
     pub(super) fn blur(&mut self, region: Option<PixelRect>) {
         let sigma = self.config.blur_sigma_px;
         let Some(r) = region else { return };
@@ -53,54 +90,47 @@ impl Renderer {
             return;
         }
         let k = gaussian_kernel(sigma);
-        let rad = (k.len() / 2) as i64;
-        let (w, h) = (self.w as i64, self.h as i64);
-        let rw = r.u1 - r.u0;
-        let rh = r.v1 - r.v0;
-        // Horizontal pass into tmp (region rows, region columns), then vertical back.
-        let mut tmp = vec![0.0f32; rw * rh * 3];
-        for v in r.v0..r.v1 {
-            for u in r.u0..r.u1 {
+        let rad = k.len() / 2;
+        let (w, h) = (self.w, self.h);
+        let rw3 = (r.u1 - r.u0) * 3;
+        let (vr0, vr1) = (r.v0.saturating_sub(rad), (r.v1 + rad).min(h));
+        let mut tmp = std::mem::take(&mut self.blur_tmp);
+        tmp.clear();
+        tmp.resize(rw3 * (vr1 - vr0), 0.0);
+        for v in vr0..vr1 {
+            let src = &self.buf[v * w * 3..(v + 1) * w * 3];
+            let dst = &mut tmp[(v - vr0) * rw3..(v - vr0 + 1) * rw3];
+            for (o, u) in dst.chunks_exact_mut(3).zip(r.u0..r.u1) {
                 let mut acc = [0.0f32; 3];
-                for (t, kv) in k.iter().enumerate() {
-                    let uu = (u as i64 + t as i64 - rad).clamp(0, w - 1) as usize;
-                    let i = (v * self.w + uu) * 3;
-                    for (a, x) in acc.iter_mut().zip(&self.buf[i..i + 3]) {
-                        *a += kv * x;
+                if u >= rad && u + rad < w {
+                    let taps = &src[(u - rad) * 3..(u + rad + 1) * 3];
+                    for (kv, px) in k.iter().zip(taps.chunks_exact(3)) {
+                        acc[0] += kv * px[0];
+                        acc[1] += kv * px[1];
+                        acc[2] += kv * px[2];
+                    }
+                } else {
+                    for (t, kv) in k.iter().enumerate() {
+                        let uu = (u + t).saturating_sub(rad).min(w - 1) * 3;
+                        for (a, x) in acc.iter_mut().zip(&src[uu..uu + 3]) {
+                            *a += kv * x;
+                        }
                     }
                 }
-                let o = ((v - r.v0) * rw + (u - r.u0)) * 3;
-                tmp[o..o + 3].copy_from_slice(&acc);
-            }
-        }
-        // Rows outside the region are unchanged by the horizontal pass only if they are
-        // uniform; the region was grown by the radius around everything non-uniform, so
-        // reading the unblurred buffer outside it is exact.
-        let mut out = vec![0.0f32; rw * rh * 3];
-        for v in r.v0..r.v1 {
-            for u in r.u0..r.u1 {
-                let mut acc = [0.0f32; 3];
-                for (t, kv) in k.iter().enumerate() {
-                    let vv = (v as i64 + t as i64 - rad).clamp(0, h - 1) as usize;
-                    let px = if vv >= r.v0 && vv < r.v1 {
-                        let o = ((vv - r.v0) * rw + (u - r.u0)) * 3;
-                        [tmp[o], tmp[o + 1], tmp[o + 2]]
-                    } else {
-                        let i = (vv * self.w + u) * 3;
-                        [self.buf[i], self.buf[i + 1], self.buf[i + 2]]
-                    };
-                    for c in 0..3 {
-                        acc[c] += kv * px[c];
-                    }
-                }
-                let o = ((v - r.v0) * rw + (u - r.u0)) * 3;
-                out[o..o + 3].copy_from_slice(&acc);
+                o.copy_from_slice(&acc);
             }
         }
         for v in r.v0..r.v1 {
-            let o = (v - r.v0) * rw * 3;
-            let i = (v * self.w + r.u0) * 3;
-            self.buf[i..i + rw * 3].copy_from_slice(&out[o..o + rw * 3]);
+            let dst = &mut self.buf[(v * w + r.u0) * 3..(v * w + r.u1) * 3];
+            dst.fill(0.0);
+            for (t, kv) in k.iter().enumerate() {
+                let vv = (v + t).saturating_sub(rad).min(h - 1);
+                let row = &tmp[(vv - vr0) * rw3..(vv - vr0 + 1) * rw3];
+                for (d, x) in dst.iter_mut().zip(row) {
+                    *d += kv * x;
+                }
+            }
         }
+        self.blur_tmp = tmp;
     }
 }

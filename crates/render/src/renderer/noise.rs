@@ -1,0 +1,159 @@
+//! The image noise from 16-bit uniforms: read noise and shot noise as one Gaussian of variance
+//! σ² = read² + k·signal per value, its standard normal drawn by inverse-CDF lookup.
+//!
+//! A ChaCha8 word gives four 16-bit uniforms u; the normal is n = Φ⁻¹((u + ½)/65536), a
+//! standard normal quantised to 65 536 equiprobable levels (|n| ≤ 4.33: the truncated tails
+//! hold 1.5·10⁻⁵ of the mass on each side). After rounding to 8 bits the result differs from an
+//! exact Gaussian by less than 1/65 536 in the probability of any value, and it costs a quarter
+//! of a random word and one table look-up per value instead of a full Gaussian draw: the whole
+//! 640 × 480 × 3 image is noised in about a millisecond. The uniform background outside the
+//! drawn region takes the same values from a per-channel table of its 65 536 outcomes.
+
+use rand::RngCore;
+use rand_chacha::ChaCha8Rng;
+
+/// Levels of the quantised normal.
+const LEVELS: usize = 1 << 16;
+
+/// Φ⁻¹(p) for p in (0, 1): Acklam's rational approximation (relative error below 1.2·10⁻⁹).
+pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969_683_028_665_376e1,
+        2.209_460_984_245_205e2,
+        -2.759_285_104_469_687e2,
+        1.383_577_518_672_69e2,
+        -3.066_479_806_614_716e1,
+        2.506_628_277_459_239,
+    ];
+    const B: [f64; 5] = [
+        -5.447_609_879_822_406e1,
+        1.615_858_368_580_409e2,
+        -1.556_989_798_598_866e2,
+        6.680_131_188_771_972e1,
+        -1.328_068_155_288_572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784_894_002_430_293e-3,
+        -3.223_964_580_411_365e-1,
+        -2.400_758_277_161_838,
+        -2.549_732_539_343_734,
+        4.374_664_141_464_968,
+        2.938_163_982_698_783,
+    ];
+    const D: [f64; 4] = [
+        7.784_695_709_041_462e-3,
+        3.224_671_290_700_398e-1,
+        2.445_134_137_142_996,
+        3.754_408_661_907_416,
+    ];
+    const P_LOW: f64 = 0.024_25;
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < P_LOW {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p <= 1.0 - P_LOW {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    }
+}
+
+/// The noise model of one renderer: the quantised normal and the background's outcomes.
+#[derive(Clone)]
+pub(super) struct NoiseTables {
+    /// Φ⁻¹((i + ½)/65536), i = 0 … 65535.
+    normal: Vec<f32>,
+    /// Per channel, the 8-bit background value for each uniform.
+    background: [Vec<u8>; 3],
+    gain: f32,
+    read2: f32,
+    shot: f32,
+}
+
+impl NoiseTables {
+    /// The tables of read noise σ_r (DN), shot noise k (DN per photo-electron), exposure gain
+    /// and background colour (DN, before the gain).
+    pub(super) fn new(read_dn: f64, shot: f64, gain: f64, background: [f32; 3]) -> Self {
+        let normal: Vec<f32> = (0..LEVELS)
+            .map(|i| inverse_normal_cdf((i as f64 + 0.5) / LEVELS as f64) as f32)
+            .collect();
+        let mut t = Self {
+            normal,
+            background: [Vec::new(), Vec::new(), Vec::new()],
+            gain: gain as f32,
+            read2: (read_dn * read_dn) as f32,
+            shot: shot as f32,
+        };
+        t.background = background.map(|c| (0..LEVELS).map(|u| t.noisy_u8(c, u)).collect());
+        t
+    }
+
+    /// Value `x` (DN, before the gain) with the noise of uniform `u`, clipped to [0, 255].
+    #[inline]
+    pub(super) fn noisy(&self, x: f32, u: usize) -> f32 {
+        let x = x * self.gain;
+        let var = self.read2 + self.shot * x.max(0.0);
+        (x + var.sqrt() * self.normal[u]).clamp(0.0, 255.0)
+    }
+
+    /// [`Self::noisy`] rounded to 8 bits.
+    #[inline]
+    pub(super) fn noisy_u8(&self, x: f32, u: usize) -> u8 {
+        super::quantise(self.noisy(x, u))
+    }
+
+    /// The background channel `c` with the noise of uniform `u`, 8 bits.
+    #[inline]
+    pub(super) fn background_u8(&self, c: usize, u: usize) -> u8 {
+        self.background[c][u]
+    }
+}
+
+/// 16-bit uniforms, four per ChaCha8 word (low bits first).
+pub(super) struct Uniforms16 {
+    word: u64,
+    left: u32,
+}
+
+impl Uniforms16 {
+    pub(super) fn new() -> Self {
+        Self { word: 0, left: 0 }
+    }
+
+    #[inline]
+    pub(super) fn next(&mut self, rng: &mut ChaCha8Rng) -> usize {
+        if self.left == 0 {
+            self.word = rng.next_u64();
+            self.left = 4;
+        }
+        let u = (self.word & 0xffff) as usize;
+        self.word >>= 16;
+        self.left -= 1;
+        u
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_quantised_normal_has_unit_variance_and_the_right_quantiles() {
+        // Φ⁻¹ at known points.
+        for (p, z) in [(0.5, 0.0), (0.975, 1.959_963_985), (0.001, -3.090_232_306)] {
+            assert!((inverse_normal_cdf(p) - z).abs() < 1e-8, "{p}");
+        }
+        let t = NoiseTables::new(1.0, 0.0, 1.0, [0.0; 3]);
+        let n = t.normal.len() as f64;
+        let mean = t.normal.iter().map(|&v| f64::from(v)).sum::<f64>() / n;
+        let var = t.normal.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 1e-6, "{mean}");
+        assert!((var - 1.0).abs() < 1e-3, "{var}");
+        assert!(t.normal.windows(2).all(|w| w[0] < w[1]));
+    }
+}
