@@ -9,6 +9,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
+use testbed::rendered::vs_render;
 use testbed::sim::{SimOptions, Simulation};
 use testbed::{RunOptions, Summary, load_world, run};
 
@@ -306,4 +307,106 @@ fn the_rrd_has_the_rendered_image_and_blobs_at_image_every() {
         assert_eq!(rows(p), Some(10), "{p}");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The rendered sensor's pixel noise at a fixed pose (eth_cam2's q(0), rendered/eth_cam2's
+/// settings: blur 0.5 px, read noise 2 DN, shot noise 0.05 DN/e⁻), over `n` seeds: per-axis σ of
+/// tracked − exact square centroid and its mean (the bias left by blur and noise), pooled over
+/// the four features.
+fn rendered_pixel_noise(n: u64) -> (f64, f64, f64) {
+    let root = common::repo();
+    let world = load_world("rendered/eth_cam2", &root).unwrap();
+    let rig = world.rig();
+    let config = world.loaded.scenario.sensor.rendered_config();
+    let q = &world.loaded.scenario.robot.initial_q;
+    let scene = vs_render::SceneState::from_rig(rig, q).unwrap();
+    let cfb = scene.camera_from_board();
+    let reference: Vec<_> = rig
+        .board()
+        .features
+        .iter()
+        .map(|f| {
+            vs_render::square_reference(rig.camera(), &cfb, &f.position, 0.03)
+                .unwrap()
+                .centroid
+        })
+        .collect();
+    let mut errs = Vec::new();
+    for seed in 0..n {
+        let mut sensor = vs_render::RenderedSensor::from_rig(&config, rig, seed).unwrap();
+        let (_, tracked) = sensor.measure(&scene);
+        for (t, r) in tracked.iter().zip(&reference) {
+            let c = t.centroid.expect("every square tracked at q(0)");
+            errs.push(c.x - r.x);
+            errs.push(c.y - r.y);
+        }
+    }
+    let m = errs.iter().sum::<f64>() / errs.len() as f64;
+    let var = errs.iter().map(|e| (e - m).powi(2)).sum::<f64>() / (errs.len() - 1) as f64;
+    let worst = errs.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+    (var.sqrt(), m, worst)
+}
+
+#[test]
+fn monte_carlo_rendered_noise_against_the_analytic_sensor_at_the_matching_sigma() {
+    const SEEDS: u64 = 200;
+    let (sigma, mean, worst) = rendered_pixel_noise(SEEDS);
+    println!(
+        "rendered/eth_cam2 at q(0), {SEEDS} seeds × 4 squares × 2 axes: σ = {sigma:.4} px per axis, mean {mean:+.4} px, worst |error| {worst:.4} px"
+    );
+    assert!(sigma > 1e-4 && sigma < 0.1, "σ = {sigma}");
+    assert!(mean.abs() < 0.02, "mean {mean}");
+
+    // Closed loop: the rendered sensor against the analytic one at that σ, a few seeds each.
+    let root = common::repo();
+    // 12 s: the RMS over the last 10 s starts after the 1.6 s transient.
+    let seconds = 12.0;
+    let mut rows = Vec::new();
+    for seed in [1u64, 2, 3] {
+        let mut figures = Vec::new();
+        for rendered in [false, true] {
+            let name = if rendered {
+                "rendered/eth_cam2"
+            } else {
+                "eth_cam2"
+            };
+            let mut world = load_world(name, &root).unwrap();
+            world.loaded.scenario.seed = seed;
+            if !rendered {
+                world.loaded.scenario.sensor.noise_sigma_px = sigma;
+            }
+            // Rebuild: the seed and σ live in the world's sensor.
+            let world = testbed::World::build(world.loaded).unwrap();
+            let s = run(
+                world,
+                &RunOptions {
+                    duration: Some(seconds),
+                    lyapunov: false,
+                    keep_samples: false,
+                    ..RunOptions::default()
+                },
+            )
+            .unwrap()
+            .summary;
+            assert!(s.complete, "{name} seed {seed}: {:?}", s.stopped_early);
+            figures.push((s.final_error_px, s.rms_error_px, s.rms_error_last_10s_px));
+        }
+        println!(
+            "  seed {seed}, {seconds} s: analytic σ = {sigma:.4} px: final {:.3} px, RMS {:.3} px, RMS over the last 10 s {:.3} px | rendered: final {:.3} px, RMS {:.3} px, last 10 s {:.3} px",
+            figures[0].0, figures[0].1, figures[0].2, figures[1].0, figures[1].1, figures[1].2
+        );
+        rows.push(figures);
+    }
+    let mean_of = |k: usize, f: fn(&(f64, f64, f64)) -> f64| {
+        rows.iter().map(|r| f(&r[k])).sum::<f64>() / rows.len() as f64
+    };
+    let (af, ar) = (mean_of(0, |x| x.0), mean_of(0, |x| x.2));
+    let (rf, rr) = (mean_of(1, |x| x.0), mean_of(1, |x| x.2));
+    println!(
+        "  mean over 3 seeds: analytic final {af:.3} px, RMS last 10 s {ar:.3} px; rendered final {rf:.3} px, RMS last 10 s {rr:.3} px"
+    );
+    // The noise is far below the tracking error of the moving circle: both sensors give the
+    // same closed loop to within the perspective bias of the centroid (≤ 0.3 px here).
+    assert!((rf - af).abs() < 0.5, "final errors {rf} vs {af}");
+    assert!((rr - ar).abs() < 0.5, "RMS errors {rr} vs {ar}");
 }

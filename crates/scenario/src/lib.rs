@@ -104,6 +104,13 @@ pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
     }
     match merged_over_base(&text, path, 0)? {
         None => parse(&text, path, root),
+        Some((merged, _)) if merged.lines().any(|l| l.starts_with("study = ")) => {
+            Err(ScenarioError::Invalid {
+                file: path.to_path_buf(),
+                field: "study".into(),
+                reason: "this file extends a study, not a single run: run it with `testbed table5 --study`".into(),
+            })
+        }
         Some((merged, base)) => parse(&merged, path, root).map_err(|e| match e {
             ScenarioError::Parse { file, reason } => ScenarioError::Parse {
                 file,
@@ -115,6 +122,13 @@ pub fn load(path: &Path, root: &Path) -> Result<LoadedScenario, ScenarioError> {
             other => other,
         }),
     }
+}
+
+/// The text of a file that may `extends = "…"` another (see [`load`]): the merge of its keys
+/// over the base's, as TOML, or the text itself when it extends nothing. For study files
+/// (`scenarios/rendered/table5.toml`), which are read outside [`load`].
+pub fn extended_text(text: &str, path: &Path) -> Result<String, ScenarioError> {
+    Ok(merged_over_base(text, path, 0)?.map_or_else(|| text.to_owned(), |(merged, _)| merged))
 }
 
 /// Deepest chain of `extends` a scenario may have.

@@ -7,6 +7,8 @@
 
 use anyhow::{Result, anyhow};
 use image::RgbImage;
+/// The renderer and tracker crate, for callers of the testbed (tests, tools).
+pub use vs_render;
 use vs_render::{RenderedSensor, SceneState, TrackedFeature, square_reference};
 use vs_vision::Rig;
 

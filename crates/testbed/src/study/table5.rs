@@ -234,6 +234,8 @@ impl Table5 {
         let path = vs_scenario::resolve(name_or_path, root)?;
         let file = path.display().to_string();
         let text = std::fs::read_to_string(&path).with_context(|| format!("reading {file}"))?;
+        // A study may extend another (`scenarios/rendered/table5.toml`: another base).
+        let text = vs_scenario::extended_text(&text, &path)?;
         let study = parse_study(&text, &file)?;
         check_study(&study, &file)?;
         let base_path = resolve_relative(&study.base, root, &path)
