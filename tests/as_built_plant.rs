@@ -24,7 +24,8 @@ fn as_built() -> AsBuiltSpec {
 fn worlds() -> (World, World) {
     let root = common::repo();
     let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
-    let loaded = vs_scenario::load(&path, &root).unwrap();
+    let mut loaded = vs_scenario::load(&path, &root).unwrap();
+    loaded.scenario.plant.as_built = None;
     let mut other = loaded.clone();
     other.scenario.plant.as_built = Some(as_built());
     // No dry friction, which would hold a slightly wrong gravity torque still.
@@ -93,23 +94,28 @@ fn bad_as_built_fields_are_named() {
     let root = common::repo();
     let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
-    for (extra, field) in [
+    for (from, to, field) in [
         (
-            "[plant.as_built]\nlink_mass_scale = [1.0, 1.0]\n",
+            "link_mass_scale = [1.08, 0.92, 1.10, 0.90, 1.06, 0.94]",
+            "link_mass_scale = [1.0, 1.0]",
             "plant.as_built.link_mass_scale",
         ),
         (
-            "[plant.as_built]\nlink_mass_scale = [1.0, 1.0, -1.0, 1.0, 1.0, 1.0]\n",
+            "link_mass_scale = [1.08, 0.92, 1.10, 0.90, 1.06, 0.94]",
+            "link_mass_scale = [1.0, 1.0, -1.0, 1.0, 1.0, 1.0]",
             "plant.as_built.link_mass_scale[2]",
         ),
         (
-            "[[plant.as_built.mounted]]\nname = \"x\"\nmass_kg = 0.0\ncom_m = [0.0, 0.0, 0.0]\n",
+            "mass_kg = 0.15 ",
+            "mass_kg = 0.0 ",
             "plant.as_built.mounted[0].mass_kg",
         ),
     ] {
-        let err = vs_scenario::parse(&format!("{text}\n{extra}"), &path, &root)
+        assert!(text.contains(from), "eth_cam2.toml no longer has `{from}`");
+        let extra = text.replace(from, to);
+        let err = vs_scenario::parse(&extra, &path, &root)
             .map(|_| ())
-            .expect_err(extra)
+            .expect_err(to)
             .to_string();
         assert!(err.contains(field) && err.contains("eth_cam2"), "{err}");
     }

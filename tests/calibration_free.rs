@@ -250,3 +250,89 @@ fn no_controller_number_of_a_shipped_scenario_is_a_true_calibration_value() {
     }
     assert!(checked >= 6, "only {checked} scenarios checked");
 }
+
+/// A copy of the board file with every feature moved 1 cm along the board's x, in a fresh
+/// temporary directory.
+fn perturbed_board(file: &Path, tag: &str) -> PathBuf {
+    let text = std::fs::read_to_string(file).unwrap();
+    let mut moved = 0;
+    let lines: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let Some(rest) = l.trim_start().strip_prefix("position = [") else {
+                return l.to_string();
+            };
+            let inside = &rest[..rest.find(']').unwrap()];
+            let v: Vec<f64> = inside
+                .split(',')
+                .map(|x| x.trim().parse().unwrap())
+                .collect();
+            moved += 1;
+            format!("position = [{:?}, {:?}, {:?}]", v[0] + 0.01, v[1], v[2])
+        })
+        .collect();
+    assert!(moved >= 4, "{}: {moved} feature positions", file.display());
+    let dir = std::env::temp_dir().join(format!(
+        "ibuvs_calibration_free_board_{}_{tag}",
+        std::process::id()
+    ));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("board.toml");
+    std::fs::write(&out, lines.join("\n") + "\n").unwrap();
+    out
+}
+
+#[test]
+fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_bit() {
+    let root = common::repo();
+    let mut checked = 0;
+    for path in shipped_scenarios() {
+        let Ok(loaded) = vs_scenario::load(&path, &root) else {
+            continue;
+        };
+        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let mut other = loaded.clone();
+        let board_file = loaded.asset(&loaded.scenario.board.file);
+        other.scenario.board.file = perturbed_board(&board_file, &stem)
+            .to_string_lossy()
+            .into_owned();
+        // Another arm as built: every link 20 % heavier and 0.3 kg more on the tool.
+        let mut ab = other
+            .scenario
+            .plant
+            .as_built
+            .clone()
+            .unwrap_or(vs_scenario::AsBuiltSpec {
+                link_mass_scale: None,
+                mounted: Vec::new(),
+            });
+        let scales = ab.link_mass_scale.clone().unwrap_or(vec![1.0; 6]);
+        ab.link_mass_scale = Some(scales.iter().map(|s| s * 1.2).collect());
+        ab.mounted.push(vs_scenario::MountedMassSpec {
+            name: "extra".into(),
+            mass_kg: 0.3,
+            com_m: [0.0, 0.0, 0.05],
+            inertia_kgm2: None,
+        });
+        other.scenario.plant.as_built = Some(ab);
+
+        let a = World::build(loaded).unwrap();
+        let b = World::build(other).unwrap();
+        // The truth did change...
+        assert_ne!(a.truth.theta_d, b.truth.theta_d, "{stem}: θ_d");
+        assert_ne!(a.truth.theta_k, b.truth.theta_k, "{stem}: θ_k (features)");
+        // ...and the controller did not.
+        assert_eq!(
+            serde_json::to_string(&a.resolved["controller"]).unwrap(),
+            serde_json::to_string(&b.resolved["controller"]).unwrap(),
+            "{stem}: the resolved controller depends on the true board or dynamics"
+        );
+        let (ea, eb) = (a.controller.estimates(), b.controller.estimates());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
+        assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");
+        assert_eq!(bits(&ea.2), bits(&eb.2), "{stem}: θ̂_z(0)");
+        checked += 1;
+    }
+    assert!(checked >= 6, "only {checked} scenarios checked");
+}

@@ -82,7 +82,6 @@ fn rk4(
 
 fn substeps_against_rk4(scenario: &str) {
     let root = common::repo();
-    let model = common::mico();
     let mut rows = Vec::new();
     for substeps in [1usize, 2, 4] {
         let mut l =
@@ -90,8 +89,11 @@ fn substeps_against_rk4(scenario: &str) {
         l.scenario.plant.substeps = substeps;
         let arm = l.scenario.plant.armature.clone();
         let dt = l.scenario.plant.dt;
+        let world = World::build(l).unwrap();
+        // The reference is the plant's true model: the URDF as built.
+        let model = world.model.clone();
         let mut sim = Simulation::new(
-            World::build(l).unwrap(),
+            world,
             SimOptions {
                 duration: Some(10.0),
                 lyapunov: false,

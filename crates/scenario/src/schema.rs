@@ -402,7 +402,8 @@ pub struct PriorSpec {
     pub intrinsics: [f64; 4],
     /// Believed camera and board transforms (same names and meaning as in `mounting`).
     pub placement: Placement,
-    /// Believed feature positions in the board frame (m); the board file's when absent.
+    /// Believed feature positions in the board frame (m), one per feature of the board; required
+    /// (an `Option` only so that its absence gets the validator's message naming the field).
     #[serde(default)]
     pub features: Option<Vec<[f64; 3]>>,
 }

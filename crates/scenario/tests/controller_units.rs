@@ -255,6 +255,9 @@ fn controller_options_parse_with_defaults_and_errors_name_the_field() {
 fn every_shipped_scenario_takes_its_image_unit_from_the_prior() {
     for e in std::fs::read_dir(root().join("scenarios")).unwrap() {
         let p = e.unwrap().path();
+        if !p.is_file() {
+            continue; // scenarios/rendered/ extends these files
+        }
         let text = std::fs::read_to_string(&p).unwrap();
         if text.contains("\nstudy = ") {
             continue;

@@ -260,18 +260,25 @@ fn believed_rig(
     ] = prior.intrinsics;
     prior_camera.skew = 0.0;
     prior_camera.distortion = None;
+    // The prior board keeps the true board's feature names, colours and body (for display and
+    // matching the tracker's output); its positions are the prior's own.
     let mut prior_board = board.clone();
-    if let Some(f) = &prior.features {
-        if f.len() != board.features.len() {
-            bail!(
-                "{file}: field `controller.prior.features`: {} given, the board has {}",
-                f.len(),
-                board.features.len()
-            );
-        }
-        for (feat, p) in prior_board.features.iter_mut().zip(f) {
-            feat.position = Point3::from(*p);
-        }
+    let Some(f) = &prior.features else {
+        bail!(
+            "{file}: field `controller.prior.features` is missing: the controller needs its own \
+             belief of the feature layout (board frame, m), one [x, y, z] per feature; the true \
+             board's is never given to it"
+        );
+    };
+    if f.len() != board.features.len() {
+        bail!(
+            "{file}: field `controller.prior.features`: {} given, the board has {}",
+            f.len(),
+            board.features.len()
+        );
+    }
+    for (feat, p) in prior_board.features.iter_mut().zip(f) {
+        feat.position = Point3::from(*p);
     }
     Ok(Rig::new(
         model.clone(),
@@ -331,8 +338,8 @@ impl ControllerPrior {
         let sc = &loaded.scenario;
         let model = RobotModel::from_urdf_file(loaded.asset(&sc.robot.urdf))
             .with_context(|| format!("{file}: field `robot.urdf`"))?;
-        // The true files give only what the prior keeps of them: the image size and feature
-        // layout when `controller.prior.features` is absent (see `believed_rig`).
+        // The true files give only what the prior keeps of them: the image size, the number of
+        // features, their names and colours (see `believed_rig`).
         let camera = Camera::from_toml_file(loaded.asset(&sc.camera.file))
             .with_context(|| format!("{file}: field `camera.file`"))?;
         let board = Board::from_toml_file(loaded.asset(&sc.board.file))

@@ -540,10 +540,16 @@ fn prior(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
     v.positive("controller.prior.intrinsics[0] (fx)", p.intrinsics[0])?;
     v.positive("controller.prior.intrinsics[1] (fy)", p.intrinsics[1])?;
     v.placement("controller.prior.placement", &p.placement, sc.mounting.kind)?;
-    if let Some(f) = &p.features {
-        for (i, x) in f.iter().enumerate() {
-            v.all_finite(&format!("controller.prior.features[{i}]"), x)?;
-        }
+    // Required: the board file's layout is the truth, which the controller never reads.
+    let Some(f) = &p.features else {
+        return Err(v.err(
+            "controller.prior.features",
+            "missing: the controller needs its own belief of the feature layout (board frame, \
+             m), one [x, y, z] per feature; the true board's is never given to it",
+        ));
+    };
+    for (i, x) in f.iter().enumerate() {
+        v.all_finite(&format!("controller.prior.features[{i}]"), x)?;
     }
     Ok(())
 }
