@@ -1,6 +1,6 @@
 """Cost of the Python boundary: a Python controller per update and Simulation.step() from Python,
 against the Rust loop. eth_cam2 (1 kHz physics and control, Rerun off), dev build of the package.
-Run: python crates/python/bench/bench.py [seconds_simulated]"""
+Run: python crates/python/bench/bench.py [seconds_simulated [repetitions]]"""
 
 import sys
 import time
@@ -15,6 +15,7 @@ from ibvs import BroydenIBVS  # noqa: E402
 
 T = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
 OV = {"duration": T}
+REPEAT = int(sys.argv[2]) if len(sys.argv) > 2 else 5
 
 
 def timed_run(controller=None, repeat=3):
@@ -40,29 +41,39 @@ class Held:
         return self.tau
 
 
-def main():
-    rows = []
-    ext, n = timed_run("external")
-    rows.append(("Rust loop, held torque (Rust)", ext, n))
-    held, _ = timed_run(Held)
-    rows.append(("Python controller returning a held torque", held, n))
-    native, _ = timed_run(None)
-    rows.append(("Rust loop, IBUVS-F (Rust)", native, n))
-    via, _ = timed_run(lambda kin: ibuvs.RustController("eth_cam2"))
-    rows.append(("IBUVS-F through Python (RustController)", via, n))
-    ibvs, _ = timed_run(BroydenIBVS)
-    rows.append(("NumPy Broyden IBVS (Python)", ibvs, n))
-    # step() from Python, one physics step per call.
-    best = float("inf")
-    for _ in range(3):
-        sim = ibuvs.Simulation("eth_cam2", overrides=OV)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            sim.step()
-        best = min(best, time.perf_counter() - t0)
-    rows.append(("IBUVS-F, Simulation.step() per physics step from Python", best, n))
+def timed_steps(n):
+    """Wall time of n calls of Simulation.step() (IBUVS-F), one physics step each."""
+    sim = ibuvs.Simulation("eth_cam2", overrides=OV)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        sim.step()
+    return time.perf_counter() - t0
 
-    print(f"eth_cam2, {T} s simulated = {n} physics steps = {n} control updates (1 kHz), best of 3")
+
+CASES = {
+    "Rust loop, held torque (Rust)": lambda: timed_run("external", 1),
+    "Python controller returning a held torque": lambda: timed_run(Held, 1),
+    "Rust loop, IBUVS-F (Rust)": lambda: timed_run(None, 1),
+    "IBUVS-F through Python (RustController)": lambda: timed_run(lambda kin: ibuvs.RustController("eth_cam2"), 1),
+    "NumPy Broyden IBVS (Python)": lambda: timed_run(BroydenIBVS, 1),
+    "IBUVS-F, Simulation.step() per physics step from Python": lambda: (timed_steps(round(T * 1000)), round(T * 1000)),
+}
+
+
+def main(repeat=REPEAT):
+    # Interleaved repetitions, the best of each: the machine's other load hits every case alike.
+    best = {k: float("inf") for k in CASES}
+    n = 0
+    for _ in range(repeat):
+        for label, case in CASES.items():
+            wall, n = case()
+            best[label] = min(best[label], wall)
+    rows = [(label, best[label], n) for label in CASES]
+    ext, held = best["Rust loop, held torque (Rust)"], best["Python controller returning a held torque"]
+    native, via = best["Rust loop, IBUVS-F (Rust)"], best["IBUVS-F through Python (RustController)"]
+    ibvs, steps = best["NumPy Broyden IBVS (Python)"], best["IBUVS-F, Simulation.step() per physics step from Python"]
+    best = steps
+    print(f"eth_cam2, {T} s simulated = {n} physics steps = {n} control updates (1 kHz), best of {REPEAT}, interleaved")
     print(f"{'':58} {'µs/step':>9} {'× Rust':>7}")
     for label, wall, k in rows:
         base = native if "IBUVS-F" in label else ext
