@@ -515,6 +515,8 @@ impl Kinematics {
 #[pyclass(unsendable, module = "ibuvs._ibuvs")]
 pub struct RustController {
     inner: Box<dyn Controller>,
+    /// The controller as built (its prior), for `reset`.
+    initial: Box<dyn Controller>,
 }
 
 #[pymethods]
@@ -528,8 +530,15 @@ impl RustController {
         let loaded = crate::overrides::load(scenario, &root, &ov).map_err(to_py_err)?;
         let world = testbed::World::build(loaded).map_err(to_py_err)?;
         Ok(Self {
+            initial: world.controller.clone(),
             inner: world.controller,
         })
+    }
+
+    /// Back to the controller as built (its estimates at their prior); a Simulation calls it
+    /// at its own reset.
+    fn reset(&mut self) {
+        self.inner = self.initial.clone();
     }
 
     /// The controller's name (e.g. "IBUVS-F").

@@ -108,3 +108,17 @@ def test_rust_ibuvs_f_through_python_matches_the_rust_loop():
     assert native["controller"] == "IBUVS-F" and via["controller"] == "python:IBUVS-F"
     for k in ["convergent_time_s", "final_error_px", "rms_error_px", "peak_torque", "steps", "frames"]:
         assert native[k] == via[k], k
+
+
+def test_reset_restarts_a_python_controller():
+    rc = ibuvs.RustController("eth_cam2")
+    sim = ibuvs.Simulation("eth_cam2", overrides={"duration": 0.5}, controller=rc)
+    first = sim.run()
+    moved = rc.estimates()["theta_k"].copy()
+    sim.reset()  # calls rc.reset(): the estimates back at the prior
+    assert not np.array_equal(moved, rc.estimates()["theta_k"])
+    assert ibuvs.comparable_summary(sim.run()) == ibuvs.comparable_summary(first)
+    ibvs = ibuvs.Simulation("eth_cam2", overrides={"duration": 0.5}, controller=BroydenIBVS)
+    a = ibvs.run()
+    ibvs.reset(seed=2)  # a factory: a new controller
+    assert ibuvs.comparable_summary(ibvs.run()) == ibuvs.comparable_summary(a)

@@ -106,6 +106,8 @@ class RustController:
         """One update; a controller error raises :class:`IbuvsError`."""
     def estimates(self) -> dict[str, FloatArray]:
         """θ̂_d, θ̂_k, θ̂_z flattened (empty for a scheme without them)."""
+    def reset(self) -> None:
+        """Back to the controller as built (estimates at their prior); Simulation.reset calls it."""
 
 Status = Literal["running", "finished", "stopped"]
 
