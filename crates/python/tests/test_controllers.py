@@ -122,3 +122,23 @@ def test_reset_restarts_a_python_controller():
     a = ibvs.run()
     ibvs.reset(seed=2)  # a factory: a new controller
     assert ibuvs.comparable_summary(ibvs.run()) == ibuvs.comparable_summary(a)
+
+
+def test_the_kinematics_holds_nothing_of_the_truth(tmp_path, root):
+    """Change the TRUE camera (fx, fy × 1.2, principal point + 20 px) and the TRUE dynamics (link
+    masses × 1.2): what a Python controller gets at construction does not move by a bit."""
+    cam = (root / "assets" / "cameras" / "c920.toml").read_text()
+    for k, f in [("fx", lambda v: v * 1.2), ("fy", lambda v: v * 1.2), ("u0", lambda v: v + 20), ("v0", lambda v: v + 20)]:
+        line = next(ln for ln in cam.splitlines() if ln.startswith(f"{k} ="))
+        v = float(line.split("=")[1].split("#")[0])
+        cam = cam.replace(line, f"{k} = {f(v)!r}")
+    (tmp_path / "cam.toml").write_text(cam)
+    q = np.array([6.05, 2.2, 3.0, 2.95, 4.5, 4.0])
+    base = ibuvs.Simulation("eth_cam2").kinematics
+    other_sim = ibuvs.Simulation("eth_cam2", overrides={
+        "camera.file": str(tmp_path / "cam.toml"), "plant.as_built.link_mass_scale": [1.2] * 6})
+    other = other_sim.kinematics
+    assert other_sim.resolved["camera"]["fx"] == 629.78 * 1.2  # the truth did change
+    for f in ["prior_image_jacobian", "prior_gravity", "tool_pose", "geometric_jacobian"]:
+        np.testing.assert_array_equal(getattr(base, f)(q), getattr(other, f)(q), err_msg=f)
+    assert base.prior_intrinsics == other.prior_intrinsics == [700.0, 700.0, 320.0, 240.0]
