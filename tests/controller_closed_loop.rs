@@ -30,8 +30,13 @@ fn world(alpha1: f64, lambda: f64) -> World {
     // The plant is the URDF (no arm as built) and the prior's feature is the true one.
     sc.plant.as_built = None;
     let board = vs_vision::Board::from_toml_file(root.join(&sc.board.file)).unwrap();
-    sc.controller.prior.features =
-        Some(board.features.iter().map(|f| f.position.coords.into()).collect());
+    sc.controller.prior.features = Some(
+        board
+            .features
+            .iter()
+            .map(|f| f.position.coords.into())
+            .collect(),
+    );
     if let SchemeSpec::Ibuvs(cfg) = &mut sc.controller.scheme {
         cfg.alpha1 = alpha1;
         cfg.name = if alpha1 < 1.0 {
