@@ -146,6 +146,38 @@ fn obstacles_of(sc: &Scenario, file: &str, notes: &mut Vec<String>) -> Result<Ve
 }
 
 /// The rapier plant of `[plant]` at the initial state of `[robot]`.
+/// The controller library's name for the scenario's mounting kind.
+fn camera_mounting(kind: MountingKind) -> CameraMounting {
+    match kind {
+        MountingKind::EyeToHand => CameraMounting::EyeToHand,
+        MountingKind::EyeInHand => CameraMounting::EyeInHand,
+    }
+}
+
+/// The resolved JSON's robot entry: the URDF's joints and limits, and its link masses beside the
+/// arm as built's.
+fn robot_json(
+    urdf: &std::path::Path,
+    model: &RobotModel,
+    true_model: &RobotModel,
+) -> serde_json::Value {
+    let masses = |m: &RobotModel| {
+        m.links
+            .iter()
+            .skip(1)
+            .map(|l| l.inertial.mass)
+            .collect::<Vec<_>>()
+    };
+    json!({
+        "urdf": urdf.display().to_string(),
+        "name": model.name,
+        "joints": model.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
+        "effort_limits": model.effort_limits(),
+        "link_masses_urdf_kg": masses(model),
+        "link_masses_as_built_kg": masses(true_model),
+    })
+}
+
 /// The arm as built (`plant.as_built`): the URDF's link masses scaled and the mounted bodies
 /// added to the last link; the URDF itself when the section is absent.
 fn as_built_model(sc: &Scenario, model: &RobotModel, file: &str) -> Result<RobotModel> {
@@ -345,10 +377,7 @@ impl ControllerPrior {
         let board = Board::from_toml_file(loaded.asset(&sc.board.file))
             .with_context(|| format!("{file}: field `board.file`"))?;
         let rig = believed_rig(sc, &model, (&camera, &board), &file, &mut Vec::new())?;
-        let mounting = match sc.mounting.kind {
-            MountingKind::EyeToHand => CameraMounting::EyeToHand,
-            MountingKind::EyeInHand => CameraMounting::EyeInHand,
-        };
+        let mounting = camera_mounting(sc.mounting.kind);
         let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
         Ok(Self {
             model,
@@ -508,10 +537,7 @@ impl World {
 
         let prior_rig = believed_rig(&sc, &model, (&camera, &board), &file, &mut notes)?;
         let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
-        let kind = match sc.mounting.kind {
-            MountingKind::EyeToHand => CameraMounting::EyeToHand,
-            MountingKind::EyeInHand => CameraMounting::EyeInHand,
-        };
+        let kind = camera_mounting(sc.mounting.kind);
         // The controller's units come from its own prior (or an explicit number), never from
         // the true camera: the resolver sees only the controller spec.
         let (scheme, unit_provenance) = vs_scenario::resolve_controller_units(&sc.controller)
@@ -530,14 +556,7 @@ impl World {
             "testbed_version": env!("CARGO_PKG_VERSION"),
             "scenario_file": loaded.path.display().to_string(),
             "scenario": serde_json::to_value(&sc)?,
-            "robot": {
-                "urdf": urdf.display().to_string(),
-                "name": model.name,
-                "joints": model.joints.iter().map(|j| j.name.clone()).collect::<Vec<_>>(),
-                "effort_limits": model.effort_limits(),
-                "link_masses_urdf_kg": model.links.iter().skip(1).map(|l| l.inertial.mass).collect::<Vec<_>>(),
-                "link_masses_as_built_kg": true_model.links.iter().skip(1).map(|l| l.inertial.mass).collect::<Vec<_>>(),
-            },
+            "robot": robot_json(&urdf, &model, &true_model),
             "camera": camera_json(&camera),
             "board": board_json(&board),
             "mounting": mounting_json(sc.mounting.kind, &mounting, kind, &rig),
