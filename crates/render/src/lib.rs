@@ -9,7 +9,9 @@
 //!   capsule near: clipping the projected quadrilaterals by the pixel) or n × n supersampling;
 //!   pixels away from every edge take one sample, and only the region around the projected
 //!   board and capsules is evaluated (the rest is background). Then an optional Gaussian blur,
-//!   exposure gain, read and shot noise from a seeded ChaCha8 stream, and 8-bit rounding
+//!   exposure gain, read and shot noise from a seeded ChaCha8 stream (one Gaussian of variance
+//!   read² + k·signal per value, its normal drawn by a 16-bit inverse-CDF look-up), and 8-bit
+//!   rounding
 //!   ([`Renderer::render`]; [`Renderer::render_linear`] keeps floats).
 //! - [`Tracker`]: colour segmentation (the line between the board's colour and each feature's,
 //!   with a tolerance), connected components (imageproc), the coverage-weighted centroid of the
