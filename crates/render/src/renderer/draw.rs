@@ -270,6 +270,11 @@ impl Renderer {
                 let pu = u - r.u0;
                 let first = rowu[j0 * pw + pu];
                 let uniform = first != MIXED && (j0 + 1..=j1).all(|j| rowu[j * pw + pu] == first);
+                if uniform && first == BACKGROUND {
+                    // The buffer holds the background already.
+                    stats.uniform_pixels += 1;
+                    continue;
+                }
                 let colour = if uniform {
                     stats.uniform_pixels += 1;
                     if first >= CAPSULE {
