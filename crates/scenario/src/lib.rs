@@ -195,18 +195,38 @@ fn overlay_tables(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
-/// Every `scenarios/*.toml` under `root` with its description, sorted by name.
+/// Every `scenarios/*.toml` under `root` (and `scenarios/DIR/*.toml`, named `DIR/stem`) with
+/// its description, sorted by name.
 pub fn list(root: &Path) -> Vec<(String, Result<String, ScenarioError>)> {
     let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir(root.join("scenarios")) else {
-        return out;
+    let dir = root.join("scenarios");
+    list_dir(&dir, "", &mut out);
+    // One level of sub-directories (`scenarios/rendered/*.toml`), named `dir/stem`.
+    if let Ok(entries) = std::fs::read_dir(&dir) {
+        for entry in entries.flatten() {
+            let p = entry.path();
+            if p.is_dir()
+                && let Some(sub) = p.file_name().map(|s| s.to_string_lossy().into_owned())
+            {
+                list_dir(&p, &format!("{sub}/"), &mut out);
+            }
+        }
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+/// The `*.toml` files of `dir` with their descriptions, named `prefix` + stem.
+fn list_dir(dir: &Path, prefix: &str, out: &mut Vec<(String, Result<String, ScenarioError>)>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
     };
-    for entry in dir.flatten() {
+    for entry in entries.flatten() {
         let p = entry.path();
         if p.extension().is_some_and(|e| e == "toml") {
             let name = p
                 .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
+                .map(|s| format!("{prefix}{}", s.to_string_lossy()))
                 .unwrap_or_default();
             let desc = std::fs::read_to_string(&p)
                 .map_err(|e| ScenarioError::Io {
@@ -226,6 +246,4 @@ pub fn list(root: &Path) -> Vec<(String, Result<String, ScenarioError>)> {
             out.push((name, desc));
         }
     }
-    out.sort_by(|a, b| a.0.cmp(&b.0));
-    out
 }
