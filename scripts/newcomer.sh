@@ -42,4 +42,4 @@ echo "crates the test command compiled after the run command:"
 grep -E '^\s*Compiling ' "$work/test.log" | awk '{ print $2 }' | sort -u | tr '\n' ' '
 echo
 grep -E '^test result:' "$work/test.log" | awk '{ p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }'
-grep -E '^=+ .*(passed|failed).* =+$' "$work/test.log" | tail -1 || true
+grep -E '^(=+ )?[0-9]+ (passed|failed)' "$work/test.log" | tail -1 || true
