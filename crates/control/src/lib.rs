@@ -43,6 +43,6 @@ pub use linalg::{
 };
 pub use sig::{sig, sig_scalar};
 pub use types::{
-    ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, Telemetry, Warning,
-    WarningKind,
+    ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, OwnedControlInput,
+    Telemetry, Warning, WarningKind,
 };

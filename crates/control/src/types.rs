@@ -34,6 +34,58 @@ pub struct ControlInput<'a> {
     pub desired: &'a DesiredSample,
 }
 
+/// A [`ControlInput`] that owns its data: recorded from a run and replayed later (benches,
+/// tests), or kept beside a copy handed to another language.
+#[derive(Clone, Debug)]
+pub struct OwnedControlInput {
+    /// Time (s).
+    pub t: f64,
+    /// Time since the previous update (s).
+    pub dt: f64,
+    /// Joint positions from the encoders (rad).
+    pub q: Vec<f64>,
+    /// Joint velocities from the encoders (rad/s).
+    pub dq: Vec<f64>,
+    /// The last measured pixel of each feature, `None` while it is not visible.
+    pub pixels: Vec<Option<[f64; 2]>>,
+    /// Time since those pixels' image was captured (s).
+    pub pixel_age: f64,
+    /// Whether `pixels` come from a frame delivered since the previous update.
+    pub new_frame: bool,
+    /// Desired trajectory at `t`.
+    pub desired: DesiredSample,
+}
+
+impl OwnedControlInput {
+    /// A copy of `input`.
+    pub fn of(input: &ControlInput<'_>) -> Self {
+        Self {
+            t: input.t,
+            dt: input.dt,
+            q: input.q.to_vec(),
+            dq: input.dq.to_vec(),
+            pixels: input.pixels.to_vec(),
+            pixel_age: input.pixel_age,
+            new_frame: input.new_frame,
+            desired: input.desired.clone(),
+        }
+    }
+
+    /// As the controller sees it.
+    pub fn input(&self) -> ControlInput<'_> {
+        ControlInput {
+            t: self.t,
+            dt: self.dt,
+            q: &self.q,
+            dq: &self.dq,
+            pixels: &self.pixels,
+            pixel_age: self.pixel_age,
+            new_frame: self.new_frame,
+            desired: &self.desired,
+        }
+    }
+}
+
 /// What went wrong but left the run alive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum WarningKind {

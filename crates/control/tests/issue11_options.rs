@@ -7,23 +7,10 @@ use common::{Rng, Step, base_config, controller, features, mico, project, sequen
 use nalgebra::{DMatrix, SVector};
 use vs_control::regressor::{self, P1, depth_parameters, kinematic_parameters};
 use vs_control::{
-    AdaptOn, ControlInput, Controller, DesiredSample, Ibuvs, IbuvsConfig, ImageUnits,
-    InitialEstimates, LawMode, RobustAdaptation, UnitSource, jacobian_angles, sig_scalar,
+    AdaptOn, Controller, DesiredSample, Ibuvs, IbuvsConfig, ImageUnits, InitialEstimates, LawMode,
+    RobustAdaptation, UnitSource, jacobian_angles, sig_scalar,
 };
 use vs_robot::{CameraMounting, RobotModel};
-
-fn input(s: &Step) -> ControlInput<'_> {
-    ControlInput {
-        t: s.t,
-        dt: s.dt,
-        q: &s.q,
-        dq: &s.dq,
-        pixels: &s.pixels,
-        pixel_age: s.pixel_age,
-        new_frame: s.new_frame,
-        desired: &s.desired,
-    }
-}
 
 /// θ̂_k per feature from the flattened estimates.
 fn theta_k(c: &Ibuvs) -> Vec<SVector<f64, P1>> {
@@ -52,8 +39,8 @@ fn the_square_law_solves_33_exactly_where_the_stacked_one_does_not() {
     let mut substituted = false;
     // Up to the camera drop: a frame every 33 updates, feature 2 lost at 200..260.
     for s in &steps[..400] {
-        sq.update(&input(s)).unwrap();
-        st.update(&input(s)).unwrap();
+        sq.update(&s.input()).unwrap();
+        st.update(&s.input()).unwrap();
         let (a, b) = (sq.telemetry(), st.telemetry());
         let rho_max = a.lsq_residual.iter().fold(0.0_f64, |m, r| m.max(r.abs()));
         sq_max = sq_max.max(rho_max);
@@ -96,10 +83,10 @@ fn law_features_choose_the_square_laws_features() {
         ..base_config()
     };
     let mut c = controller(&model, cfg);
-    c.update(&input(&steps[0])).unwrap();
+    c.update(&steps[0].input()).unwrap();
     assert_eq!(c.telemetry().law_features, [1, 2, 3]);
     // Feature 2 lost: the first feature not listed (1) substitutes.
-    c.update(&input(&steps[231])).unwrap();
+    c.update(&steps[231].input()).unwrap();
     assert!(steps[231].pixels[1].is_none());
     assert_eq!(c.telemetry().law_features, [0, 2, 3]);
     let bad = IbuvsConfig {
@@ -127,7 +114,7 @@ fn residual_power_is_sig_dy_k_y_rho() {
     let mut c = controller(&model, cfg);
     let mut checked = 0;
     for st in &steps[..150] {
-        c.update(&input(st)).unwrap();
+        c.update(&st.input()).unwrap();
         let t = c.telemetry();
         let want: f64 = t
             .image_error
@@ -211,8 +198,8 @@ fn projection_keeps_theta_k_in_its_ball_over_a_long_random_sequence() {
     let mut free_max = 0.0_f64;
     let mut touched = false;
     for s in &steps {
-        free.update(&input(s)).unwrap();
-        proj.update(&input(s)).unwrap();
+        free.update(&s.input()).unwrap();
+        proj.update(&s.input()).unwrap();
         for (i, (est, c)) in theta_k(&proj).iter().zip(&k0).enumerate() {
             let rel = (est - c).norm() / c.norm();
             assert!(
@@ -269,9 +256,9 @@ fn sigma_modification_pulls_the_estimates_to_the_prior_at_zero_error() {
         (dk.sqrt(), dz.sqrt())
     };
     for s in &drive {
-        plain.update(&input(s)).unwrap();
-        leaky.update(&input(s)).unwrap();
-        emod.update(&input(s)).unwrap();
+        plain.update(&s.input()).unwrap();
+        leaky.update(&s.input()).unwrap();
+        emod.update(&s.input()).unwrap();
     }
     let (pk, pz) = dist(&plain);
     let (ek, ez) = dist(&emod);
@@ -297,9 +284,9 @@ fn sigma_modification_pulls_the_estimates_to_the_prior_at_zero_error() {
         ..zero
     };
     for _ in 0..500 {
-        plain.update(&input(&zero)).unwrap();
-        leaky.update(&input(&zero)).unwrap();
-        emod.update(&input(&zero)).unwrap();
+        plain.update(&zero.input()).unwrap();
+        leaky.update(&zero.input()).unwrap();
+        emod.update(&zero.input()).unwrap();
         assert!(plain.telemetry().image_error.iter().all(|e| *e == 0.0));
     }
     let (pk2, pz2) = dist(&plain);
@@ -334,8 +321,8 @@ fn adapt_on_frames_integrates_the_image_laws_only_at_frames() {
     for s in &steps[..200] {
         let (_, k_before, z_before) = frames.estimates();
         let (_, e_before, _) = every.estimates();
-        frames.update(&input(s)).unwrap();
-        every.update(&input(s)).unwrap();
+        frames.update(&s.input()).unwrap();
+        every.update(&s.input()).unwrap();
         let (_, k_after, z_after) = frames.estimates();
         let (_, e_after, _) = every.estimates();
         if s.new_frame {
@@ -393,7 +380,7 @@ fn the_estimated_image_jacobian_is_in_pixels_and_matches_the_truth_when_the_prio
     assert!(c.image_jacobian().is_none(), "nothing seen yet");
     let steps = sequence(&model);
     let s = &steps[0];
-    c.update(&input(s)).unwrap();
+    c.update(&s.input()).unwrap();
     let est = c.image_jacobian().unwrap();
     let t = model
         .unified_transform(&s.q, CameraMounting::EyeToHand)
@@ -436,7 +423,7 @@ fn the_estimated_image_jacobian_is_in_pixels_and_matches_the_truth_when_the_prio
     // The prior of the fixture (nominal intrinsics, pose a few degrees and cm off) points
     // elsewhere, by a measurable angle.
     let mut p = controller(&model, base_config());
-    p.update(&input(s)).unwrap();
+    p.update(&s.input()).unwrap();
     let g = jacobian_angles(&p.image_jacobian().unwrap(), &truth).unwrap();
     assert!(g.matrix_angle > 1e-3, "{g:?}");
     let _: DMatrix<f64> = truth;
@@ -491,8 +478,8 @@ fn an_unresolved_prior_unit_is_refused_and_off_limits_never_bind() {
                 .iter()
                 .any(|w| w.kind == vs_control::WarningKind::StalePixels)
         };
-        stale_off += stale(&c_off.update(&input(s)).unwrap()) as usize;
-        stale_on += stale(&c_on.update(&input(s)).unwrap()) as usize;
+        stale_off += stale(&c_off.update(&s.input()).unwrap()) as usize;
+        stale_on += stale(&c_on.update(&s.input()).unwrap()) as usize;
     }
     assert_eq!(stale_off, 0);
     assert!(stale_on > 0);

@@ -83,19 +83,6 @@ fn desired_dict<'py>(py: Python<'py>, d: &DesiredSample) -> PyResult<Bound<'py, 
     Ok(out)
 }
 
-/// The Rust-side copy of an input, for [`RustController`].
-#[derive(Clone, Debug)]
-struct RawInput {
-    t: f64,
-    dt: f64,
-    q: Vec<f64>,
-    dq: Vec<f64>,
-    pixels: Vec<Option<[f64; 2]>>,
-    pixel_age: f64,
-    new_frame: bool,
-    desired: DesiredSample,
-}
-
 /// What a controller receives at one control update (the fields of the Rust `ControlInput`):
 /// `t`, `dt` (s since the previous update), `q`, `dq` (encoders, rad, rad/s), `pixels`
 /// (nf × 2 px, the last measured pixel of each feature, NaN while not visible) with `visible`
@@ -130,7 +117,8 @@ pub struct ControlInput {
     /// y_d, ẏ_d, ÿ_d.
     #[pyo3(get)]
     desired: Py<PyDict>,
-    raw: RawInput,
+    /// The Rust-side copy, for [`RustController`].
+    raw: vs_control::OwnedControlInput,
 }
 
 impl ControlInput {
@@ -146,16 +134,7 @@ impl ControlInput {
             pixel_age: i.pixel_age,
             new_frame: i.new_frame,
             desired: desired_dict(py, i.desired)?.unbind(),
-            raw: RawInput {
-                t: i.t,
-                dt: i.dt,
-                q: i.q.to_vec(),
-                dq: i.dq.to_vec(),
-                pixels: i.pixels.to_vec(),
-                pixel_age: i.pixel_age,
-                new_frame: i.new_frame,
-                desired: i.desired.clone(),
-            },
+            raw: vs_control::OwnedControlInput::of(i),
         })
     }
 }
@@ -553,17 +532,7 @@ impl RustController {
         py: Python<'py>,
         inp: &Bound<'py, ControlInput>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let r = &inp.get().raw;
-        let input = RustInput {
-            t: r.t,
-            dt: r.dt,
-            q: &r.q,
-            dq: &r.dq,
-            pixels: &r.pixels,
-            pixel_age: r.pixel_age,
-            new_frame: r.new_frame,
-            desired: &r.desired,
-        };
+        let input = inp.get().raw.input();
         let out = self.inner.update(&input).map_err(|e| to_py_err(e.into()))?;
         Ok(array1(py, &out.tau))
     }

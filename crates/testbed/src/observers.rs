@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result, anyhow};
 use nalgebra::{Point2, Point3};
-use vs_control::{ControlInput, DesiredSample};
+use vs_control::DesiredSample;
 use vs_recorder::{
     BlobView, BoardGeometry, CameraGeometry, CameraImage, FeatureView, LinkShapes, Primitive,
     RerunRecorder, RerunSink, SceneFrame, SeriesFrame, StaticScene, TraceWriter,
@@ -437,41 +437,7 @@ impl Observer for SampleObserver {
 }
 
 /// One control input, owned, recorded from a closed-loop run.
-#[derive(Clone, Debug)]
-pub struct RecordedInput {
-    /// Time (s).
-    pub t: f64,
-    /// Time since the previous update (s).
-    pub dt: f64,
-    /// q.
-    pub q: Vec<f64>,
-    /// q̇.
-    pub dq: Vec<f64>,
-    /// Measured pixels.
-    pub pixels: Vec<Option<[f64; 2]>>,
-    /// Age of the pixels (s).
-    pub pixel_age: f64,
-    /// New frame since the previous update.
-    pub new_frame: bool,
-    /// Desired trajectory.
-    pub desired: DesiredSample,
-}
-
-impl RecordedInput {
-    /// As the controller sees it.
-    pub fn input(&self) -> ControlInput<'_> {
-        ControlInput {
-            t: self.t,
-            dt: self.dt,
-            q: &self.q,
-            dq: &self.dq,
-            pixels: &self.pixels,
-            pixel_age: self.pixel_age,
-            new_frame: self.new_frame,
-            desired: &self.desired,
-        }
-    }
-}
+pub type RecordedInput = vs_control::OwnedControlInput;
 
 /// Keeps every controller input (for replaying in benchmarks).
 #[derive(Default)]

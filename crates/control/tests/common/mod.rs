@@ -4,9 +4,7 @@
 
 use nalgebra::{Matrix3, Matrix3x4, Vector3};
 use vs_control::regressor::{depth_parameters, kinematic_parameters};
-use vs_control::{
-    ControlInput, Controller, DesiredSample, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates,
-};
+use vs_control::{Controller, DesiredSample, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates};
 use vs_robot::{CameraMounting, RobotModel};
 
 pub fn mico() -> RobotModel {
@@ -134,16 +132,7 @@ impl Rng {
 pub const UPDATES: usize = 600;
 
 /// One update's input, owned.
-pub struct Step {
-    pub t: f64,
-    pub dt: f64,
-    pub q: Vec<f64>,
-    pub dq: Vec<f64>,
-    pub pixels: Vec<Option<[f64; 2]>>,
-    pub pixel_age: f64,
-    pub new_frame: bool,
-    pub desired: DesiredSample,
-}
+pub type Step = vs_control::OwnedControlInput;
 
 pub fn project(model: &RobotModel, m: &Matrix3x4<f64>, q: &[f64], x: &Vector3<f64>) -> [f64; 2] {
     let t = model
@@ -249,17 +238,7 @@ pub fn run(
     let mut lines = Vec::new();
     let mut kinds = std::collections::BTreeSet::new();
     for s in steps {
-        let input = ControlInput {
-            t: s.t,
-            dt: s.dt,
-            q: &s.q,
-            dq: &s.dq,
-            pixels: &s.pixels,
-            pixel_age: s.pixel_age,
-            new_frame: s.new_frame,
-            desired: &s.desired,
-        };
-        let out = c.update(&input).unwrap();
+        let out = c.update(&s.input()).unwrap();
         kinds.extend(out.warnings.iter().map(|w| format!("{:?}", w.kind)));
         let tau: Vec<String> = out
             .tau
