@@ -97,11 +97,7 @@ fn perturbed_camera(file: &Path, tag: &str) -> PathBuf {
         })
         .collect();
     assert_eq!(changed, 4, "{}: fx, fy, u0, v0 lines", file.display());
-    let dir = std::env::temp_dir().join(format!(
-        "ibuvs_calibration_free_{}_{tag}",
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::unique_dir(&format!("calibration_free_{tag}"));
     let out = dir.join("camera.toml");
     std::fs::write(&out, lines.join("\n") + "\n").unwrap();
     out
@@ -272,11 +268,7 @@ fn perturbed_board(file: &Path, tag: &str) -> PathBuf {
         })
         .collect();
     assert!(moved >= 4, "{}: {moved} feature positions", file.display());
-    let dir = std::env::temp_dir().join(format!(
-        "ibuvs_calibration_free_board_{}_{tag}",
-        std::process::id()
-    ));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::unique_dir(&format!("calibration_free_board_{tag}"));
     let out = dir.join("board.toml");
     std::fs::write(&out, lines.join("\n") + "\n").unwrap();
     out

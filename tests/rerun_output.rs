@@ -7,7 +7,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
@@ -21,16 +21,6 @@ const FULL_RUN_S: f64 = 49.5;
 /// Row counts may differ from rate × duration by this much (the t = 0 row, rounding of the
 /// logging period to whole physics steps).
 const ROW_TOLERANCE: i64 = 2;
-
-fn unique_dir(name: &str) -> PathBuf {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    let dir = std::env::temp_dir().join(format!("ibuvs_{name}_{}_{nanos}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Runs `crates/recorder/tests/read_rrd.py`, failing with the install command when the SDK is missing.
 fn read_back(rrd: &Path) -> Value {
@@ -80,7 +70,7 @@ fn eth_cam2_rrd_has_the_scene_image_plane_and_series_at_the_recording_rates() {
     let links: Vec<String> = world.model.links.iter().map(|l| l.name.clone()).collect();
     assert!(!links.is_empty());
 
-    let dir = unique_dir("rerun_output");
+    let dir = common::unique_dir("rerun_output");
     let rrd = dir.join("eth_cam2.rrd");
     let fallback = dir.join("fallback.rrd");
     let options = RunOptions {

@@ -9,39 +9,9 @@
 mod common;
 
 use std::os::unix::fs::PermissionsExt as _;
-use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use testbed::RunOptions;
-use vs_recorder::RerunSink;
-
-fn run_with_spawn(root: &Path, fallback: &Path) -> (testbed::Summary, Duration) {
-    let world = testbed::load_world("eth_cam2", root).expect("eth_cam2 builds");
-    let options = RunOptions {
-        rerun: RerunSink::Spawn,
-        rerun_fallback: fallback.to_path_buf(),
-        duration: Some(0.2),
-        ..RunOptions::default()
-    };
-    let start = Instant::now();
-    let result = testbed::run(world, &options).expect("the run completes without a viewer");
-    (result.summary, start.elapsed())
-}
-
-fn fallback_notice(s: &testbed::Summary, fallback: &Path) -> String {
-    let shown = fallback.display().to_string();
-    assert_eq!(s.stopped_early, None);
-    assert_eq!(s.rrd.as_deref(), Some(shown.as_str()));
-    assert!(
-        std::fs::metadata(fallback).unwrap().len() > 0,
-        "{shown} is empty"
-    );
-    s.notes
-        .iter()
-        .find(|n| n.contains(&shown))
-        .unwrap_or_else(|| panic!("no note names the fallback {shown}: {:?}", s.notes))
-        .clone()
-}
+use common::{fallback_notice, run_with_spawn};
 
 #[test]
 fn a_viewer_that_cannot_open_a_window_does_not_hang_the_run() {
@@ -49,15 +19,7 @@ fn a_viewer_that_cannot_open_a_window_does_not_hang_the_run() {
         eprintln!("SKIPPED: something listens on 127.0.0.1:9876, so spawn would reuse it");
         return;
     }
-    let root = common::repo();
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos();
-    let dir = std::env::temp_dir().join(format!(
-        "ibuvs_spawn_headless_{}_{nanos}",
-        std::process::id()
-    ));
+    let dir = common::unique_dir("spawn_headless");
     let bin = dir.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
     let fake = bin.join("rerun");
@@ -74,7 +36,7 @@ fn a_viewer_that_cannot_open_a_window_does_not_hang_the_run() {
         }
     }
     let fallback = dir.join("a/run.rrd");
-    let (s, took) = run_with_spawn(&root, &fallback);
+    let (s, took) = run_with_spawn(&fallback);
     let notice = fallback_notice(&s, &fallback);
     println!("no display ({took:?}): {notice}");
     assert!(notice.contains("no display"), "{notice}");
@@ -83,7 +45,7 @@ fn a_viewer_that_cannot_open_a_window_does_not_hang_the_run() {
     // SAFETY: as above.
     unsafe { std::env::set_var("DISPLAY", ":99") };
     let fallback = dir.join("b/run.rrd");
-    let (s, took) = run_with_spawn(&root, &fallback);
+    let (s, took) = run_with_spawn(&fallback);
     let notice = fallback_notice(&s, &fallback);
     println!("viewer exits ({took:?}): {notice}");
     assert!(notice.contains("it exited"), "{notice}");
