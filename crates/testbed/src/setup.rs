@@ -297,9 +297,8 @@ fn believed_rig(
     let mut prior_board = board.clone();
     let Some(f) = &prior.features else {
         bail!(
-            "{file}: field `controller.prior.features` is missing: the controller needs its own \
-             belief of the feature layout (board frame, m), one [x, y, z] per feature; the true \
-             board's is never given to it"
+            "{file}: field `controller.prior.features`: {}",
+            vs_scenario::PriorSpec::FEATURES_MISSING
         );
     };
     if f.len() != board.features.len() {

@@ -408,6 +408,13 @@ pub struct PriorSpec {
     pub features: Option<Vec<[f64; 3]>>,
 }
 
+impl PriorSpec {
+    /// Why `features` may not be absent (the validator's and the World builder's message).
+    pub const FEATURES_MISSING: &'static str = "missing: the controller needs its own belief of \
+        the feature layout (board frame, m), one [x, y, z] per feature; the true board's is \
+        never given to it";
+}
+
 /// A box obstacle.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

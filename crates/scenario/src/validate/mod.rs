@@ -544,8 +544,7 @@ fn prior(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
     let Some(f) = &p.features else {
         return Err(v.err(
             "controller.prior.features",
-            "missing: the controller needs its own belief of the feature layout (board frame, \
-             m), one [x, y, z] per feature; the true board's is never given to it",
+            crate::PriorSpec::FEATURES_MISSING,
         ));
     };
     for (i, x) in f.iter().enumerate() {
