@@ -48,6 +48,9 @@ pub struct Table5 {
     pub notes: Vec<String>,
 }
 
+/// A controller field as the study file would write it.
+type Shown = dyn Fn(&IbuvsConfig) -> String;
+
 /// Notes for every field other than name, α1 and λ where `template` differs from `base`.
 fn template_drift(
     field: &str,
@@ -55,81 +58,37 @@ fn template_drift(
     base: &IbuvsConfig,
     base_name: &str,
 ) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut cmp = |name: &str, a: String, b: String| {
-        if a != b {
-            out.push(format!(
-                "{field}.{name} = {a} differs from {base_name}'s controller.scheme.{name} = {b}"
-            ));
-        }
-    };
-    cmp("k_y", format!("{}", template.k_y), format!("{}", base.k_y));
-    cmp(
-        "k_s",
-        format!("{:?}", template.k_s),
-        format!("{:?}", base.k_s),
-    );
-    cmp(
-        "psi_d_inv",
-        format!("{}", template.psi_d_inv),
-        format!("{}", base.psi_d_inv),
-    );
-    cmp(
-        "psi_k_inv",
-        format!("{}", template.psi_k_inv),
-        format!("{}", base.psi_k_inv),
-    );
-    cmp(
-        "psi_z_inv",
-        format!("{}", template.psi_z_inv),
-        format!("{}", base.psi_z_inv),
-    );
     let scale = |c: &IbuvsConfig| match c.units.image_scale {
         vs_control::UnitSource::Prior => "\"prior\"".to_string(),
         vs_control::UnitSource::Explicit => format!("{}", c.image_scale),
     };
-    cmp("image_scale", scale(template), scale(base));
-    cmp(
-        "depth_min",
-        format!("{}", template.depth_min),
-        format!("{}", base.depth_min),
-    );
-    cmp(
-        "depth_max",
-        format!("{}", template.depth_max),
-        format!("{}", base.depth_max),
-    );
-    cmp(
-        "sigma_threshold",
-        format!("{}", template.sigma_threshold),
-        format!("{}", base.sigma_threshold),
-    );
-    cmp(
-        "mu_max",
-        format!("{}", template.mu_max),
-        format!("{}", base.mu_max),
-    );
-    cmp(
-        "ddq_r_filter_tau",
-        format!("{}", template.ddq_r_filter_tau),
-        format!("{}", base.ddq_r_filter_tau),
-    );
-    cmp(
-        "predict_pixels",
-        format!("{}", template.predict_pixels),
-        format!("{}", base.predict_pixels),
-    );
-    cmp(
-        "residual_warning",
-        format!("{}", template.residual_warning),
-        format!("{}", base.residual_warning),
-    );
-    cmp(
-        "max_pixel_age",
-        format!("{}", template.max_pixel_age),
-        format!("{}", base.max_pixel_age),
-    );
-    out
+    let fields: [(&str, &Shown); 14] = [
+        ("k_y", &|c| format!("{}", c.k_y)),
+        ("k_s", &|c| format!("{:?}", c.k_s)),
+        ("psi_d_inv", &|c| format!("{}", c.psi_d_inv)),
+        ("psi_k_inv", &|c| format!("{}", c.psi_k_inv)),
+        ("psi_z_inv", &|c| format!("{}", c.psi_z_inv)),
+        ("image_scale", &scale),
+        ("depth_min", &|c| format!("{}", c.depth_min)),
+        ("depth_max", &|c| format!("{}", c.depth_max)),
+        ("sigma_threshold", &|c| format!("{}", c.sigma_threshold)),
+        ("mu_max", &|c| format!("{}", c.mu_max)),
+        ("ddq_r_filter_tau", &|c| format!("{}", c.ddq_r_filter_tau)),
+        ("predict_pixels", &|c| format!("{}", c.predict_pixels)),
+        ("residual_warning", &|c| format!("{}", c.residual_warning)),
+        ("max_pixel_age", &|c| format!("{}", c.max_pixel_age)),
+    ];
+    fields
+        .iter()
+        .filter_map(|(name, value)| {
+            let (a, b) = (value(template), value(base));
+            (a != b).then(|| {
+                format!(
+                    "{field}.{name} = {a} differs from {base_name}'s controller.scheme.{name} = {b}"
+                )
+            })
+        })
+        .collect()
 }
 
 /// Parses a study file's text; a file that is not a study at all gets a hint.
@@ -336,6 +295,29 @@ mod tests {
         let mut sim = Simulation::new(world, SimOptions::default()).unwrap();
         sim.run_until(seconds).unwrap();
         sim.state().metrics.updates
+    }
+
+    #[test]
+    fn template_drift_names_each_differing_field_in_order() {
+        let t = Table5::load("table5", &crate::repo_root()).unwrap();
+        let base = &t.study.ibuvs_a;
+        assert!(template_drift("ibuvs_a", base, base, "b").is_empty());
+        let mut other = base.clone();
+        other.k_y += 1.0;
+        other.max_pixel_age *= 2.0;
+        let notes = template_drift("ibuvs_a", &other, base, "b");
+        assert_eq!(notes.len(), 2, "{notes:?}");
+        assert_eq!(
+            notes[0],
+            format!(
+                "ibuvs_a.k_y = {} differs from b's controller.scheme.k_y = {}",
+                other.k_y, base.k_y
+            )
+        );
+        assert!(
+            notes[1].starts_with("ibuvs_a.max_pixel_age = "),
+            "{notes:?}"
+        );
     }
 
     #[test]
