@@ -310,7 +310,9 @@ impl Kinematics {
         Self { prior }
     }
 
-    fn check_q(&self, q: &[f64]) -> PyResult<()> {
+    /// `q` as one angle per joint, or a `ValueError`.
+    fn joint_angles(&self, q: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let q = vec_of(q)?;
         let n = self.prior.model.dof();
         if q.len() != n {
             return Err(pyo3::exceptions::PyValueError::new_err(format!(
@@ -318,7 +320,7 @@ impl Kinematics {
                 q.len()
             )));
         }
-        Ok(())
+        Ok(q)
     }
 }
 
@@ -406,8 +408,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_of(q)?;
-        self.check_q(&q)?;
+        let q = self.joint_angles(q)?;
         let t = self
             .prior
             .model
@@ -426,8 +427,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_of(q)?;
-        self.check_q(&q)?;
+        let q = self.joint_angles(q)?;
         let t = self
             .prior
             .model
@@ -442,8 +442,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_of(q)?;
-        self.check_q(&q)?;
+        let q = self.joint_angles(q)?;
         let j = self
             .prior
             .model
@@ -458,8 +457,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = vec_of(q)?;
-        self.check_q(&q)?;
+        let q = self.joint_angles(q)?;
         let j = self.prior.image_jacobian(&q).map_err(to_py_err)?;
         matrix_array(py, &j)
     }
@@ -470,8 +468,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = vec_of(q)?;
-        self.check_q(&q)?;
+        let q = self.joint_angles(q)?;
         let g = self.prior.gravity(&q).map_err(to_py_err)?;
         Ok(array1(py, g.as_slice()))
     }
