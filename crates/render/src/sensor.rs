@@ -64,6 +64,16 @@ impl RenderedSensor {
         (img, f)
     }
 
+    /// [`Self::measure`] into `image` (its buffer reused: [`Renderer::render_into`]).
+    pub fn measure_into(
+        &mut self,
+        scene: &SceneState,
+        image: &mut RgbImage,
+    ) -> Vec<TrackedFeature> {
+        self.renderer.render_into(scene, image);
+        self.tracker.track(image)
+    }
+
     /// The renderer.
     pub fn renderer(&self) -> &Renderer {
         &self.renderer
@@ -120,16 +130,16 @@ pub fn time_frames(
             roi_pixels: 0.0,
         };
     }
+    let mut img = RgbImage::new(0, 0);
     for s in scenes.iter().take(frames.min(scenes.len())) {
-        let img = sensor.render(s);
-        std::hint::black_box(sensor.track(&img));
+        std::hint::black_box(sensor.measure_into(s, &mut img));
     }
     let (mut tr, mut tt, mut roi) = (0.0, 0.0, 0.0);
     let (mut mr, mut mt) = (f64::INFINITY, f64::INFINITY);
     for i in 0..frames {
         let s = &scenes[i % scenes.len()];
         let t0 = Instant::now();
-        let img = sensor.render(s);
+        sensor.renderer.render_into(s, &mut img);
         let t1 = Instant::now();
         roi += sensor.renderer().last_stats().roi_pixels as f64;
         std::hint::black_box(sensor.track(&img));

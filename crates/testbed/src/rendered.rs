@@ -72,7 +72,12 @@ impl RenderedCamera {
     /// keeps the frame; returns the tracked centroids (`None`: lost).
     pub fn capture(&mut self, rig: &Rig, q: &[f64], t: f64) -> Result<Vec<Option<[f64; 2]>>> {
         let scene = SceneState::from_rig(rig, q).map_err(|e| anyhow!("{e}"))?;
-        let (image, tracked) = self.sensor.measure(&scene);
+        // The last frame's buffer is reused: a camera in the loop allocates no image.
+        let mut image = self
+            .last
+            .take()
+            .map_or_else(|| RgbImage::new(0, 0), |f| f.image);
+        let tracked = self.sensor.measure_into(&scene, &mut image);
         let cfb = scene.camera_from_board();
         let reference = rig
             .board()

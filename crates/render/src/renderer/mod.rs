@@ -107,6 +107,8 @@ pub struct Renderer {
     blur_tmp: Vec<f32>,
     /// The colour each traced corner of the last frame saw (beside `ids`).
     corner_colours: Vec<[f32; 3]>,
+    /// The noise's uniforms of one frame (kept between frames).
+    uniforms: Vec<u16>,
 }
 
 fn rgb_f32(c: [u8; 3]) -> [f32; 3] {
@@ -199,6 +201,7 @@ impl Renderer {
             buf_all_dirty: false,
             blur_tmp: Vec::new(),
             corner_colours: Vec::new(),
+            uniforms: Vec::new(),
             last_stats: RenderStats::default(),
             last_roi: None,
         })
@@ -279,15 +282,27 @@ impl Renderer {
 
     /// Renders the scene as the camera's 8-bit RGB image (rounded to the nearest value).
     pub fn render(&mut self, scene: &SceneState) -> RgbImage {
-        let dirty = self.draw(scene);
+        let mut image = RgbImage::new(self.w as u32, self.h as u32);
+        self.render_into(scene, &mut image);
+        image
+    }
+
+    /// [`Self::render`] into `image`, reusing its buffer (replaced when it is not of the
+    /// camera's size): a camera in a loop allocates no frame.
+    pub fn render_into(&mut self, scene: &SceneState, image: &mut RgbImage) {
         let (w, h) = (self.w, self.h);
-        self.blur(dirty);
-        if self.noise.is_some() {
-            let out = self.noisy_u8(dirty);
-            return RgbImage::from_raw(w as u32, h as u32, out).expect("camera size");
+        if image.dimensions() != (w as u32, h as u32) {
+            *image = RgbImage::new(w as u32, h as u32);
         }
+        let dirty = self.draw(scene);
+        self.blur(dirty);
+        let out: &mut [u8] = image;
+        if self.noise.is_some() {
+            self.noisy_u8_into(dirty, out);
+            return;
+        }
+        out.copy_from_slice(&self.bg_u8);
         let gain = self.config.gain as f32;
-        let mut out = self.bg_u8.clone();
         if let Some(r) = dirty {
             for v in r.v0..r.v1 {
                 let span = (v * w + r.u0) * 3..(v * w + r.u1) * 3;
@@ -296,7 +311,6 @@ impl Renderer {
                 }
             }
         }
-        RgbImage::from_raw(w as u32, h as u32, out).expect("camera size")
     }
 }
 

@@ -10,6 +10,7 @@
 //! drawn region takes the same values from a per-channel table of its 65 536 outcomes.
 
 use rand::RngCore;
+
 use rand_chacha::ChaCha8Rng;
 
 /// Levels of the quantised normal.
@@ -66,10 +67,10 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
 /// The noise model of one renderer: the quantised normal and the background's outcomes.
 #[derive(Clone)]
 pub(super) struct NoiseTables {
-    /// Φ⁻¹((i + ½)/65536), i = 0 … 65535.
-    normal: Vec<f32>,
+    /// Φ⁻¹((i + ½)/65536), i = 0 … 65535 (a fixed size: a 16-bit index needs no bound check).
+    normal: Box<[f32; LEVELS]>,
     /// Per channel, the 8-bit background value for each uniform.
-    background: [Vec<u8>; 3],
+    background: [Box<[u8; LEVELS]>; 3],
     gain: f32,
     read2: f32,
     shot: f32,
@@ -79,63 +80,63 @@ impl NoiseTables {
     /// The tables of read noise σ_r (DN), shot noise k (DN per photo-electron), exposure gain
     /// and background colour (DN, before the gain).
     pub(super) fn new(read_dn: f64, shot: f64, gain: f64, background: [f32; 3]) -> Self {
-        let normal: Vec<f32> = (0..LEVELS)
-            .map(|i| inverse_normal_cdf((i as f64 + 0.5) / LEVELS as f64) as f32)
-            .collect();
+        let mut normal = Box::new([0.0f32; LEVELS]);
+        for (i, v) in normal.iter_mut().enumerate() {
+            *v = inverse_normal_cdf((i as f64 + 0.5) / LEVELS as f64) as f32;
+        }
         let mut t = Self {
             normal,
-            background: [Vec::new(), Vec::new(), Vec::new()],
+            background: std::array::from_fn(|_| Box::new([0u8; LEVELS])),
             gain: gain as f32,
             read2: (read_dn * read_dn) as f32,
             shot: shot as f32,
         };
-        t.background = background.map(|c| (0..LEVELS).map(|u| t.noisy_u8(c, u)).collect());
+        for (ch, c) in background.iter().enumerate() {
+            let table: Box<[u8; LEVELS]> =
+                Box::new(std::array::from_fn(|u| t.noisy_u8(*c, u as u16)));
+            t.background[ch] = table;
+        }
         t
     }
 
     /// Value `x` (DN, before the gain) with the noise of uniform `u`, clipped to [0, 255].
     #[inline]
-    pub(super) fn noisy(&self, x: f32, u: usize) -> f32 {
+    pub(super) fn noisy(&self, x: f32, u: u16) -> f32 {
         let x = x * self.gain;
         let var = self.read2 + self.shot * x.max(0.0);
-        (x + var.sqrt() * self.normal[u]).clamp(0.0, 255.0)
+        (x + var.sqrt() * self.normal[usize::from(u)]).clamp(0.0, 255.0)
     }
 
     /// [`Self::noisy`] rounded to 8 bits.
     #[inline]
-    pub(super) fn noisy_u8(&self, x: f32, u: usize) -> u8 {
+    pub(super) fn noisy_u8(&self, x: f32, u: u16) -> u8 {
         super::quantise(self.noisy(x, u))
     }
 
-    /// The background channel `c` with the noise of uniform `u`, 8 bits.
+    /// One background pixel from its three uniforms.
     #[inline]
-    pub(super) fn background_u8(&self, c: usize, u: usize) -> u8 {
-        self.background[c][u]
+    pub(super) fn background_px(&self, o: &mut [u8], u: &[u16]) {
+        o[0] = self.background[0][usize::from(u[0])];
+        o[1] = self.background[1][usize::from(u[1])];
+        o[2] = self.background[2][usize::from(u[2])];
     }
 }
 
-/// 16-bit uniforms, four per ChaCha8 word (low bits first).
-pub(super) struct Uniforms16 {
-    word: u64,
-    left: u32,
-}
-
-impl Uniforms16 {
-    pub(super) fn new() -> Self {
-        Self { word: 0, left: 0 }
+/// `n` 16-bit uniforms into `out`, four per ChaCha8 word (low bits first). Whole words only:
+/// a frame draws ⌈n / 4⌉ words and leaves the rest of the last one unused.
+pub(super) fn fill_uniforms16(rng: &mut ChaCha8Rng, n: usize, out: &mut Vec<u16>) {
+    out.clear();
+    out.reserve(n.div_ceil(4) * 4);
+    for _ in 0..n.div_ceil(4) {
+        let w = rng.next_u64();
+        out.extend_from_slice(&[
+            w as u16,
+            (w >> 16) as u16,
+            (w >> 32) as u16,
+            (w >> 48) as u16,
+        ]);
     }
-
-    #[inline]
-    pub(super) fn next(&mut self, rng: &mut ChaCha8Rng) -> usize {
-        if self.left == 0 {
-            self.word = rng.next_u64();
-            self.left = 4;
-        }
-        let u = (self.word & 0xffff) as usize;
-        self.word >>= 16;
-        self.left -= 1;
-        u
-    }
+    out.truncate(n);
 }
 
 #[cfg(test)]

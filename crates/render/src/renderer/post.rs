@@ -1,6 +1,6 @@
 //! Post-processing of the drawn float buffer: blur, gain, noise and clipping.
 
-use super::noise::Uniforms16;
+use super::noise::fill_uniforms16;
 use super::{PixelRect, Renderer};
 
 /// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉, normalised.
@@ -25,9 +25,9 @@ impl Renderer {
         let gain = self.config.gain as f32;
         match &self.noise {
             Some(t) => {
-                let mut bits = Uniforms16::new();
-                for v in &mut self.buf {
-                    *v = t.noisy(*v, bits.next(&mut self.rng));
+                fill_uniforms16(&mut self.rng, self.buf.len(), &mut self.uniforms);
+                for (v, &u) in self.buf.iter_mut().zip(&self.uniforms) {
+                    *v = t.noisy(*v, u);
                 }
             }
             None => {
@@ -38,15 +38,20 @@ impl Renderer {
         }
     }
 
-    /// The 8-bit image of the drawn (and blurred) buffer with the noise: inside `dirty` each
-    /// value is noised from its float, outside it the background's table gives the value
-    /// (the buffer there is the background). One 16-bit uniform per value in raster order.
-    pub(super) fn noisy_u8(&mut self, dirty: Option<PixelRect>) -> Vec<u8> {
+    /// The 8-bit image of the drawn (and blurred) buffer with the noise, into `out` (the
+    /// camera's size × 3): inside `dirty` each value is noised from its float, outside it the
+    /// background's table gives the value (the buffer there is the background). One 16-bit
+    /// uniform per value in raster order.
+    pub(super) fn noisy_u8_into(&mut self, dirty: Option<PixelRect>, out: &mut [u8]) {
         let t = self.noise.as_ref().expect("noisy renderer");
         let (w, h) = (self.w, self.h);
-        let mut out = vec![0u8; w * h * 3];
-        let mut bits = Uniforms16::new();
-        let rng = &mut self.rng;
+        fill_uniforms16(&mut self.rng, w * h * 3, &mut self.uniforms);
+        let u = &self.uniforms;
+        let background = |o: &mut [u8], u: &[u16]| {
+            for (o, u) in o.chunks_exact_mut(3).zip(u.chunks_exact(3)) {
+                t.background_px(o, u);
+            }
+        };
         for v in 0..h {
             let row = v * w * 3;
             let (a, b) = match dirty {
@@ -54,21 +59,17 @@ impl Renderer {
                 _ => (0, 0),
             };
             let line = &mut out[row..row + w * 3];
-            for o in line[..a].chunks_exact_mut(3) {
-                for (c, o) in o.iter_mut().enumerate() {
-                    *o = t.background_u8(c, bits.next(rng));
-                }
+            let ul = &u[row..row + w * 3];
+            background(&mut line[..a], &ul[..a]);
+            for ((o, &x), &u) in line[a..b]
+                .iter_mut()
+                .zip(&self.buf[row + a..row + b])
+                .zip(&ul[a..b])
+            {
+                *o = t.noisy_u8(x, u);
             }
-            for (o, &x) in line[a..b].iter_mut().zip(&self.buf[row + a..row + b]) {
-                *o = t.noisy_u8(x, bits.next(rng));
-            }
-            for o in line[b..].chunks_exact_mut(3) {
-                for (c, o) in o.iter_mut().enumerate() {
-                    *o = t.background_u8(c, bits.next(rng));
-                }
-            }
+            background(&mut line[b..], &ul[b..]);
         }
-        out
     }
 
     pub(super) fn blur_radius(&self) -> usize {
