@@ -9,7 +9,7 @@ use crate::geometry::{origin_segment_distance, pinhole_pixel, square_corners_in_
 use crate::{CapsuleOccluder, SceneState};
 
 /// Board plane in the camera frame, as maps of a ray direction d = (x, y, 1).
-struct Plane {
+pub(super) struct Plane {
     /// Board normal (its y axis) in the camera frame.
     n: [f64; 3],
     /// n · t: the plane is n · p = no.
@@ -25,22 +25,27 @@ struct Plane {
 }
 
 pub(super) struct Capsule {
-    a: Vector3<f64>,
-    b: Vector3<f64>,
-    r: f64,
+    pub(super) a: Vector3<f64>,
+    pub(super) b: Vector3<f64>,
+    pub(super) r: f64,
     /// Ray-independent terms of the intersection (the rays all start at the camera centre).
-    k: CapsuleTerms,
+    pub(super) k: CapsuleTerms,
     /// Bounding box in normalised image coordinates [x0, x1, y0, y1] (infinite when the
     /// capsule reaches behind the camera).
     bbox: [f64; 4],
     /// A stadium holding the capsule's image (normalised coordinates): the projected axis
     /// p0-p1 and a radius; `None` when the capsule reaches behind the camera.
     pub(super) stadium: Option<([f64; 2], [f64; 2], f64)>,
+    /// No ray meets the capsule nearer than this depth (least z of its points).
+    pub(super) z_near: f64,
+    /// Nor deeper than this (greatest z of its points): a ray that passes within r of the
+    /// axis meets the surface before its closest approach.
+    pub(super) z_far: f64,
 }
 
 /// The terms of [`ray_capsule`] that do not depend on the ray direction.
 #[derive(Clone, Copy)]
-struct CapsuleTerms {
+pub(super) struct CapsuleTerms {
     ba: [f64; 3],
     a: [f64; 3],
     b: [f64; 3],
@@ -68,7 +73,7 @@ impl CapsuleTerms {
 
     /// Distance along the unit ray `u` to the first hit ([`ray_capsule`] without the normal).
     #[inline]
-    fn hit(&self, u: [f64; 3]) -> Option<f64> {
+    pub(super) fn hit(&self, u: [f64; 3]) -> Option<f64> {
         let dot = |p: &[f64; 3]| p[0] * u[0] + p[1] * u[1] + p[2] * u[2];
         let bard = dot(&self.ba);
         let rdoa = -dot(&self.a);
@@ -107,12 +112,19 @@ type SquareOutlines = (Option<[[f64; 2]; 4]>, Vec<([[f64; 2]; 4], [f64; 4])>);
 
 /// Per-frame geometry in the camera frame.
 pub(super) struct FrameGeometry {
-    plane: Option<Plane>,
+    pub(super) plane: Option<Plane>,
     pub(super) capsules: Vec<Capsule>,
     /// Board and square outlines in pixels, when they are exact polygons (no distortion, the
     /// whole board in front of the camera).
     pub(super) board_px: Option<[[f64; 2]; 4]>,
     pub(super) squares_px: Vec<([[f64; 2]; 4], [f64; 4])>,
+    /// The board's and (seen from the printed side) the squares' outlines in normalised
+    /// coordinates, where the rays find them exactly: the projected corners, when the whole
+    /// board is in front of the camera (distortion or not).
+    pub(super) board_norm: Option<[[f64; 2]; 4]>,
+    pub(super) squares_norm: Vec<[[f64; 2]; 4]>,
+    /// No ray meets the board nearer than this depth (its corners' least z).
+    pub(super) board_z_near: f64,
 }
 
 impl FrameGeometry {
@@ -159,6 +171,23 @@ impl Renderer {
         } else {
             (None, Vec::new())
         };
+        let norm = |p: &Point3<f64>| [p.x / p.z, p.y / p.z];
+        let board_norm = all_in_front.then(|| corners_cam.map(|p| norm(&p)));
+        let squares_norm = if all_in_front && front {
+            self.feature_points
+                .iter()
+                .map(|c| {
+                    square_corners_in_board(c, self.config.square_side_m)
+                        .map(|p| norm(&cam_from_board.transform_point(&p)))
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let board_z_near = corners_cam
+            .iter()
+            .map(|p| p.z)
+            .fold(f64::INFINITY, f64::min);
         let cam_from_base = scene.base_from_camera.inverse();
         let capsules = scene
             .occluders
@@ -170,6 +199,9 @@ impl Renderer {
             capsules,
             board_px,
             squares_px,
+            board_norm,
+            squares_norm,
+            board_z_near,
         }
     }
 
@@ -275,6 +307,8 @@ impl Renderer {
             k: CapsuleTerms::new(&a, &b, rad),
             bbox,
             stadium,
+            z_near: zmin,
+            z_far: zmax,
         })
     }
 
@@ -450,7 +484,6 @@ impl Renderer {
                 }
             }
         }
-        let mut shade = 0.0;
         if !g.capsules.is_empty() {
             let mut dn: Option<[f64; 3]> = None;
             let mut hit: Option<(usize, f64, [f64; 3])> = None;
@@ -489,22 +522,46 @@ impl Renderer {
                 }
             }
             if let Some((j, s, u)) = hit.filter(|_| id >= CAPSULE) {
-                // Shade by the normal at the nearest hit: the closest axis point's offset.
-                let c = &g.capsules[j];
-                let u = Vector3::from(u);
-                let p = u * s;
-                let ba = c.b - c.a;
-                let l2 = ba.norm_squared();
-                let t = if l2 > 0.0 {
-                    ((p - c.a).dot(&ba) / l2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let normal = (p - (c.a + ba * t)) / c.r;
-                shade = 0.4 + 0.6 * normal.dot(&u).abs().min(1.0);
+                return (id, self.capsule_colour(&g.capsules[j], j, s, u));
             }
         }
-        (id, self.colour_of(id, shade))
+        (id, self.colour_of(id, 0.0))
+    }
+
+    /// The colour of capsule `j` met at distance `s` along the unit ray `u`: shaded by the
+    /// normal there (the closest axis point's offset).
+    #[inline]
+    fn capsule_colour(&self, c: &Capsule, j: usize, s: f64, u: [f64; 3]) -> [f32; 3] {
+        let u = Vector3::from(u);
+        let p = u * s;
+        let ba = c.b - c.a;
+        let l2 = ba.norm_squared();
+        let t = if l2 > 0.0 {
+            ((p - c.a).dot(&ba) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let normal = (p - (c.a + ba * t)) / c.r;
+        let shade = 0.4 + 0.6 * normal.dot(&u).abs().min(1.0);
+        self.colour_of(CAPSULE + j as u16, shade)
+    }
+
+    /// What the ray through (x, y) sees of capsule `j` alone (its colour), `None` when it
+    /// misses it: the arithmetic of [`Self::eval`], for a tile where that capsule is known to
+    /// be the nearest surface.
+    #[inline]
+    pub(super) fn eval_capsule(
+        &self,
+        g: &FrameGeometry,
+        j: usize,
+        x: f64,
+        y: f64,
+    ) -> Option<[f32; 3]> {
+        let c = &g.capsules[j];
+        let l = (x * x + y * y + 1.0).sqrt();
+        let u = [x / l, y / l, 1.0 / l];
+        let s = c.k.hit(u)?;
+        (s * u[2] > NEAR_PLANE).then(|| self.capsule_colour(c, j, s, u))
     }
 }
 

@@ -93,7 +93,11 @@ pub struct Renderer {
     bg_f32: Vec<f32>,
     bg_u8: Vec<u8>,
     ids: Vec<u16>,
-    rowu: Vec<u16>,
+    /// The camera's tiles and the rays they hold (fixed).
+    tile_grid: draw::TileGrid,
+    /// Tests: trace every tile's corners (the reference the tile classification must match).
+    #[cfg(test)]
+    trace_every_tile: bool,
     last_stats: RenderStats,
     last_roi: Option<PixelRect>,
     /// The read and shot noise's tables (`None` without noise).
@@ -107,8 +111,8 @@ pub struct Renderer {
     blur_tmp: Vec<f32>,
     /// The colour each traced corner of the last frame saw (beside `ids`).
     corner_colours: Vec<[f32; 3]>,
-    /// The noise's uniforms of one frame (kept between frames).
-    uniforms: Vec<u16>,
+    /// The bytes of the noise's uniforms of one frame (kept between frames).
+    uniforms: Vec<u8>,
 }
 
 fn rgb_f32(c: [u8; 3]) -> [f32; 3] {
@@ -172,6 +176,7 @@ impl Renderer {
                     bg,
                 )
             });
+        let tile_grid = draw::TileGrid::new(&grid, w, h);
         Ok(Self {
             camera: camera.clone(),
             w,
@@ -195,7 +200,9 @@ impl Renderer {
             bg_f32,
             bg_u8,
             ids: Vec::new(),
-            rowu: Vec::new(),
+            tile_grid,
+            #[cfg(test)]
+            trace_every_tile: false,
             noise,
             buf_dirty: None,
             buf_all_dirty: false,

@@ -113,30 +113,29 @@ impl NoiseTables {
         super::quantise(self.noisy(x, u))
     }
 
-    /// One background pixel from its three uniforms.
+    /// One background pixel from the bytes of its three uniforms.
     #[inline]
-    pub(super) fn background_px(&self, o: &mut [u8], u: &[u16]) {
-        o[0] = self.background[0][usize::from(u[0])];
-        o[1] = self.background[1][usize::from(u[1])];
-        o[2] = self.background[2][usize::from(u[2])];
+    pub(super) fn background_px(&self, o: &mut [u8], u: &[u8]) {
+        let at = |i: usize| usize::from(u16::from_le_bytes([u[2 * i], u[2 * i + 1]]));
+        o[0] = self.background[0][at(0)];
+        o[1] = self.background[1][at(1)];
+        o[2] = self.background[2][at(2)];
     }
 }
 
-/// `n` 16-bit uniforms into `out`, four per ChaCha8 word (low bits first). Whole words only:
-/// a frame draws ⌈n / 4⌉ words and leaves the rest of the last one unused.
-pub(super) fn fill_uniforms16(rng: &mut ChaCha8Rng, n: usize, out: &mut Vec<u16>) {
+/// The bytes of `n` 16-bit uniforms into `out`: ⌈n / 4⌉ ChaCha8 words, little-endian, so that
+/// uniform i is bytes 2i and 2i + 1 (four per word, low bits first). Whole words only: the
+/// rest of the last one is unused.
+pub(super) fn fill_uniforms16(rng: &mut ChaCha8Rng, n: usize, out: &mut Vec<u8>) {
     out.clear();
-    out.reserve(n.div_ceil(4) * 4);
-    for _ in 0..n.div_ceil(4) {
-        let w = rng.next_u64();
-        out.extend_from_slice(&[
-            w as u16,
-            (w >> 16) as u16,
-            (w >> 32) as u16,
-            (w >> 48) as u16,
-        ]);
-    }
-    out.truncate(n);
+    out.resize(n.div_ceil(4) * 8, 0);
+    rng.fill_bytes(out);
+}
+
+/// Uniform i of [`fill_uniforms16`]'s bytes.
+#[inline]
+pub(super) fn uniform16(bytes: &[u8], i: usize) -> u16 {
+    u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]])
 }
 
 #[cfg(test)]

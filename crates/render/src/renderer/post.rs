@@ -1,6 +1,6 @@
 //! Post-processing of the drawn float buffer: blur, gain, noise and clipping.
 
-use super::noise::fill_uniforms16;
+use super::noise::{fill_uniforms16, uniform16};
 use super::{PixelRect, Renderer};
 
 /// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉, normalised.
@@ -26,8 +26,8 @@ impl Renderer {
         match &self.noise {
             Some(t) => {
                 fill_uniforms16(&mut self.rng, self.buf.len(), &mut self.uniforms);
-                for (v, &u) in self.buf.iter_mut().zip(&self.uniforms) {
-                    *v = t.noisy(*v, u);
+                for (i, v) in self.buf.iter_mut().enumerate() {
+                    *v = t.noisy(*v, uniform16(&self.uniforms, i));
                 }
             }
             None => {
@@ -47,8 +47,8 @@ impl Renderer {
         let (w, h) = (self.w, self.h);
         fill_uniforms16(&mut self.rng, w * h * 3, &mut self.uniforms);
         let u = &self.uniforms;
-        let background = |o: &mut [u8], u: &[u16]| {
-            for (o, u) in o.chunks_exact_mut(3).zip(u.chunks_exact(3)) {
+        let background = |o: &mut [u8], u: &[u8]| {
+            for (o, u) in o.chunks_exact_mut(3).zip(u.chunks_exact(6)) {
                 t.background_px(o, u);
             }
         };
@@ -59,16 +59,16 @@ impl Renderer {
                 _ => (0, 0),
             };
             let line = &mut out[row..row + w * 3];
-            let ul = &u[row..row + w * 3];
-            background(&mut line[..a], &ul[..a]);
-            for ((o, &x), &u) in line[a..b]
+            let ul = &u[2 * row..2 * (row + w * 3)];
+            background(&mut line[..a], &ul[..2 * a]);
+            for ((o, &x), u) in line[a..b]
                 .iter_mut()
                 .zip(&self.buf[row + a..row + b])
-                .zip(&ul[a..b])
+                .zip(ul[2 * a..2 * b].chunks_exact(2))
             {
-                *o = t.noisy_u8(x, u);
+                *o = t.noisy_u8(x, u16::from_le_bytes([u[0], u[1]]));
             }
-            background(&mut line[b..], &ul[b..]);
+            background(&mut line[b..], &ul[2 * b..]);
         }
     }
 
