@@ -196,7 +196,7 @@ fn same_seed_same_bytes_and_a_fork_continues_identically() {
     assert_eq!(s.signals.q, f.signals.q);
     let (rs, rf) = (s.rendered.as_ref().unwrap(), f.rendered.as_ref().unwrap());
     assert_eq!(rs.frames(), rf.frames());
-    assert_eq!(rs.last().unwrap().image, rf.last().unwrap().image);
+    assert_eq!(rs.last().unwrap().image(), rf.last().unwrap().image());
 }
 
 /// Writes `body` as a scenario extending eth_cam2 and returns the load error.

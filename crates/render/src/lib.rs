@@ -39,7 +39,7 @@ pub use geometry::{
     SquareReference, convex_rect_overlap, pinhole_pixel, polygon_area_centroid, ray_capsule,
     square_corners_in_board, square_reference,
 };
-pub use renderer::{PixelRect, RenderStats, Renderer, undistort_pixel};
+pub use renderer::{BackgroundFill, PixelRect, RenderStats, Renderer, undistort_pixel};
 pub use scene::{CapsuleOccluder, SceneState, link_capsules};
 pub use sensor::{FrameTiming, RenderedSensor, bench_trajectory, time_frames};
-pub use tracker::{LostReason, TrackStatus, TrackedFeature, Tracker};
+pub use tracker::{ImageRegions, LostReason, TrackStatus, TrackedFeature, Tracker};

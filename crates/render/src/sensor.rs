@@ -6,7 +6,10 @@ use std::time::Instant;
 use image::RgbImage;
 use vs_vision::{Board, Camera, Rig};
 
-use crate::{RenderError, RenderedSensorConfig, Renderer, SceneState, TrackedFeature, Tracker};
+use crate::{
+    BackgroundFill, ImageRegions, RenderError, RenderedSensorConfig, Renderer, SceneState,
+    TrackedFeature, Tracker,
+};
 
 /// A camera that renders the true scene and tracks the squares in the image: the measured
 /// pixels come from the image, not from the projection. Clone: a fork or checkpoint of a run
@@ -64,14 +67,19 @@ impl RenderedSensor {
         (img, f)
     }
 
-    /// [`Self::measure`] into `image` (its buffer reused: [`Renderer::render_into`]).
+    /// [`Self::measure`] into `image` (its buffer reused), the background filled only where
+    /// the tracker reads it ([`Renderer::render_drawn`]): the tracker sees what it would see in
+    /// the whole image. The returned [`BackgroundFill`] completes `image` on demand.
     pub fn measure_into(
         &mut self,
         scene: &SceneState,
         image: &mut RgbImage,
-    ) -> Vec<TrackedFeature> {
-        self.renderer.render_into(scene, image);
-        self.tracker.track(image)
+    ) -> (Vec<TrackedFeature>, BackgroundFill) {
+        let fill = self.renderer.render_drawn(scene, image);
+        let tracked = self
+            .tracker
+            .track_regions(&mut LazyFrame { image, fill: &fill });
+        (tracked, fill)
     }
 
     /// The renderer.
@@ -95,6 +103,21 @@ impl RenderedSensor {
     }
 }
 
+/// A frame whose background is filled where the tracker looks.
+struct LazyFrame<'a> {
+    image: &'a mut RgbImage,
+    fill: &'a BackgroundFill,
+}
+
+impl ImageRegions for LazyFrame<'_> {
+    fn region(&mut self, rect: [usize; 4]) -> &RgbImage {
+        if rect[0] < rect[1] && rect[2] < rect[3] {
+            self.fill.fill(self.image, rect);
+        }
+        self.image
+    }
+}
+
 /// Mean wall time per frame of [`time_frames`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrameTiming {
@@ -111,10 +134,15 @@ pub struct FrameTiming {
     /// Mean pixels per frame in the precisely drawn region of interest (of 640 × 480 =
     /// 307 200 for the paper's cameras).
     pub roi_pixels: f64,
+    /// µs per frame as the loop takes it ([`RenderedSensor::measure_into`]): the drawn region
+    /// rendered, the background filled where the tracker reads, the tracking step.
+    pub measure_us: f64,
 }
 
 /// Renders and tracks `frames` frames cycling through `scenes` (one warm-up pass first, not
-/// timed) and returns the mean and the fastest µs per frame of each stage. For `testbed bench`.
+/// timed) and returns the mean and the fastest µs per frame of each stage (the whole image
+/// rendered, then tracked), then the mean of `frames` more as the loop takes them. For
+/// `testbed bench`.
 pub fn time_frames(
     sensor: &mut RenderedSensor,
     scenes: &[SceneState],
@@ -128,6 +156,7 @@ pub fn time_frames(
             render_us_min: 0.0,
             track_us_min: 0.0,
             roi_pixels: 0.0,
+            measure_us: 0.0,
         };
     }
     let mut img = RgbImage::new(0, 0);
@@ -149,7 +178,13 @@ pub fn time_frames(
         mr = mr.min((t1 - t0).as_secs_f64());
         mt = mt.min((t2 - t1).as_secs_f64());
     }
+    let t0 = Instant::now();
+    for i in 0..frames {
+        std::hint::black_box(sensor.measure_into(&scenes[i % scenes.len()], &mut img));
+    }
+    let measure = t0.elapsed().as_secs_f64();
     FrameTiming {
+        measure_us: measure * 1e6 / frames as f64,
         frames,
         render_us: tr * 1e6 / frames as f64,
         track_us: tt * 1e6 / frames as f64,

@@ -262,8 +262,14 @@ impl Tracker {
     /// Tracks every feature in `image` (it must have the camera's size): each in the region of
     /// interest around its last blob, then the ones not found there in one whole-image pass.
     pub fn track(&mut self, image: &RgbImage) -> Vec<TrackedFeature> {
+        self.track_regions(&mut &*image)
+    }
+
+    /// [`Self::track`] on an image that is asked for each region before it is read.
+    pub fn track_regions(&mut self, image: &mut dyn ImageRegions) -> Vec<TrackedFeature> {
+        let img = image.region([0, 0, 0, 0]);
         assert_eq!(
-            (image.width() as usize, image.height() as usize),
+            (img.width() as usize, img.height() as usize),
             (self.w, self.h),
             "image size differs from the tracker's camera"
         );
@@ -272,7 +278,8 @@ impl Tracker {
         let mut lost = Vec::new();
         for (k, slot) in results.iter_mut().enumerate() {
             if let Some(roi) = self.roi_of(k) {
-                let r = self.search(image, &[k], roi).pop().expect("one result");
+                let img = image.region(self.reach(roi));
+                let r = self.search(img, &[k], roi).pop().expect("one result");
                 if matches!(r, Search::One(_) | Search::Many(_)) {
                     *slot = Some(r);
                     continue;
@@ -281,7 +288,8 @@ impl Tracker {
             lost.push(k);
         }
         if !lost.is_empty() {
-            for (k, r) in lost.iter().zip(self.search(image, &lost, self.whole())) {
+            let img = image.region(self.whole());
+            for (k, r) in lost.iter().zip(self.search(img, &lost, self.whole())) {
                 results[*k] = Some(r);
             }
         }
@@ -297,6 +305,18 @@ impl Tracker {
 
     fn whole(&self) -> [usize; 4] {
         [0, self.w, 0, self.h]
+    }
+
+    /// The pixels a search of `rect` reads: the blobs' rings and dilated boxes reach
+    /// [`ANALYSE_REACH`] px beyond it.
+    fn reach(&self, rect: [usize; 4]) -> [usize; 4] {
+        let m = ANALYSE_REACH;
+        [
+            rect[0].saturating_sub(m),
+            (rect[1] + m).min(self.w),
+            rect[2].saturating_sub(m),
+            (rect[3] + m).min(self.h),
+        ]
     }
 
     /// The region of interest of feature k: its last blob's box grown by the margin (at least
@@ -573,7 +593,7 @@ impl Tracker {
         // there explained as a board-feature mix weighs its coverage α (unclamped, so that
         // zero-mean noise averages out), every other pixel nothing. Pixels farther away (the
         // rest of a thin, slanted blob's box: the board's edge may pass there) are left out.
-        const GROW: usize = 2;
+        const GROW: usize = ANALYSE_REACH;
         let (cu0, cu1) = (u0.saturating_sub(GROW), (u1 + GROW).min(self.w));
         let (cv0, cv1) = (v0.saturating_sub(GROW), (v1 + GROW).min(self.h));
         let (dw, dh) = (cu1 - cu0, cv1 - cv0);
@@ -618,6 +638,24 @@ impl Tracker {
             foreign,
             merged_with,
         }
+    }
+}
+
+/// How far (px) beyond a blob's box its analysis reads: the centroid's dilation (the ring
+/// reads 1 px).
+const ANALYSE_REACH: usize = 2;
+
+/// An image the tracker reads region by region: each region ([u0, u1, v0, v1]) is asked for
+/// before it is read, so that a rendered frame can fill its background there on demand
+/// ([`crate::BackgroundFill`]).
+pub trait ImageRegions {
+    /// The image, at least `rect` of it in place.
+    fn region(&mut self, rect: [usize; 4]) -> &RgbImage;
+}
+
+impl ImageRegions for &RgbImage {
+    fn region(&mut self, _: [usize; 4]) -> &RgbImage {
+        self
     }
 }
 

@@ -6,6 +6,7 @@
 mod common;
 
 use common::*;
+use image::RgbImage;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -406,6 +407,70 @@ fn d_same_seed_same_bytes() {
          2 DN, shot 0.05 DN/e⁻: worst centroid error {worst:.4} px (3 poses × 4 features)"
     );
     assert!(worst < 0.3, "noisy centroid error {worst}");
+}
+
+#[test]
+fn d2_the_loop_frames_are_the_whole_frames() {
+    // The loop renders the drawn region and fills the background only where the tracker
+    // reads it: the tracker must report the same, and the completed image must be the whole
+    // render's, byte for byte, frame after frame (the noise stream stays in step), with a
+    // capsule in view and with a feature lost (the whole-image search fills everything).
+    let camera = c920();
+    let board = board();
+    let noisy = RenderConfig {
+        blur_sigma_px: 0.5,
+        read_noise_dn: 2.0,
+        shot_noise_dn_per_electron: 0.05,
+        ..RenderConfig::default()
+    };
+    let centre = Vector3::new(0.0, 0.0, 0.7);
+    let mut scenes = Vec::new();
+    for k in 0..6 {
+        let mut sc = frontal(centre + Vector3::new(0.01 * k as f64, 0.0, 0.0));
+        let y = -0.03 + 0.012 * k as f64;
+        sc.occluders.push(CapsuleOccluder {
+            a: Point3::new(-0.08, y, 0.55),
+            b: Point3::new(0.06 + 0.003 * k as f64, y + 0.05, 0.6),
+            radius: 0.02,
+            link: None,
+        });
+        scenes.push(sc);
+    }
+    let mut whole = RenderedSensor::new(&config(noisy.clone()), &camera, &board, 4).unwrap();
+    let mut lazy = whole.clone();
+    // The float path draws its noise in one sequential pass of the stream: an independent
+    // check of where each value's uniform sits.
+    let mut sequential = whole.clone();
+    let mut image = RgbImage::new(0, 0);
+    let (mut lost, mut odd_edges) = (0usize, false);
+    for sc in &scenes {
+        let (img, tracked) = whole.measure(sc);
+        let f = sequential.renderer_mut().render_linear(sc);
+        let rounded: Vec<u8> = f.as_raw().iter().map(|&v| (v + 0.5) as u8).collect();
+        assert!(
+            rounded == *img.as_raw(),
+            "the whole render is not the sequential stream's"
+        );
+        let (lazy_tracked, fill) = lazy.measure_into(sc, &mut image);
+        let roi = lazy.renderer().last_roi().unwrap();
+        odd_edges |= roi.u0 % 2 == 1 || roi.u1 % 2 == 1;
+        assert_eq!(format!("{tracked:?}"), format!("{lazy_tracked:?}"));
+        lost += tracked.iter().filter(|t| !t.is_tracked()).count();
+        fill.fill(&mut image, [0, 640, 0, 480]);
+        assert!(
+            image == img,
+            "the completed frame differs from the whole render"
+        );
+    }
+    assert!(
+        lost > 0,
+        "no feature was lost: the whole-image search went untested"
+    );
+    assert!(
+        odd_edges,
+        "no drawn region with an odd edge: the stream's halves went untested"
+    );
+    println!("(d2) 6 frames: lazily filled = whole render, byte for byte ({lost} losses)");
 }
 
 /// Area centroid of the square's outline mapped through the lens, sampled densely.

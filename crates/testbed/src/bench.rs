@@ -539,6 +539,11 @@ fn component_timings(
             "tracking step, 4 squares in that frame",
             (t.frames as u64, us(t.track_us)),
         );
+        line(
+            out,
+            "both as the loop takes them (background where tracked)",
+            (t.frames as u64, us(t.measure_us)),
+        );
         let cam = World::build(rendered.clone())?;
         let b = vs_render::bench_trajectory(cam.rig().camera(), cam.rig().board(), frames)
             .map_err(|e| anyhow!("{e}"))?;

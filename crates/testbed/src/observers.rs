@@ -345,9 +345,9 @@ impl RerunObserver {
             .collect();
         rec.log_camera_image(&CameraImage {
             t: frame.t,
-            width: frame.image.width(),
-            height: frame.image.height(),
-            rgb: frame.image.as_raw(),
+            width: frame.image().width(),
+            height: frame.image().height(),
+            rgb: frame.image().as_raw(),
             blobs: &blobs,
         })?;
         Ok(())

@@ -5,11 +5,13 @@
 //! the analytic projection ([`vs_vision::CameraSensor::capture_measured`]). The controller
 //! sees only those pixels.
 
+use std::sync::OnceLock;
+
 use anyhow::{Result, anyhow};
 use image::RgbImage;
 /// The renderer and tracker crate, for callers of the testbed (tests, tools).
 pub use vs_render;
-use vs_render::{RenderedSensor, SceneState, TrackedFeature, square_reference};
+use vs_render::{BackgroundFill, RenderedSensor, SceneState, TrackedFeature, square_reference};
 use vs_vision::Rig;
 
 /// XORed into the scenario seed for the renderer's noise stream, so that the image noise is
@@ -18,12 +20,17 @@ use vs_vision::Rig;
 pub const RENDER_STREAM: u64 = 0x5245_4e44_4552_0000;
 
 /// One rendered and tracked frame.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct RenderedFrame {
     /// Capture time (s).
     pub t: f64,
-    /// The 8-bit image the tracker saw.
-    pub image: RgbImage,
+    /// The 8-bit image the tracker saw, its background filled where the tracker read it:
+    /// [`Self::image`] completes it.
+    drawn: RgbImage,
+    /// Fills the rest of the background.
+    fill: BackgroundFill,
+    /// The completed image, made on the first call of [`Self::image`].
+    whole: OnceLock<RgbImage>,
     /// What the tracker reported, per feature.
     pub tracked: Vec<TrackedFeature>,
     /// The exact centroid of each projected square (shoelace on its four pinhole-projected
@@ -34,7 +41,29 @@ pub struct RenderedFrame {
     pub index: u64,
 }
 
+impl std::fmt::Debug for RenderedFrame {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RenderedFrame")
+            .field("t", &self.t)
+            .field("tracked", &self.tracked)
+            .field("reference", &self.reference)
+            .field("index", &self.index)
+            .finish_non_exhaustive()
+    }
+}
+
 impl RenderedFrame {
+    /// The 8-bit image the tracker saw, whole: its background, drawn only where the tracker
+    /// read it, is completed on the first call (the values a whole render gives).
+    pub fn image(&self) -> &RgbImage {
+        self.whole.get_or_init(|| {
+            let mut image = self.drawn.clone();
+            let (w, h) = (image.width() as usize, image.height() as usize);
+            self.fill.fill(&mut image, [0, w, 0, h]);
+            image
+        })
+    }
+
     /// The tracked centroids, `None` where lost.
     pub fn pixels(&self) -> Vec<Option<[f64; 2]>> {
         self.tracked
@@ -76,8 +105,8 @@ impl RenderedCamera {
         let mut image = self
             .last
             .take()
-            .map_or_else(|| RgbImage::new(0, 0), |f| f.image);
-        let tracked = self.sensor.measure_into(&scene, &mut image);
+            .map_or_else(|| RgbImage::new(0, 0), |f| f.drawn);
+        let (tracked, fill) = self.sensor.measure_into(&scene, &mut image);
         let cfb = scene.camera_from_board();
         let reference = rig
             .board()
@@ -90,7 +119,9 @@ impl RenderedCamera {
             .collect();
         let frame = RenderedFrame {
             t,
-            image,
+            drawn: image,
+            fill,
+            whole: OnceLock::new(),
             tracked,
             reference,
             index: self.frames,

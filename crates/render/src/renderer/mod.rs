@@ -1,6 +1,8 @@
 //! The renderer: what each pixel of the true camera sees of the board, its squares and the
 //! arm's capsules, with the lens distortion, anti-aliasing, blur, exposure and noise.
 
+use std::sync::Arc;
+
 use image::{Rgb32FImage, RgbImage};
 use nalgebra::{Point2, Point3, Vector2};
 use rand::SeedableRng;
@@ -67,6 +69,8 @@ mod frame;
 mod noise;
 mod post;
 
+pub use noise::BackgroundFill;
+
 /// The renderer of one camera and board. Holds the undistorted ray of every pixel corner,
 /// the settings and the random stream of the noise. Cloning copies the stream: a fork renders
 /// the same noise as the original from there on.
@@ -89,9 +93,10 @@ pub struct Renderer {
     config: RenderConfig,
     rng: ChaCha8Rng,
     buf: Vec<f32>,
-    /// The background alone, float and 8-bit after the gain (copied, not refilled, per frame).
+    /// The background alone, float (copied, not refilled, per frame), and its 8-bit pixel
+    /// after the gain.
     bg_f32: Vec<f32>,
-    bg_u8: Vec<u8>,
+    bg_u8: [u8; 3],
     ids: Vec<u16>,
     /// The camera's tiles and the rays they hold (fixed).
     tile_grid: draw::TileGrid,
@@ -100,8 +105,9 @@ pub struct Renderer {
     trace_every_tile: bool,
     last_stats: RenderStats,
     last_roi: Option<PixelRect>,
-    /// The read and shot noise's tables (`None` without noise).
-    noise: Option<noise::NoiseTables>,
+    /// The read and shot noise's tables (`None` without noise), shared with the frames'
+    /// [`BackgroundFill`]s.
+    noise: Option<Arc<noise::NoiseTables>>,
     /// Where `buf` may differ from `bg_f32` (the last frame's drawn and blurred region), or
     /// everywhere (`buf_all_dirty`, after the float path's noise): the next frame restores only
     /// that.
@@ -166,15 +172,14 @@ impl Renderer {
         let bg = rgb_f32(config.background);
         let bg_f32: Vec<f32> = (0..w * h).flat_map(|_| bg).collect();
         let bg_q = bg.map(|v| quantise((v * config.gain as f32).min(255.0)));
-        let bg_u8: Vec<u8> = (0..w * h).flat_map(|_| bg_q).collect();
         let noise =
             (config.read_noise_dn > 0.0 || config.shot_noise_dn_per_electron > 0.0).then(|| {
-                noise::NoiseTables::new(
+                Arc::new(noise::NoiseTables::new(
                     config.read_noise_dn,
                     config.shot_noise_dn_per_electron,
                     config.gain,
                     bg,
-                )
+                ))
             });
         let tile_grid = draw::TileGrid::new(&grid, w, h);
         Ok(Self {
@@ -198,7 +203,7 @@ impl Renderer {
             rng: ChaCha8Rng::seed_from_u64(seed),
             buf: bg_f32.clone(),
             bg_f32,
-            bg_u8,
+            bg_u8: bg_q,
             ids: Vec::new(),
             tile_grid,
             #[cfg(test)]
@@ -297,20 +302,27 @@ impl Renderer {
     /// [`Self::render`] into `image`, reusing its buffer (replaced when it is not of the
     /// camera's size): a camera in a loop allocates no frame.
     pub fn render_into(&mut self, scene: &SceneState, image: &mut RgbImage) {
+        let fill = self.render_drawn(scene, image);
+        fill.fill(image, [0, self.w, 0, self.h]);
+    }
+
+    /// [`Self::render_into`] of the drawn region only (the board, the squares, the links and
+    /// the blur's reach around them): the rest of `image` is left as it was, to be filled on
+    /// demand by the returned [`BackgroundFill`] with the values a whole render gives (the
+    /// noise stream advances by the whole frame).
+    pub fn render_drawn(&mut self, scene: &SceneState, image: &mut RgbImage) -> BackgroundFill {
         let (w, h) = (self.w, self.h);
         if image.dimensions() != (w as u32, h as u32) {
             *image = RgbImage::new(w as u32, h as u32);
         }
         let dirty = self.draw(scene);
         self.blur(dirty);
+        let start = self.rng.get_word_pos();
         let out: &mut [u8] = image;
         if self.noise.is_some() {
-            self.noisy_u8_into(dirty, out);
-            return;
-        }
-        out.copy_from_slice(&self.bg_u8);
-        let gain = self.config.gain as f32;
-        if let Some(r) = dirty {
+            self.noisy_region_into(dirty, start, out);
+        } else if let Some(r) = dirty {
+            let gain = self.config.gain as f32;
             for v in r.v0..r.v1 {
                 let span = (v * w + r.u0) * 3..(v * w + r.u1) * 3;
                 for (o, &x) in out[span.clone()].iter_mut().zip(&self.buf[span]) {
@@ -318,6 +330,18 @@ impl Renderer {
                 }
             }
         }
+        let fill = BackgroundFill::new(
+            self.noise.clone(),
+            self.bg_u8,
+            (&self.rng, start),
+            dirty,
+            (w, h),
+        );
+        // Without noise the stream stays put, as before.
+        if self.noise.is_some() {
+            self.rng.set_word_pos(start + noise::frame_words(w * h * 3));
+        }
+        fill
     }
 }
 

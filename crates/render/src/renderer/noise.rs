@@ -9,7 +9,12 @@
 //! 640 × 480 × 3 image is noised in about a millisecond. The uniform background outside the
 //! drawn region takes the same values from a per-channel table of its 65 536 outcomes.
 
+use std::sync::Arc;
+
+use image::RgbImage;
 use rand::RngCore;
+
+use super::PixelRect;
 
 use rand_chacha::ChaCha8Rng;
 
@@ -65,7 +70,6 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
 }
 
 /// The noise model of one renderer: the quantised normal and the background's outcomes.
-#[derive(Clone)]
 pub(super) struct NoiseTables {
     /// Φ⁻¹((i + ½)/65536), i = 0 … 65535 (a fixed size: a 16-bit index needs no bound check).
     normal: Box<[f32; LEVELS]>,
@@ -113,6 +117,28 @@ impl NoiseTables {
         super::quantise(self.noisy(x, u))
     }
 
+    /// [`Self::noisy_u8`] of a run of values `xs` with the bytes `u` of their uniforms, into
+    /// `out`: the normals are looked up first (`normals`: scratch), so that the arithmetic runs
+    /// as one loop the compiler vectorises.
+    pub(super) fn noisy_u8_run(
+        &self,
+        xs: &[f32],
+        u: &[u8],
+        out: &mut [u8],
+        normals: &mut Vec<f32>,
+    ) {
+        normals.clear();
+        normals.extend(
+            u.chunks_exact(2)
+                .map(|b| self.normal[usize::from(u16::from_le_bytes([b[0], b[1]]))]),
+        );
+        for ((o, &x), &n) in out.iter_mut().zip(xs).zip(normals.iter()) {
+            let x = x * self.gain;
+            let var = self.read2 + self.shot * x.max(0.0);
+            *o = super::quantise((x + var.sqrt() * n).clamp(0.0, 255.0));
+        }
+    }
+
     /// One background pixel from the bytes of its three uniforms.
     #[inline]
     pub(super) fn background_px(&self, o: &mut [u8], u: &[u8]) {
@@ -127,9 +153,115 @@ impl NoiseTables {
 /// uniform i is bytes 2i and 2i + 1 (four per word, low bits first). Whole words only: the
 /// rest of the last one is unused.
 pub(super) fn fill_uniforms16(rng: &mut ChaCha8Rng, n: usize, out: &mut Vec<u8>) {
-    out.clear();
+    // Every byte is overwritten: resized (zeroed) only when the size changes.
     out.resize(n.div_ceil(4) * 8, 0);
     rng.fill_bytes(out);
+}
+
+/// The u32 words of the stream a frame of `n` values takes (whole ChaCha8 u64 draws).
+pub(super) fn frame_words(n: usize) -> u128 {
+    (n.div_ceil(4) * 2) as u128
+}
+
+/// The bytes of the uniforms of values `i0 .. i1` of the frame whose first word is `start`
+/// (uniform i: bytes 2i, 2i + 1 of the frame's stream, as [`fill_uniforms16`] lays them out),
+/// into `bytes`; returns their slice.
+pub(super) fn uniform_bytes<'a>(
+    rng: &mut ChaCha8Rng,
+    start: u128,
+    (i0, i1): (usize, usize),
+    bytes: &'a mut Vec<u8>,
+) -> &'a [u8] {
+    let (w0, w1) = (i0 / 2, i1.div_ceil(2));
+    rng.set_word_pos(start + w0 as u128);
+    bytes.resize((w1 - w0) * 4, 0);
+    rng.fill_bytes(bytes);
+    let off = (i0 - 2 * w0) * 2;
+    &bytes[off..off + (i1 - i0) * 2]
+}
+
+/// The background of one frame outside its drawn region, filled on demand: every value's
+/// uniform has its own place in the ChaCha8 stream (see [`uniform_bytes`]), so a pixel gets
+/// the same value whenever, and in whatever order, it is filled, the value a whole
+/// [`super::Renderer::render`] gives it. The tracker reads only its regions of interest, so
+/// most of a frame's background is never drawn. Cloning is cheap (the tables are shared).
+#[derive(Clone)]
+pub struct BackgroundFill {
+    /// The noise's tables, or `None`: the plain background colour.
+    tables: Option<Arc<NoiseTables>>,
+    background: [u8; 3],
+    rng: ChaCha8Rng,
+    start: u128,
+    dirty: Option<PixelRect>,
+    w: usize,
+    h: usize,
+}
+
+impl BackgroundFill {
+    pub(super) fn new(
+        tables: Option<Arc<NoiseTables>>,
+        background: [u8; 3],
+        (rng, start): (&ChaCha8Rng, u128),
+        dirty: Option<PixelRect>,
+        (w, h): (usize, usize),
+    ) -> Self {
+        Self {
+            tables,
+            background,
+            rng: rng.clone(),
+            start,
+            dirty,
+            w,
+            h,
+        }
+    }
+
+    /// Fills the background pixels of `image` in `rect` ([u0, u1, v0, v1], clamped to the
+    /// image) that lie outside the drawn region.
+    pub fn fill(&self, image: &mut RgbImage, rect: [usize; 4]) {
+        let (w, h) = (self.w, self.h);
+        assert_eq!(
+            image.dimensions(),
+            (w as u32, h as u32),
+            "frame of another camera"
+        );
+        let [u0, u1, v0, v1] = [
+            rect[0].min(w),
+            rect[1].min(w),
+            rect[2].min(h),
+            rect[3].min(h),
+        ];
+        let out: &mut [u8] = image;
+        let mut rng = self.rng.clone();
+        let mut bytes = Vec::new();
+        for v in v0..v1 {
+            // The row's span minus the drawn region's.
+            let (a, b) = match self.dirty {
+                Some(d) if (d.v0..d.v1).contains(&v) => (d.u0.clamp(u0, u1), d.u1.clamp(u0, u1)),
+                _ => (u1, u1),
+            };
+            for (s0, s1) in [(u0, a), (b, u1)] {
+                if s0 >= s1 {
+                    continue;
+                }
+                let (i0, i1) = ((v * w + s0) * 3, (v * w + s1) * 3);
+                let line = &mut out[i0..i1];
+                match &self.tables {
+                    None => {
+                        for px in line.chunks_exact_mut(3) {
+                            px.copy_from_slice(&self.background);
+                        }
+                    }
+                    Some(t) => {
+                        let u = uniform_bytes(&mut rng, self.start, (i0, i1), &mut bytes);
+                        for (o, u) in line.chunks_exact_mut(3).zip(u.chunks_exact(6)) {
+                            t.background_px(o, u);
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Uniform i of [`fill_uniforms16`]'s bytes.

@@ -1,6 +1,6 @@
 //! Post-processing of the drawn float buffer: blur, gain, noise and clipping.
 
-use super::noise::{fill_uniforms16, uniform16};
+use super::noise::{fill_uniforms16, uniform_bytes, uniform16};
 use super::{PixelRect, Renderer};
 
 /// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉, normalised.
@@ -38,37 +38,25 @@ impl Renderer {
         }
     }
 
-    /// The 8-bit image of the drawn (and blurred) buffer with the noise, into `out` (the
-    /// camera's size × 3): inside `dirty` each value is noised from its float, outside it the
-    /// background's table gives the value (the buffer there is the background). One 16-bit
-    /// uniform per value in raster order.
-    pub(super) fn noisy_u8_into(&mut self, dirty: Option<PixelRect>, out: &mut [u8]) {
-        let t = self.noise.as_ref().expect("noisy renderer");
-        let (w, h) = (self.w, self.h);
-        fill_uniforms16(&mut self.rng, w * h * 3, &mut self.uniforms);
-        let u = &self.uniforms;
-        let background = |o: &mut [u8], u: &[u8]| {
-            for (o, u) in o.chunks_exact_mut(3).zip(u.chunks_exact(6)) {
-                t.background_px(o, u);
-            }
+    /// The drawn (and blurred) region `dirty` of the 8-bit image with the noise, into `out`
+    /// (the camera's size × 3), each value noised from its float with its uniform from the
+    /// frame whose stream starts at word `start` ([`super::noise::uniform_bytes`]); the rest
+    /// is the background's ([`super::BackgroundFill`]).
+    pub(super) fn noisy_region_into(
+        &mut self,
+        dirty: Option<PixelRect>,
+        start: u128,
+        out: &mut [u8],
+    ) {
+        let (Some(t), Some(r)) = (self.noise.as_ref(), dirty) else {
+            return;
         };
-        for v in 0..h {
-            let row = v * w * 3;
-            let (a, b) = match dirty {
-                Some(r) if (r.v0..r.v1).contains(&v) => (r.u0 * 3, r.u1 * 3),
-                _ => (0, 0),
-            };
-            let line = &mut out[row..row + w * 3];
-            let ul = &u[2 * row..2 * (row + w * 3)];
-            background(&mut line[..a], &ul[..2 * a]);
-            for ((o, &x), u) in line[a..b]
-                .iter_mut()
-                .zip(&self.buf[row + a..row + b])
-                .zip(ul[2 * a..2 * b].chunks_exact(2))
-            {
-                *o = t.noisy_u8(x, u16::from_le_bytes([u[0], u[1]]));
-            }
-            background(&mut line[b..], &ul[2 * b..]);
+        let w = self.w;
+        let mut normals = Vec::with_capacity((r.u1 - r.u0) * 3);
+        for v in r.v0..r.v1 {
+            let (i0, i1) = ((v * w + r.u0) * 3, (v * w + r.u1) * 3);
+            let u = uniform_bytes(&mut self.rng, start, (i0, i1), &mut self.uniforms);
+            t.noisy_u8_run(&self.buf[i0..i1], u, &mut out[i0..i1], &mut normals);
         }
     }
 
@@ -98,27 +86,32 @@ impl Renderer {
         let mut tmp = std::mem::take(&mut self.blur_tmp);
         tmp.clear();
         tmp.resize(rw3 * (vr1 - vr0), 0.0);
+        // Horizontal pass. Inside the image each output value is Σ_t k[t] x[i + 3(t − rad)]
+        // over the flat row, summed in tap order (as the clamped border pixels are): one
+        // contiguous multiply-add per tap that the compiler vectorises.
+        let (inner0, inner1) = (r.u0.max(rad), r.u1.min(w.saturating_sub(rad)));
         for v in vr0..vr1 {
             let src = &self.buf[v * w * 3..(v + 1) * w * 3];
             let dst = &mut tmp[(v - vr0) * rw3..(v - vr0 + 1) * rw3];
-            for (o, u) in dst.chunks_exact_mut(3).zip(r.u0..r.u1) {
-                let mut acc = [0.0f32; 3];
-                if u >= rad && u + rad < w {
-                    let taps = &src[(u - rad) * 3..(u + rad + 1) * 3];
-                    for (kv, px) in k.iter().zip(taps.chunks_exact(3)) {
-                        acc[0] += kv * px[0];
-                        acc[1] += kv * px[1];
-                        acc[2] += kv * px[2];
-                    }
-                } else {
-                    for (t, kv) in k.iter().enumerate() {
-                        let uu = (u + t).saturating_sub(rad).min(w - 1) * 3;
-                        for (a, x) in acc.iter_mut().zip(&src[uu..uu + 3]) {
-                            *a += kv * x;
-                        }
+            if inner0 < inner1 {
+                let out = &mut dst[(inner0 - r.u0) * 3..(inner1 - r.u0) * 3];
+                out.fill(0.0);
+                for (t, kv) in k.iter().enumerate() {
+                    let taps = &src[(inner0 + t - rad) * 3..(inner1 + t - rad) * 3];
+                    for (o, x) in out.iter_mut().zip(taps) {
+                        *o += kv * x;
                     }
                 }
-                o.copy_from_slice(&acc);
+            }
+            for u in (r.u0..r.u1).filter(|&u| u < inner0 || u >= inner1) {
+                let mut acc = [0.0f32; 3];
+                for (t, kv) in k.iter().enumerate() {
+                    let uu = (u + t).saturating_sub(rad).min(w - 1) * 3;
+                    for (a, x) in acc.iter_mut().zip(&src[uu..uu + 3]) {
+                        *a += kv * x;
+                    }
+                }
+                dst[(u - r.u0) * 3..(u - r.u0) * 3 + 3].copy_from_slice(&acc);
             }
         }
         for v in r.v0..r.v1 {
