@@ -5,7 +5,7 @@
 
 use nalgebra::Vector3;
 
-use super::frame::{Capsule, FrameGeometry};
+use super::frame::{Capsule, FrameGeometry, Scope};
 use super::{
     BACKGROUND, BOARD_BACK, BOARD_FRONT, CAPSULE, FEATURE, PixelRect, RenderStats, Renderer,
     rgb_f32,
@@ -112,8 +112,8 @@ enum TileKind {
     Flat(u16),
     /// Capsule j, nearer than any other surface, at every corner.
     Capsule(usize),
-    /// Trace each corner; only the capsules in the mask can show.
-    Mixed(u64),
+    /// Trace each corner against the surfaces in the scope.
+    Mixed(Scope),
 }
 
 /// The rays through a normalised box: the unit ray of its centre, the cosine and sine of the
@@ -281,7 +281,7 @@ impl Renderer {
             for tu in tu0..=tu1 {
                 #[cfg(test)]
                 if self.trace_every_tile {
-                    kinds.push(TileKind::Mixed(u64::MAX));
+                    kinds.push(TileKind::Mixed(Scope::ALL));
                     continue;
                 }
                 let b = self.tile_grid.boxes[tv * self.tile_grid.tiles_u + tu];
@@ -303,12 +303,13 @@ impl Renderer {
     /// four vertices, the board's and squares' projected polygons, and the depth bounds.
     fn classify(&self, g: &FrameGeometry, b: [f64; 4]) -> TileKind {
         if b[0].is_nan() {
-            return TileKind::Mixed(u64::MAX);
+            return TileKind::Mixed(Scope::ALL);
         }
         let e = TILE_CLEARANCE;
         let b = [b[0] - e, b[1] + e, b[2] - e, b[3] + e];
         let c = [0.5 * (b[0] + b[1]), 0.5 * (b[2] + b[3])];
-        let half = 0.5 * (b[1] - b[0]).hypot(b[3] - b[2]);
+        let (bw, bh) = (b[1] - b[0], b[3] - b[2]);
+        let half = 0.5 * (bw * bw + bh * bh).sqrt();
         let mut cone: Option<RayCone> = None;
         let mut mask = 0u64;
         let mut near = Vec::new();
@@ -343,7 +344,10 @@ impl Renderer {
         if near.is_empty() {
             return match board {
                 Side::Outside => TileKind::Flat(BACKGROUND),
-                Side::Across => TileKind::Mixed(0),
+                Side::Across => TileKind::Mixed(Scope {
+                    capsules: 0,
+                    board: true,
+                }),
                 Side::Inside => self.flat_board(g, &b),
             };
         }
@@ -354,7 +358,10 @@ impl Renderer {
                 return TileKind::Capsule(j);
             }
         }
-        TileKind::Mixed(mask)
+        TileKind::Mixed(Scope {
+            capsules: mask,
+            board: board != Side::Outside,
+        })
     }
 
     /// A box wholly on the board (no capsule near): the board, one square, or mixed.
@@ -367,7 +374,12 @@ impl Renderer {
                 Side::Inside if kind == TileKind::Flat(BOARD_FRONT) => {
                     kind = TileKind::Flat(FEATURE + k as u16);
                 }
-                _ => return TileKind::Mixed(0),
+                _ => {
+                    return TileKind::Mixed(Scope {
+                        capsules: 0,
+                        board: true,
+                    });
+                }
             }
         }
         kind
@@ -411,16 +423,16 @@ impl Renderer {
                             // then the full trace decides it.
                             let (id, colour) = match self.eval_capsule(g, k, x, y) {
                                 Some(colour) => (CAPSULE + k as u16, colour),
-                                None => self.eval(g, x, y, u64::MAX),
+                                None => self.eval(g, x, y, Scope::ALL),
                             };
                             ids.push(id);
                             colours.push(colour);
                         }
                     }
-                    TileKind::Mixed(mask) => {
+                    TileKind::Mixed(scope) => {
                         for ii in i..end {
                             let [x, y] = self.corner(ii, j);
-                            let (id, colour) = self.eval(g, x, y, mask);
+                            let (id, colour) = self.eval(g, x, y, scope);
                             ids.push(id);
                             colours.push(colour);
                         }
@@ -511,9 +523,9 @@ impl Renderer {
         let n_feature = self.config.supersample as usize;
         let n_other = (self.config.supersample_other as usize).min(n_feature);
         let exact_frame = g.board_px.is_some();
-        let mask = match tiles.of(t.u0, t.v0) {
-            TileKind::Mixed(m) => m,
-            _ => u64::MAX,
+        let scope = match tiles.of(t.u0, t.v0) {
+            TileKind::Mixed(scope) => scope,
+            _ => Scope::ALL,
         };
         for v in t.v0..t.v1 {
             let (j0, j1) = cw.rows_around(v);
@@ -546,7 +558,7 @@ impl Renderer {
                     } else {
                         stats.supersampled_pixels += 1;
                         let n = if any_feature { n_feature } else { n_other };
-                        self.supersampled_colour(g, u, v, n, mask)
+                        self.supersampled_colour(g, u, v, n, scope)
                     }
                 };
                 let o = (v * self.w + u) * 3;
@@ -581,14 +593,14 @@ impl Renderer {
         c
     }
 
-    /// Pixel (u, v) as the mean of n × n samples, the capsules limited to `mask`.
+    /// Pixel (u, v) as the mean of n × n samples of the surfaces in `scope`.
     fn supersampled_colour(
         &self,
         g: &FrameGeometry,
         u: usize,
         v: usize,
         n: usize,
-        mask: u64,
+        scope: Scope,
     ) -> [f32; 3] {
         let (c00, c10) = (self.corner(u, v), self.corner(u + 1, v));
         let (c01, c11) = (self.corner(u, v + 1), self.corner(u + 1, v + 1));
@@ -606,7 +618,7 @@ impl Renderer {
                     + fy * ((1.0 - fx) * c01[0] + fx * c11[0]);
                 let y = (1.0 - fy) * ((1.0 - fx) * c00[1] + fx * c10[1])
                     + fy * ((1.0 - fx) * c01[1] + fx * c11[1]);
-                let s = self.eval(g, x, y, mask).1;
+                let s = self.eval(g, x, y, scope).1;
                 for ch in 0..3 {
                     acc[ch] += s[ch];
                 }
@@ -674,7 +686,8 @@ fn segment_point_distance(p0: [f64; 2], p1: [f64; 2], c: [f64; 2]) -> f64 {
     } else {
         0.0
     };
-    (qx - t * dx).hypot(qy - t * dy)
+    let (ex, ey) = (qx - t * dx, qy - t * dy);
+    (ex * ex + ey * ey).sqrt()
 }
 
 #[cfg(test)]

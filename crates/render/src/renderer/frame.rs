@@ -34,7 +34,8 @@ pub(super) struct Capsule {
     /// capsule reaches behind the camera).
     bbox: [f64; 4],
     /// A stadium holding the capsule's image (normalised coordinates): the projected axis
-    /// p0-p1 and a radius; `None` when the capsule reaches behind the camera.
+    /// p0-p1 and a radius; `None` when the capsule reaches behind the camera or too far to
+    /// the side for the bound.
     pub(super) stadium: Option<([f64; 2], [f64; 2], f64)>,
     /// No ray meets the capsule nearer than this depth (least z of its points).
     pub(super) z_near: f64,
@@ -105,6 +106,44 @@ impl CapsuleTerms {
         }
         best
     }
+}
+
+/// A stadium (normalised image coordinates: the projected axis p0-p1 and a radius) that holds
+/// the image of the capsule a-b of radius r (camera frame, wholly in front of the camera).
+///
+/// The sphere of radius r about axis point c (at angle θ from the optical axis, seen under
+/// half-angle α = asin(r/|c|)) reaches tan(θ + α) − tan θ = r |c|² / (c_z (c_z √(|c|² − r²)
+/// − |c_xy| r)) from c's projection (its image's outer radial vertex, the farthest point).
+/// Along the axis |c|² and |c_xy| are largest at an end, c_z least at an end and |c| no less
+/// than the axis's distance from the camera: one radius bounds every sphere. `None` (no
+/// bound) when a sphere may reach 90° off the optical axis.
+fn capsule_stadium(
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    r: f64,
+) -> Option<([f64; 2], [f64; 2], f64)> {
+    let zlo = a.z.min(b.z);
+    let c2 = a.norm_squared().max(b.norm_squared());
+    let cxy = a.xy().norm().max(b.xy().norm());
+    let dmin = origin_segment_distance(a, b);
+    let den = zlo * (zlo * (dmin * dmin - r * r).sqrt() - cxy * r);
+    (den > 0.0).then(|| ([a.x / a.z, a.y / a.z], [b.x / b.z, b.y / b.z], r * c2 / den))
+}
+
+/// The surfaces a ray can meet where it lies: the capsules of the mask (bit j: capsule j;
+/// those beyond the 64th always) and the board (its plane and squares) or not.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct Scope {
+    pub(super) capsules: u64,
+    pub(super) board: bool,
+}
+
+impl Scope {
+    /// Every surface.
+    pub(super) const ALL: Self = Self {
+        capsules: u64::MAX,
+        board: true,
+    };
 }
 
 /// Board outline and square outlines with their bounding boxes, in pixels.
@@ -292,14 +331,9 @@ impl Renderer {
             }
             bb
         };
-        // Each sphere of the capsule (centre c on the axis) projects into a disc of radius
-        // at most r |c| / (c_z² − r²) around c_xy / c_z; along the axis |c| ≤ max of the
-        // ends and c_z ≥ min of the ends, so one radius bounds them all.
-        let stadium = (zmin > NEAR_PLANE).then(|| {
-            let zlo = a.z.min(b.z);
-            let rho = rad * a.norm().max(b.norm()) / (zlo * zlo - rad * rad);
-            ([a.x / a.z, a.y / a.z], [b.x / b.z, b.y / b.z], rho)
-        });
+        let stadium = (zmin > NEAR_PLANE)
+            .then(|| capsule_stadium(&a, &b, rad))
+            .flatten();
         Some(Capsule {
             a,
             b,
@@ -448,15 +482,16 @@ impl Renderer {
         bb
     }
 
-    /// What the ray through normalised coordinates (x, y) sees: its surface id and colour.
+    /// What the ray through normalised coordinates (x, y) sees: its surface id and colour,
+    /// the surfaces limited to `scope` (those that can show where the ray lies).
     #[inline]
-    pub(super) fn eval(&self, g: &FrameGeometry, x: f64, y: f64, capsules: u64) -> (u16, [f32; 3]) {
+    pub(super) fn eval(&self, g: &FrameGeometry, x: f64, y: f64, scope: Scope) -> (u16, [f32; 3]) {
         if x.is_nan() {
             return (BACKGROUND, rgb_f32(self.config.background));
         }
         let mut depth = f64::INFINITY;
         let mut id = BACKGROUND;
-        if let Some(pl) = &g.plane {
+        if let Some(pl) = g.plane.as_ref().filter(|_| scope.board) {
             let dot = |a: &[f64; 3]| a[0] * x + a[1] * y + a[2];
             let nd = dot(&pl.n);
             if nd != 0.0 {
@@ -484,46 +519,37 @@ impl Renderer {
                 }
             }
         }
-        if !g.capsules.is_empty() {
-            let mut dn: Option<[f64; 3]> = None;
-            let mut hit: Option<(usize, f64, [f64; 3])> = None;
-            for (j, c) in g.capsules.iter().enumerate() {
-                if j < 64 && capsules & (1 << j) == 0 {
-                    continue;
-                }
-                if x < c.bbox[0] || x > c.bbox[1] || y < c.bbox[2] || y > c.bbox[3] {
-                    continue;
-                }
-                if let Some((p0, p1, rho)) = c.stadium {
-                    let (dx, dy) = (p1[0] - p0[0], p1[1] - p0[1]);
-                    let (qx, qy) = (x - p0[0], y - p0[1]);
-                    let l2 = dx * dx + dy * dy;
-                    let t = if l2 > 0.0 {
-                        ((qx * dx + qy * dy) / l2).clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    };
-                    let (ex, ey) = (qx - t * dx, qy - t * dy);
-                    if ex * ex + ey * ey > rho * rho {
-                        continue;
-                    }
-                }
-                let u = *dn.get_or_insert_with(|| {
-                    let l = (x * x + y * y + 1.0).sqrt();
-                    [x / l, y / l, 1.0 / l]
-                });
-                if let Some(s) = c.k.hit(u) {
-                    let z = s * u[2];
-                    if z > NEAR_PLANE && z < depth {
-                        depth = z;
-                        id = CAPSULE + j as u16;
-                        hit = Some((j, s, u));
-                    }
+        if scope.capsules == 0 && g.capsules.len() <= 64 {
+            return (id, self.colour_of(id, 0.0));
+        }
+        let l = (x * x + y * y + 1.0).sqrt();
+        let u = [x / l, y / l, 1.0 / l];
+        let mut hit: Option<(usize, f64)> = None;
+        // The capsules in the scope in index order (the first of equal depths wins), then any
+        // beyond the mask's 64.
+        let mut m = scope.capsules;
+        let beyond = 64..g.capsules.len().max(64);
+        let next = std::iter::from_fn(|| {
+            (m != 0).then(|| {
+                let j = m.trailing_zeros() as usize;
+                m &= m - 1;
+                j
+            })
+        });
+        for j in next.filter(|&j| j < g.capsules.len()).chain(beyond) {
+            // The mask was drawn from each capsule's outline in the tile: no box or stadium
+            // test here (hit's own early exit is as cheap).
+            if let Some(s) = g.capsules[j].k.hit(u) {
+                let z = s * u[2];
+                if z > NEAR_PLANE && z < depth {
+                    depth = z;
+                    id = CAPSULE + j as u16;
+                    hit = Some((j, s));
                 }
             }
-            if let Some((j, s, u)) = hit.filter(|_| id >= CAPSULE) {
-                return (id, self.capsule_colour(&g.capsules[j], j, s, u));
-            }
+        }
+        if let Some((j, s)) = hit.filter(|_| id >= CAPSULE) {
+            return (id, self.capsule_colour(&g.capsules[j], j, s, u));
         }
         (id, self.colour_of(id, 0.0))
     }
@@ -571,6 +597,68 @@ mod tests {
     use crate::geometry::ray_capsule;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn the_stadium_holds_every_ray_that_meets_the_capsule() {
+        // Capsules up to 50° off the optical axis, rays aimed near their outline: every hit
+        // lies within the stadium, whose radius is near the image's own (the bound is tight).
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut hits, mut tightest) = (0, 0.0f64);
+        for _ in 0..400 {
+            let a: Vector3<f64> = Vector3::new(
+                rng.random_range(-0.8..0.8),
+                rng.random_range(-0.6..0.6),
+                rng.random_range(0.4..1.5),
+            );
+            let b = a + Vector3::new(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+            );
+            let r: f64 = rng.random_range(0.01..0.08);
+            if a.z.min(b.z) - r <= NEAR_PLANE || origin_segment_distance(&a, &b) <= r {
+                continue;
+            }
+            let Some((p0, p1, rho)) = capsule_stadium(&a, &b, r) else {
+                continue;
+            };
+            let k = CapsuleTerms::new(&a, &b, r);
+            let (dx, dy) = (p1[0] - p0[0], p1[1] - p0[1]);
+            let mut widest = 0.0f64;
+            for _ in 0..400 {
+                let t = rng.random_range(0.0..1.0);
+                let angle = rng.random_range(0.0..std::f64::consts::TAU);
+                let off = rng.random_range(0.9..1.2) * rho;
+                let (x, y) = (
+                    p0[0] + t * dx + off * angle.cos(),
+                    p0[1] + t * dy + off * angle.sin(),
+                );
+                let u = Vector3::new(x, y, 1.0).normalize();
+                if k.hit([u.x, u.y, u.z]).is_none() {
+                    continue;
+                }
+                hits += 1;
+                let l2 = dx * dx + dy * dy;
+                let s = if l2 > 0.0 {
+                    (((x - p0[0]) * dx + (y - p0[1]) * dy) / l2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let d = (x - p0[0] - s * dx).hypot(y - p0[1] - s * dy);
+                assert!(
+                    d <= rho,
+                    "a hit {d} from the axis, outside the stadium's {rho}"
+                );
+                widest = widest.max(d / rho);
+            }
+            tightest = tightest.max(widest);
+        }
+        assert!(hits > 1000, "{hits}");
+        assert!(
+            tightest > 0.95,
+            "the bound is loose: hits reach {tightest} of it"
+        );
+    }
 
     #[test]
     fn precomputed_capsule_hits_match_the_reference() {
