@@ -3,6 +3,8 @@
 //! its pixels' neighbourhoods; elsewhere one sample per uniform pixel, exact polygon coverage
 //! or n × n samples at edges.
 
+use std::sync::Arc;
+
 use nalgebra::Vector3;
 
 use super::frame::{Capsule, FrameGeometry, Scope};
@@ -70,6 +72,7 @@ impl CornerWindow {
 #[derive(Clone)]
 pub(super) struct TileGrid {
     tiles_u: usize,
+    tiles_v: usize,
     boxes: Vec<[f64; 4]>,
 }
 
@@ -101,7 +104,74 @@ impl TileGrid {
                 boxes.push(bb);
             }
         }
-        Self { tiles_u, boxes }
+        Self {
+            tiles_u,
+            tiles_v,
+            boxes,
+        }
+    }
+}
+
+/// The tiles whose pixels a frame draws, blurs and noises itself: those within the blur's
+/// reach of a tile that is not plain background. The rest of the image (plain background
+/// tiles with plain background around them, whose blur is the background itself) is left to
+/// the frame's [`super::BackgroundFill`].
+#[derive(Clone, Debug, Default)]
+pub(super) struct EagerTiles {
+    tiles_u: usize,
+    eager: Vec<bool>,
+}
+
+impl EagerTiles {
+    /// No tile drawn.
+    pub(super) fn none(w: usize, h: usize) -> Self {
+        let tiles_u = w.div_ceil(TILE);
+        Self {
+            tiles_u,
+            eager: vec![false; tiles_u * h.div_ceil(TILE)],
+        }
+    }
+
+    /// The tiles within `reach` px (the blur radius) of a tile that is not `plain`.
+    pub(super) fn around(plain: &[bool], tiles_u: usize, reach: usize) -> Self {
+        let tiles_v = plain.len() / tiles_u.max(1);
+        let k = reach.div_ceil(TILE);
+        let mut eager = vec![false; plain.len()];
+        for tv in 0..tiles_v {
+            for tu in 0..tiles_u {
+                if plain[tv * tiles_u + tu] {
+                    continue;
+                }
+                for nv in tv.saturating_sub(k)..(tv + k + 1).min(tiles_v) {
+                    let row = &mut eager[nv * tiles_u..(nv + 1) * tiles_u];
+                    row[tu.saturating_sub(k)..(tu + k + 1).min(tiles_u)].fill(true);
+                }
+            }
+        }
+        Self { tiles_u, eager }
+    }
+
+    /// Calls `f(u0, u1)` for each run of pixels of row `v` inside `r` that lies in eager
+    /// tiles.
+    #[inline]
+    pub(super) fn spans(&self, r: PixelRect, v: usize, mut f: impl FnMut(usize, usize)) {
+        if !(r.v0..r.v1).contains(&v) || self.eager.is_empty() {
+            return;
+        }
+        let row = &self.eager[(v / TILE) * self.tiles_u..(v / TILE + 1) * self.tiles_u];
+        let next = |u: usize| ((u / TILE + 1) * TILE).min(r.u1);
+        let mut u = r.u0;
+        while u < r.u1 {
+            if !row[u / TILE] {
+                u = next(u);
+                continue;
+            }
+            let start = u;
+            while u < r.u1 && row[u / TILE] {
+                u = next(u);
+            }
+            f(start, u);
+        }
     }
 }
 
@@ -236,10 +306,14 @@ impl Renderer {
             self.buf.copy_from_slice(&self.bg_f32);
             self.buf_all_dirty = false;
         } else if let Some(d) = self.buf_dirty.take() {
+            let eager = std::mem::take(&mut self.eager);
             for v in d.v0..d.v1 {
-                let span = (v * self.w + d.u0) * 3..(v * self.w + d.u1) * 3;
-                self.buf[span.clone()].copy_from_slice(&self.bg_f32[span]);
+                eager.spans(d, v, |a, b| {
+                    let span = (v * self.w + a) * 3..(v * self.w + b) * 3;
+                    self.buf[span.clone()].copy_from_slice(&self.bg_f32[span]);
+                });
             }
+            self.eager = eager;
         }
         let dirty = self.draw_region(scene);
         self.buf_dirty = dirty;
@@ -254,6 +328,7 @@ impl Renderer {
         let mut stats = RenderStats::default();
         let Some(r) = roi else {
             self.last_stats = stats;
+            self.eager = Arc::new(EagerTiles::none(self.w, self.h));
             return None;
         };
         stats.roi_pixels = r.area();
@@ -263,7 +338,13 @@ impl Renderer {
         let mut colours = std::mem::take(&mut self.corner_colours);
         self.trace_corners(&g, &cw, &tiles, &mut ids, &mut colours);
         self.corner_colours = colours;
-        self.shade_region(&g, (r, &cw), &tiles, &ids, &mut stats);
+        let mut plain = vec![true; self.tile_grid.tiles_u * self.tile_grid.tiles_v];
+        self.shade_region(&g, (r, &cw), &tiles, &ids, &mut stats, &mut plain);
+        self.eager = Arc::new(EagerTiles::around(
+            &plain,
+            self.tile_grid.tiles_u,
+            self.blur_radius(),
+        ));
         self.ids = ids;
         self.last_stats = stats;
         Some(r.grow(self.blur_radius(), self.w, self.h))
@@ -454,9 +535,12 @@ impl Renderer {
         tiles: &Tiles,
         ids: &[u16],
         stats: &mut RenderStats,
+        plain: &mut [bool],
     ) {
         for tv in r.v0 / TILE..=(r.v1 - 1) / TILE {
             for tu in r.u0 / TILE..=(r.u1 - 1) / TILE {
+                // Plain background, unless shown to be below.
+                plain[tv * self.tile_grid.tiles_u + tu] = false;
                 let t = PixelRect {
                     u0: (tu * TILE).max(r.u0),
                     u1: (tu * TILE + TILE).min(r.u1),
@@ -475,7 +559,7 @@ impl Renderer {
                 }
                 stats.uniform_pixels += t.area();
                 match kind {
-                    TileKind::Flat(BACKGROUND) => {}
+                    TileKind::Flat(BACKGROUND) => plain[tv * self.tile_grid.tiles_u + tu] = true,
                     TileKind::Flat(id) => {
                         let colour = self.colour_of(id, 0.0);
                         for v in t.v0..t.v1 {

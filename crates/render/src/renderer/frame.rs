@@ -55,20 +55,29 @@ pub(super) struct CapsuleTerms {
     oaoa: f64,
     r2: f64,
     bb_r2: f64,
+    /// The quadratic's constant term (ray-independent).
+    qc: f64,
+    /// 1 / |b − a|² (0 for a ball) and 1 / r, for the shading.
+    inv_baba: f64,
+    inv_r: f64,
 }
 
 impl CapsuleTerms {
     fn new(a: &Vector3<f64>, b: &Vector3<f64>, r: f64) -> Self {
         let ba = b - a;
+        let (baba, baoa, oaoa, r2) = (ba.dot(&ba), -ba.dot(a), a.dot(a), r * r);
         Self {
             ba: [ba.x, ba.y, ba.z],
             a: [a.x, a.y, a.z],
             b: [b.x, b.y, b.z],
-            baba: ba.dot(&ba),
-            baoa: -ba.dot(a),
-            oaoa: a.dot(a),
-            r2: r * r,
-            bb_r2: b.dot(b) - r * r,
+            baba,
+            baoa,
+            oaoa,
+            r2,
+            bb_r2: b.dot(b) - r2,
+            qc: baba * oaoa - baoa * baoa - r2 * baba,
+            inv_baba: if baba > 0.0 { 1.0 / baba } else { 0.0 },
+            inv_r: 1.0 / r,
         }
     }
 
@@ -80,8 +89,7 @@ impl CapsuleTerms {
         let rdoa = -dot(&self.a);
         let qa = self.baba - bard * bard;
         let qb = self.baba * rdoa - self.baoa * bard;
-        let qc = self.baba * self.oaoa - self.baoa * self.baoa - self.r2 * self.baba;
-        let disc = qb * qb - qa * qc;
+        let disc = qb * qb - qa * self.qc;
         if disc < 0.0 {
             return None;
         }
@@ -522,8 +530,8 @@ impl Renderer {
         if scope.capsules == 0 && g.capsules.len() <= 64 {
             return (id, self.colour_of(id, 0.0));
         }
-        let l = (x * x + y * y + 1.0).sqrt();
-        let u = [x / l, y / l, 1.0 / l];
+        let inv_l = 1.0 / (x * x + y * y + 1.0).sqrt();
+        let u = [x * inv_l, y * inv_l, inv_l];
         let mut hit: Option<(usize, f64)> = None;
         // The capsules in the scope in index order (the first of equal depths wins), then any
         // beyond the mask's 64.
@@ -558,17 +566,14 @@ impl Renderer {
     /// normal there (the closest axis point's offset).
     #[inline]
     fn capsule_colour(&self, c: &Capsule, j: usize, s: f64, u: [f64; 3]) -> [f32; 3] {
-        let u = Vector3::from(u);
-        let p = u * s;
-        let ba = c.b - c.a;
-        let l2 = ba.norm_squared();
-        let t = if l2 > 0.0 {
-            ((p - c.a).dot(&ba) / l2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let normal = (p - (c.a + ba * t)) / c.r;
-        let shade = 0.4 + 0.6 * normal.dot(&u).abs().min(1.0);
+        let k = &c.k;
+        let p = u.map(|v| v * s);
+        let pa = [p[0] - k.a[0], p[1] - k.a[1], p[2] - k.a[2]];
+        let t =
+            ((pa[0] * k.ba[0] + pa[1] * k.ba[1] + pa[2] * k.ba[2]) * k.inv_baba).clamp(0.0, 1.0);
+        // The normal (the offset from the closest axis point) against the ray.
+        let nu: f64 = (0..3).map(|i| (pa[i] - k.ba[i] * t) * u[i]).sum::<f64>() * k.inv_r;
+        let shade = 0.4 + 0.6 * nu.abs().min(1.0);
         self.colour_of(CAPSULE + j as u16, shade)
     }
 
@@ -584,8 +589,8 @@ impl Renderer {
         y: f64,
     ) -> Option<[f32; 3]> {
         let c = &g.capsules[j];
-        let l = (x * x + y * y + 1.0).sqrt();
-        let u = [x / l, y / l, 1.0 / l];
+        let inv_l = 1.0 / (x * x + y * y + 1.0).sqrt();
+        let u = [x * inv_l, y * inv_l, inv_l];
         let s = c.k.hit(u)?;
         (s * u[2] > NEAR_PLANE).then(|| self.capsule_colour(c, j, s, u))
     }

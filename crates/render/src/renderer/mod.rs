@@ -100,6 +100,8 @@ pub struct Renderer {
     ids: Vec<u16>,
     /// The camera's tiles and the rays they hold (fixed).
     tile_grid: draw::TileGrid,
+    /// The tiles the last frame drew, blurred and noised itself (the rest: plain background).
+    eager: Arc<draw::EagerTiles>,
     /// Tests: trace every tile's corners (the reference the tile classification must match).
     #[cfg(test)]
     trace_every_tile: bool,
@@ -206,6 +208,7 @@ impl Renderer {
             bg_u8: bg_q,
             ids: Vec::new(),
             tile_grid,
+            eager: Arc::new(draw::EagerTiles::none(w, h)),
             #[cfg(test)]
             trace_every_tile: false,
             noise,
@@ -324,17 +327,19 @@ impl Renderer {
         } else if let Some(r) = dirty {
             let gain = self.config.gain as f32;
             for v in r.v0..r.v1 {
-                let span = (v * w + r.u0) * 3..(v * w + r.u1) * 3;
-                for (o, &x) in out[span.clone()].iter_mut().zip(&self.buf[span]) {
-                    *o = quantise((x * gain).min(255.0));
-                }
+                self.eager.spans(r, v, |a, b| {
+                    let span = (v * w + a) * 3..(v * w + b) * 3;
+                    for (o, &x) in out[span.clone()].iter_mut().zip(&self.buf[span]) {
+                        *o = quantise((x * gain).min(255.0));
+                    }
+                });
             }
         }
         let fill = BackgroundFill::new(
             self.noise.clone(),
             self.bg_u8,
             (&self.rng, start),
-            dirty,
+            (dirty, self.eager.clone()),
             (w, h),
         );
         // Without noise the stream stays put, as before.

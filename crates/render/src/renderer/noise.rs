@@ -15,6 +15,7 @@ use image::RgbImage;
 use rand::RngCore;
 
 use super::PixelRect;
+use super::draw::EagerTiles;
 
 use rand_chacha::ChaCha8Rng;
 
@@ -192,7 +193,9 @@ pub struct BackgroundFill {
     background: [u8; 3],
     rng: ChaCha8Rng,
     start: u128,
+    /// The region the frame drew itself: its eager tiles inside its box.
     dirty: Option<PixelRect>,
+    eager: Arc<EagerTiles>,
     w: usize,
     h: usize,
 }
@@ -202,7 +205,7 @@ impl BackgroundFill {
         tables: Option<Arc<NoiseTables>>,
         background: [u8; 3],
         (rng, start): (&ChaCha8Rng, u128),
-        dirty: Option<PixelRect>,
+        (dirty, eager): (Option<PixelRect>, Arc<EagerTiles>),
         (w, h): (usize, usize),
     ) -> Self {
         Self {
@@ -211,6 +214,7 @@ impl BackgroundFill {
             rng: rng.clone(),
             start,
             dirty,
+            eager,
             w,
             h,
         }
@@ -234,32 +238,41 @@ impl BackgroundFill {
         let out: &mut [u8] = image;
         let mut rng = self.rng.clone();
         let mut bytes = Vec::new();
-        for v in v0..v1 {
-            // The row's span minus the drawn region's.
-            let (a, b) = match self.dirty {
-                Some(d) if (d.v0..d.v1).contains(&v) => (d.u0.clamp(u0, u1), d.u1.clamp(u0, u1)),
-                _ => (u1, u1),
-            };
-            for (s0, s1) in [(u0, a), (b, u1)] {
-                if s0 >= s1 {
-                    continue;
-                }
-                let (i0, i1) = ((v * w + s0) * 3, (v * w + s1) * 3);
-                let line = &mut out[i0..i1];
-                match &self.tables {
-                    None => {
-                        for px in line.chunks_exact_mut(3) {
-                            px.copy_from_slice(&self.background);
-                        }
+        let mut span = |v: usize, s0: usize, s1: usize| {
+            if s0 >= s1 {
+                return;
+            }
+            let (i0, i1) = ((v * w + s0) * 3, (v * w + s1) * 3);
+            let line = &mut out[i0..i1];
+            match &self.tables {
+                None => {
+                    for px in line.chunks_exact_mut(3) {
+                        px.copy_from_slice(&self.background);
                     }
-                    Some(t) => {
-                        let u = uniform_bytes(&mut rng, self.start, (i0, i1), &mut bytes);
-                        for (o, u) in line.chunks_exact_mut(3).zip(u.chunks_exact(6)) {
-                            t.background_px(o, u);
-                        }
+                }
+                Some(t) => {
+                    let u = uniform_bytes(&mut rng, self.start, (i0, i1), &mut bytes);
+                    for (o, u) in line.chunks_exact_mut(3).zip(u.chunks_exact(6)) {
+                        t.background_px(o, u);
                     }
                 }
             }
+        };
+        for v in v0..v1 {
+            // The row's span minus the drawn region's runs.
+            let mut at = u0;
+            if let Some(d) = self.dirty {
+                let r = PixelRect {
+                    u0: d.u0.clamp(u0, u1),
+                    u1: d.u1.clamp(u0, u1),
+                    ..d
+                };
+                self.eager.spans(r, v, |a, b| {
+                    span(v, at, a);
+                    at = b;
+                });
+            }
+            span(v, at, u1);
         }
     }
 }

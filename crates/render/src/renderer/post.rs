@@ -53,10 +53,13 @@ impl Renderer {
         };
         let w = self.w;
         let mut normals = Vec::with_capacity((r.u1 - r.u0) * 3);
+        let eager = self.eager.clone();
         for v in r.v0..r.v1 {
-            let (i0, i1) = ((v * w + r.u0) * 3, (v * w + r.u1) * 3);
-            let u = uniform_bytes(&mut self.rng, start, (i0, i1), &mut self.uniforms);
-            t.noisy_u8_run(&self.buf[i0..i1], u, &mut out[i0..i1], &mut normals);
+            eager.spans(r, v, |a, b| {
+                let (i0, i1) = ((v * w + a) * 3, (v * w + b) * 3);
+                let u = uniform_bytes(&mut self.rng, start, (i0, i1), &mut self.uniforms);
+                t.noisy_u8_run(&self.buf[i0..i1], u, &mut out[i0..i1], &mut normals);
+            });
         }
     }
 
@@ -114,16 +117,22 @@ impl Renderer {
                 dst[(u - r.u0) * 3..(u - r.u0) * 3 + 3].copy_from_slice(&acc);
             }
         }
+        // Vertical pass, in the eager tiles only: elsewhere the neighbourhood is plain
+        // background, whose blur is the background itself (left as it is).
+        let eager = self.eager.clone();
         for v in r.v0..r.v1 {
-            let dst = &mut self.buf[(v * w + r.u0) * 3..(v * w + r.u1) * 3];
-            dst.fill(0.0);
-            for (t, kv) in k.iter().enumerate() {
-                let vv = (v + t).saturating_sub(rad).min(h - 1);
-                let row = &tmp[(vv - vr0) * rw3..(vv - vr0 + 1) * rw3];
-                for (d, x) in dst.iter_mut().zip(row) {
-                    *d += kv * x;
+            eager.spans(r, v, |a, b| {
+                let dst = &mut self.buf[(v * w + a) * 3..(v * w + b) * 3];
+                dst.fill(0.0);
+                for (t, kv) in k.iter().enumerate() {
+                    let vv = (v + t).saturating_sub(rad).min(h - 1);
+                    let row =
+                        &tmp[(vv - vr0) * rw3 + (a - r.u0) * 3..(vv - vr0) * rw3 + (b - r.u0) * 3];
+                    for (d, x) in dst.iter_mut().zip(row) {
+                        *d += kv * x;
+                    }
                 }
-            }
+            });
         }
         self.blur_tmp = tmp;
     }
