@@ -659,7 +659,14 @@ impl Renderer {
         let (uf, vf) = (u as f64, v as f64);
         let (x0, x1, y0, y1) = (uf - 0.5, uf + 0.5, vf - 0.5, vf + 0.5);
         let board_px = g.board_px.as_ref().expect("exact frame");
-        let ab = convex_rect_overlap(board_px, x0, x1, y0, y1) as f32;
+        // Most edge pixels lie wholly on one side of a given outline (the edge passes in their
+        // neighbourhood): decided by the separating axes, clipped only when crossed.
+        let coverage = |q: &[[f64; 2]; 4]| match box_side(q, &[x0, x1, y0, y1]) {
+            Side::Outside => 0.0,
+            Side::Inside => 1.0,
+            Side::Across => convex_rect_overlap(q, x0, x1, y0, y1) as f32,
+        };
+        let ab = coverage(board_px);
         let mut c = [0.0f32; 3];
         for ch in 0..3 {
             c[ch] = bg[ch] + ab * (board_c[ch] - bg[ch]);
@@ -668,7 +675,7 @@ impl Renderer {
             if bb[1] < x0 || bb[0] > x1 || bb[3] < y0 || bb[2] > y1 {
                 continue;
             }
-            let a = convex_rect_overlap(q, x0, x1, y0, y1) as f32;
+            let a = coverage(q);
             let f = self.feature_colours[k];
             for ch in 0..3 {
                 c[ch] += a * (f[ch] - board_c[ch]);
