@@ -7,12 +7,15 @@
 //!   board plane (the squares are tested in board coordinates) and the capsules (analytic), the
 //!   nearest wins. Edge pixels are anti-aliased by exact polygon coverage (no distortion, no
 //!   capsule near: clipping the projected quadrilaterals by the pixel) or n × n supersampling;
-//!   pixels away from every edge take one sample, and only the region around the projected
-//!   board and capsules is evaluated (the rest is background). Then an optional Gaussian blur,
-//!   exposure gain, read and shot noise from a seeded ChaCha8 stream (one Gaussian of variance
-//!   read² + k·signal per value, its normal drawn by a 16-bit inverse-CDF look-up), and 8-bit
-//!   rounding
-//!   ([`Renderer::render`]; [`Renderer::render_linear`] keeps floats).
+//!   pixels away from every edge take one sample, 8 × 8 tiles that one surface covers are
+//!   filled from the outlines without tracing, and only the region around the projected board
+//!   and capsules is evaluated (the rest is background). A frame can be drawn region by region
+//!   on demand ([`Renderer::begin_frame`], [`Renderer::finish_region`]: the loop draws only
+//!   what the tracker reads), each pixel the value of the whole render. Then an optional
+//!   Gaussian blur, exposure gain, read and shot noise from a seeded ChaCha8 stream (one
+//!   Gaussian of variance read² + k·signal per value, its normal drawn by a 16-bit inverse-CDF
+//!   look-up), and 8-bit rounding ([`Renderer::render`]; [`Renderer::render_linear`] keeps
+//!   floats).
 //! - [`Tracker`]: colour segmentation (the line between the board's colour and each feature's,
 //!   with a tolerance), connected components (imageproc), the coverage-weighted centroid of the
 //!   blob, tracked in a region of interest around its last box and searched in the whole image
@@ -41,5 +44,5 @@ pub use geometry::{
 };
 pub use renderer::{BackgroundFill, PixelRect, RenderStats, Renderer, undistort_pixel};
 pub use scene::{CapsuleOccluder, SceneState, link_capsules};
-pub use sensor::{FrameTiming, RenderedSensor, bench_trajectory, time_frames};
+pub use sensor::{FrameReplay, FrameTiming, RenderedSensor, bench_trajectory, time_frames};
 pub use tracker::{ImageRegions, LostReason, TrackStatus, TrackedFeature, Tracker};

@@ -11,6 +11,28 @@ use crate::{
     TrackedFeature, Tracker,
 };
 
+/// What renders a frame of the loop ([`RenderedSensor::measure_into`]) whole again: its scene
+/// and the renderer as the frame began (its noise stream there). The image it gives is the
+/// one the tracker read, byte for byte, with the rest of the frame that was never drawn.
+/// Cheap to keep: the renderer's tables are shared.
+#[derive(Clone)]
+pub struct FrameReplay {
+    renderer: Renderer,
+    scene: SceneState,
+}
+
+impl FrameReplay {
+    /// The whole frame.
+    pub fn render(&self) -> RgbImage {
+        self.renderer.clone().render(&self.scene)
+    }
+
+    /// [`Self::render`] into `image`, reusing its buffer.
+    pub fn render_into(&self, image: &mut RgbImage) {
+        self.renderer.clone().render_into(&self.scene, image);
+    }
+}
+
 /// A camera that renders the true scene and tracks the squares in the image: the measured
 /// pixels come from the image, not from the projection. Clone: a fork or checkpoint of a run
 /// carries the renderer's noise stream and the tracker's memory.
@@ -67,19 +89,26 @@ impl RenderedSensor {
         (img, f)
     }
 
-    /// [`Self::measure`] into `image` (its buffer reused), the background filled only where
-    /// the tracker reads it ([`Renderer::render_drawn`]): the tracker sees what it would see in
-    /// the whole image. The returned [`BackgroundFill`] completes `image` on demand.
+    /// [`Self::measure`] into `image` (its buffer reused), drawn only where the tracker reads
+    /// it ([`Renderer::begin_frame`], [`Renderer::finish_region`]): the tracker sees what it
+    /// would see in the whole image, and the rest of the frame is never drawn. The returned
+    /// [`FrameReplay`] renders the frame whole on demand.
     pub fn measure_into(
         &mut self,
         scene: &SceneState,
         image: &mut RgbImage,
-    ) -> (Vec<TrackedFeature>, BackgroundFill) {
-        let fill = self.renderer.render_drawn(scene, image);
-        let tracked = self
-            .tracker
-            .track_regions(&mut LazyFrame { image, fill: &fill });
-        (tracked, fill)
+    ) -> (Vec<TrackedFeature>, FrameReplay) {
+        let replay = FrameReplay {
+            renderer: self.renderer.clone(),
+            scene: scene.clone(),
+        };
+        let fill = self.renderer.begin_frame(scene, image);
+        let tracked = self.tracker.track_regions(&mut LazyFrame {
+            renderer: &mut self.renderer,
+            image,
+            fill: &fill,
+        });
+        (tracked, replay)
     }
 
     /// The renderer.
@@ -103,8 +132,9 @@ impl RenderedSensor {
     }
 }
 
-/// A frame whose background is filled where the tracker looks.
+/// A frame drawn where the tracker looks.
 struct LazyFrame<'a> {
+    renderer: &'a mut Renderer,
     image: &'a mut RgbImage,
     fill: &'a BackgroundFill,
 }
@@ -112,6 +142,7 @@ struct LazyFrame<'a> {
 impl ImageRegions for LazyFrame<'_> {
     fn region(&mut self, rect: [usize; 4]) -> &RgbImage {
         if rect[0] < rect[1] && rect[2] < rect[3] {
+            self.renderer.finish_region(rect, self.image);
             self.fill.fill(self.image, rect);
         }
         self.image
@@ -134,8 +165,8 @@ pub struct FrameTiming {
     /// Mean pixels per frame in the precisely drawn region of interest (of 640 × 480 =
     /// 307 200 for the paper's cameras).
     pub roi_pixels: f64,
-    /// µs per frame as the loop takes it ([`RenderedSensor::measure_into`]): the drawn region
-    /// rendered, the background filled where the tracker reads, the tracking step.
+    /// µs per frame as the loop takes it ([`RenderedSensor::measure_into`]): the frame drawn
+    /// where the tracker reads it, and the tracking step.
     pub measure_us: f64,
 }
 

@@ -646,8 +646,8 @@ impl Tracker {
 const ANALYSE_REACH: usize = 2;
 
 /// An image the tracker reads region by region: each region ([u0, u1, v0, v1]) is asked for
-/// before it is read, so that a rendered frame can fill its background there on demand
-/// ([`crate::BackgroundFill`]).
+/// before it is read, so that a rendered frame can be drawn there on demand
+/// ([`crate::Renderer::finish_region`], [`crate::BackgroundFill`]).
 pub trait ImageRegions {
     /// The image, at least `rect` of it in place.
     fn region(&mut self, rect: [usize; 4]) -> &RgbImage;

@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use image::RgbImage;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vs_render::{
     CapsuleOccluder, LostReason, RenderConfig, RenderedSensor, RenderedSensorConfig, SceneState,
@@ -411,10 +411,11 @@ fn d_same_seed_same_bytes() {
 
 #[test]
 fn d2_the_loop_frames_are_the_whole_frames() {
-    // The loop renders the drawn region and fills the background only where the tracker
-    // reads it: the tracker must report the same, and the completed image must be the whole
-    // render's, byte for byte, frame after frame (the noise stream stays in step), with a
-    // capsule in view and with a feature lost (the whole-image search fills everything).
+    // The loop draws the frame only where the tracker reads it: the tracker must report the
+    // same, and the replayed frame must be the whole render's, byte for byte, frame after
+    // frame (the noise stream stays in step), with a capsule in view and with a feature lost
+    // (the whole-image search draws everything). A frame drawn in random regions must match
+    // the whole render in each of them.
     let camera = c920();
     let board = board();
     let noisy = RenderConfig {
@@ -441,6 +442,9 @@ fn d2_the_loop_frames_are_the_whole_frames() {
     // The float path draws its noise in one sequential pass of the stream: an independent
     // check of where each value's uniform sits.
     let mut sequential = whole.clone();
+    let mut patched = whole.renderer().clone();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut patched_pixels = 0;
     let mut image = RgbImage::new(0, 0);
     let (mut lost, mut odd_edges) = (0usize, false);
     for sc in &scenes {
@@ -451,16 +455,42 @@ fn d2_the_loop_frames_are_the_whole_frames() {
             rounded == *img.as_raw(),
             "the whole render is not the sequential stream's"
         );
-        let (lazy_tracked, fill) = lazy.measure_into(sc, &mut image);
+        let (lazy_tracked, replay) = lazy.measure_into(sc, &mut image);
         let roi = lazy.renderer().last_roi().unwrap();
         odd_edges |= roi.u0 % 2 == 1 || roi.u1 % 2 == 1;
         assert_eq!(format!("{tracked:?}"), format!("{lazy_tracked:?}"));
         lost += tracked.iter().filter(|t| !t.is_tracked()).count();
-        fill.fill(&mut image, [0, 640, 0, 480]);
-        assert!(
-            image == img,
-            "the completed frame differs from the whole render"
-        );
+        assert!(replay.render() == img, "the replayed frame differs");
+        // Drawn region by region, in any order, overlapping or not: each region as the whole
+        // render has it, and at the end the whole frame.
+        let mut r = patched.clone();
+        let mut part = RgbImage::new(0, 0);
+        let fill = r.begin_frame(sc, &mut part);
+        for _ in 0..12 {
+            let (u, v) = (rng.random_range(0..640), rng.random_range(0..480));
+            let rect = [
+                u,
+                u + rng.random_range(1..120),
+                v,
+                v + rng.random_range(1..90),
+            ];
+            r.finish_region(rect, &mut part);
+            fill.fill(&mut part, rect);
+            for y in rect[2]..rect[3].min(480) {
+                for x in rect[0]..rect[1].min(640) {
+                    assert_eq!(
+                        part.get_pixel(x as u32, y as u32),
+                        img.get_pixel(x as u32, y as u32),
+                        "pixel ({x}, {y}) of region {rect:?}"
+                    );
+                }
+            }
+            patched_pixels += (rect[1].min(640) - rect[0]) * (rect[3].min(480) - rect[2]);
+        }
+        r.finish_region([0, 640, 0, 480], &mut part);
+        fill.fill(&mut part, [0, 640, 0, 480]);
+        assert!(part == img, "the frame drawn region by region differs");
+        patched = r;
     }
     assert!(
         lost > 0,
@@ -470,7 +500,10 @@ fn d2_the_loop_frames_are_the_whole_frames() {
         odd_edges,
         "no drawn region with an odd edge: the stream's halves went untested"
     );
-    println!("(d2) 6 frames: lazily filled = whole render, byte for byte ({lost} losses)");
+    println!(
+        "(d2) 6 frames: drawn where the tracker reads = whole render, byte for byte ({lost} \
+         losses); {patched_pixels} px drawn in 72 random regions = the whole render's"
+    );
 }
 
 /// Area centroid of the square's outline mapped through the lens, sampled densely.
@@ -738,7 +771,6 @@ fn h_ray_capsule_agrees_with_parry() {
     use parry3d_f64::math::Vector;
     use parry3d_f64::query::{PointQuery, Ray, RayCast};
     use parry3d_f64::shape::Capsule;
-    use rand::Rng;
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let mut hits = 0;
     for _ in 0..2000 {

@@ -541,7 +541,7 @@ fn component_timings(
         );
         line(
             out,
-            "both as the loop takes them (background where tracked)",
+            "both as the loop takes them (drawn where tracked)",
             (t.frames as u64, us(t.measure_us)),
         );
         let cam = World::build(rendered.clone())?;

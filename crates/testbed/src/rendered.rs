@@ -11,7 +11,7 @@ use anyhow::{Result, anyhow};
 use image::RgbImage;
 /// The renderer and tracker crate, for callers of the testbed (tests, tools).
 pub use vs_render;
-use vs_render::{BackgroundFill, RenderedSensor, SceneState, TrackedFeature, square_reference};
+use vs_render::{FrameReplay, RenderedSensor, SceneState, TrackedFeature, square_reference};
 use vs_vision::Rig;
 
 /// XORed into the scenario seed for the renderer's noise stream, so that the image noise is
@@ -24,11 +24,11 @@ pub const RENDER_STREAM: u64 = 0x5245_4e44_4552_0000;
 pub struct RenderedFrame {
     /// Capture time (s).
     pub t: f64,
-    /// The 8-bit image the tracker saw, its background filled where the tracker read it:
-    /// [`Self::image`] completes it.
+    /// The 8-bit image as the tracker left it: drawn where it read, stale elsewhere (the buffer
+    /// the next frame reuses); [`Self::image`] gives the whole frame.
     drawn: RgbImage,
-    /// Fills the rest of the background.
-    fill: BackgroundFill,
+    /// Renders the frame whole.
+    replay: FrameReplay,
     /// The completed image, made on the first call of [`Self::image`].
     whole: OnceLock<RgbImage>,
     /// What the tracker reported, per feature.
@@ -53,15 +53,10 @@ impl std::fmt::Debug for RenderedFrame {
 }
 
 impl RenderedFrame {
-    /// The 8-bit image the tracker saw, whole: its background, drawn only where the tracker
-    /// read it, is completed on the first call (the values a whole render gives).
+    /// The 8-bit image the tracker saw, whole: drawn only where the tracker read it, the frame
+    /// is rendered whole on the first call (the same bytes where the tracker read).
     pub fn image(&self) -> &RgbImage {
-        self.whole.get_or_init(|| {
-            let mut image = self.drawn.clone();
-            let (w, h) = (image.width() as usize, image.height() as usize);
-            self.fill.fill(&mut image, [0, w, 0, h]);
-            image
-        })
+        self.whole.get_or_init(|| self.replay.render())
     }
 
     /// The tracked centroids, `None` where lost.
@@ -106,7 +101,7 @@ impl RenderedCamera {
             .last
             .take()
             .map_or_else(|| RgbImage::new(0, 0), |f| f.drawn);
-        let (tracked, fill) = self.sensor.measure_into(&scene, &mut image);
+        let (tracked, replay) = self.sensor.measure_into(&scene, &mut image);
         let cfb = scene.camera_from_board();
         let reference = rig
             .board()
@@ -120,7 +115,7 @@ impl RenderedCamera {
         let frame = RenderedFrame {
             t,
             drawn: image,
-            fill,
+            replay,
             whole: OnceLock::new(),
             tracked,
             reference,

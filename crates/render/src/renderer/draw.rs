@@ -1,7 +1,8 @@
-//! Drawing the frame's geometry into the float buffer, tile by tile: a tile that one surface
-//! covers wholly (background, board, a square, the nearest link) is filled without tracing
-//! its pixels' neighbourhoods; elsewhere one sample per uniform pixel, exact polygon coverage
-//! or n × n samples at edges.
+//! Drawing the frame's geometry into the float buffer, tile by tile and on demand: a tile that
+//! one surface covers wholly (background, board, a square, the nearest link) is filled without
+//! tracing its pixels' neighbourhoods; elsewhere one sample per uniform pixel, exact polygon
+//! coverage or n × n samples at edges. The pixel corners are traced, and the pixels shaded,
+//! only as the regions asked for need them; every value is the same whatever is asked first.
 
 use std::sync::Arc;
 
@@ -71,7 +72,7 @@ impl CornerWindow {
 /// them (what its pixels' neighbourhoods read), or NaN when one of them has none.
 #[derive(Clone)]
 pub(super) struct TileGrid {
-    tiles_u: usize,
+    pub(super) tiles_u: usize,
     tiles_v: usize,
     boxes: Vec<[f64; 4]>,
 }
@@ -149,6 +150,12 @@ impl EagerTiles {
             }
         }
         Self { tiles_u, eager }
+    }
+
+    /// Whether tile `t` (row-major) is drawn by the frame itself.
+    #[inline]
+    pub(super) fn is(&self, t: usize) -> bool {
+        self.eager.get(t).copied().unwrap_or(false)
     }
 
     /// Calls `f(u0, u1)` for each run of pixels of row `v` inside `r` that lies in eager
@@ -296,58 +303,307 @@ fn box_side(q: &[[f64; 2]; 4], b: &[f64; 4]) -> Side {
     }
 }
 
-impl Renderer {
-    /// Draws the geometry into the float buffer (no post-processing); returns the region that
-    /// differs from the background, grown by the blur radius.
-    pub(super) fn draw(&mut self, scene: &SceneState) -> Option<PixelRect> {
-        // Back to the background: all of it after the float path's noise, else the last
-        // frame's region only (nothing else was written).
-        if self.buf_all_dirty {
-            self.buf.copy_from_slice(&self.bg_f32);
-            self.buf_all_dirty = false;
-        } else if let Some(d) = self.buf_dirty.take() {
-            let eager = std::mem::take(&mut self.eager);
-            for v in d.v0..d.v1 {
-                eager.spans(d, v, |a, b| {
-                    let span = (v * self.w + a) * 3..(v * self.w + b) * 3;
-                    self.buf[span.clone()].copy_from_slice(&self.bg_f32[span]);
-                });
-            }
-            self.eager = eager;
-        }
-        let dirty = self.draw_region(scene);
-        self.buf_dirty = dirty;
-        dirty
+/// A frame being drawn: its geometry and tiles, set at its start, and what of it has been
+/// traced, shaded and finished, filled in as regions are asked for (the buffers are reused
+/// from frame to frame).
+#[derive(Default)]
+pub(super) struct Frame {
+    /// The geometry and tiles; `None`: nothing in view but the background.
+    view: Option<View>,
+    corners: Corners,
+    /// Per tile of the image, one bit per pixel (8 · (v mod 8) + u mod 8): shaded into the
+    /// float buffer, and finished (blurred and noised) into the 8-bit image.
+    shaded: Vec<u64>,
+    pub(super) finished: Vec<u64>,
+    /// The tiles with shaded pixels (back to the background before the next frame).
+    touched: Vec<usize>,
+    /// The tiles the frame draws itself (the rest: plain background).
+    pub(super) eager: Arc<EagerTiles>,
+    /// The noise stream at the frame's start (its uniforms are read from there).
+    pub(super) rng: Option<rand_chacha::ChaCha8Rng>,
+    pub(super) start: u128,
+}
+
+impl Frame {
+    /// The region that may differ from plain background (`None`: nothing drawn).
+    pub(super) fn dirty(&self) -> Option<PixelRect> {
+        self.view.as_ref().map(|v| v.dirty)
     }
 
-    /// [`Self::draw`] on a buffer that holds the background.
-    fn draw_region(&mut self, scene: &SceneState) -> Option<PixelRect> {
+    /// The region the surfaces can cover.
+    pub(super) fn region(&self) -> Option<PixelRect> {
+        self.view.as_ref().map(|v| v.r)
+    }
+}
+
+/// The fixed part of a frame.
+struct View {
+    g: FrameGeometry,
+    /// The region the surfaces can cover, and it grown by the blur's reach.
+    r: PixelRect,
+    dirty: PixelRect,
+    cw: CornerWindow,
+    tiles: Tiles,
+}
+
+/// The corners of the window traced so far: what each sees (its surface id and, on a link,
+/// its colour), row-major over the window.
+#[derive(Default)]
+struct Corners {
+    traced: Vec<bool>,
+    ids: Vec<u16>,
+    colours: Vec<[f32; 3]>,
+}
+
+// The per-tile pixel masks are 64 bits.
+const _: () = assert!(TILE == 8);
+
+/// The bits of the pixels of `part` (inside tile (tu, tv)) in its tile's mask.
+#[inline]
+pub(super) fn tile_mask(part: PixelRect, tu: usize, tv: usize) -> u64 {
+    let (a, b) = (part.u0 - tu * TILE, part.u1 - tu * TILE);
+    let row = ((1u64 << (b - a)) - 1) << a;
+    (part.v0..part.v1).fold(0, |m, v| m | row << (TILE * (v - tv * TILE)))
+}
+
+impl Renderer {
+    /// The pixels of tile `t` (row-major index), clipped to the image.
+    pub(super) fn tile_rect(&self, t: usize) -> PixelRect {
+        let (tu, tv) = (t % self.tile_grid.tiles_u, t / self.tile_grid.tiles_u);
+        PixelRect {
+            u0: tu * TILE,
+            u1: (tu * TILE + TILE).min(self.w),
+            v0: tv * TILE,
+            v1: (tv * TILE + TILE).min(self.h),
+        }
+    }
+
+    /// Calls `f(index, tu, tv, part)` for each tile that `r` meets, with the part of `r` in it.
+    pub(super) fn for_tiles(
+        &self,
+        r: PixelRect,
+        mut f: impl FnMut(usize, usize, usize, PixelRect),
+    ) {
+        for tv in r.v0 / TILE..=(r.v1 - 1) / TILE {
+            for tu in r.u0 / TILE..=(r.u1 - 1) / TILE {
+                let t = tv * self.tile_grid.tiles_u + tu;
+                if let Some(part) = self.tile_rect(t).intersect(r) {
+                    f(t, tu, tv, part);
+                }
+            }
+        }
+    }
+
+    /// Starts the frame of `scene`: the float buffer back to the background, the frame's
+    /// geometry, its region and its tiles' kinds; nothing traced or shaded yet. The tiles that
+    /// are plain background (classified so from the outlines, see [`Self::classify`]) and
+    /// whose neighbours within the blur's reach are too are left to the background.
+    pub(super) fn start_frame(&mut self, scene: &SceneState) {
+        let (w, h) = (self.w, self.h);
+        let mut f = std::mem::take(&mut self.frame);
+        if self.buf.len() != w * h * 3 || self.buf_all_dirty {
+            self.buf.clear();
+            self.buf.extend_from_slice(&self.bg_f32);
+            self.buf_all_dirty = false;
+        } else {
+            for &t in &f.touched {
+                let r = self.tile_rect(t);
+                for v in r.v0..r.v1 {
+                    let span = (v * w + r.u0) * 3..(v * w + r.u1) * 3;
+                    self.buf[span.clone()].copy_from_slice(&self.bg_f32[span]);
+                }
+            }
+        }
+        f.touched.clear();
         let g = self.frame_geometry(scene);
         let roi = self.roi(&g);
         self.last_roi = roi;
-        let mut stats = RenderStats::default();
+        self.last_stats = RenderStats::default();
+        let n_tiles = self.tile_grid.tiles_u * self.tile_grid.tiles_v;
+        for m in [&mut f.shaded, &mut f.finished] {
+            m.clear();
+            m.resize(n_tiles, 0);
+        }
         let Some(r) = roi else {
-            self.last_stats = stats;
-            self.eager = Arc::new(EagerTiles::none(self.w, self.h));
-            return None;
+            f.view = None;
+            f.eager = Arc::new(EagerTiles::none(w, h));
+            self.frame = f;
+            return;
         };
-        stats.roi_pixels = r.area();
-        let cw = CornerWindow::around(r, self.w, self.h);
+        self.last_stats.roi_pixels = r.area();
+        let cw = CornerWindow::around(r, w, h);
         let tiles = self.classify_tiles(&g, &cw);
-        let mut ids = std::mem::take(&mut self.ids);
-        let mut colours = std::mem::take(&mut self.corner_colours);
-        self.trace_corners(&g, &cw, &tiles, &mut ids, &mut colours);
-        self.corner_colours = colours;
-        let mut plain = vec![true; self.tile_grid.tiles_u * self.tile_grid.tiles_v];
-        self.shade_region(&g, (r, &cw), &tiles, &ids, &mut stats, &mut plain);
-        self.eager = Arc::new(EagerTiles::around(
-            &plain,
-            self.tile_grid.tiles_u,
-            self.blur_radius(),
-        ));
-        self.ids = ids;
+        let n = cw.cw * (cw.cv1 - cw.cv0 + 1);
+        let c = &mut f.corners;
+        c.traced.clear();
+        c.traced.resize(n, false);
+        c.ids.resize(n, BACKGROUND);
+        c.colours.resize(n, [0.0; 3]);
+        let mut plain = vec![true; n_tiles];
+        self.for_tiles(r, |t, _, _, part| {
+            plain[t] = tiles.of(part.u0, part.v0) == TileKind::Flat(BACKGROUND);
+        });
+        let rad = self.blur_radius();
+        f.eager = Arc::new(EagerTiles::around(&plain, self.tile_grid.tiles_u, rad));
+        f.view = Some(View {
+            g,
+            r,
+            dirty: r.grow(rad, w, h),
+            cw,
+            tiles,
+        });
+        self.frame = f;
+    }
+
+    /// Draws the whole frame into the float buffer (no post-processing); returns the region
+    /// that differs from the background, grown by the blur radius.
+    pub(super) fn draw(&mut self, scene: &SceneState) -> Option<PixelRect> {
+        self.start_frame(scene);
+        let mut f = std::mem::take(&mut self.frame);
+        if let Some(r) = f.region() {
+            self.shade_rect(&mut f, r);
+        }
+        let dirty = f.dirty();
+        self.frame = f;
+        dirty
+    }
+
+    /// Shades the pixels of `s` (inside the frame's region) that are not shaded yet into the
+    /// float buffer, tile by tile, row run by row run: a tile of one flat surface is filled,
+    /// one on a link takes its corners' shading, a mixed one is resolved pixel by pixel (one
+    /// sample where its 4 × 4 corner neighbourhood agrees, exact coverage at edges of an exact
+    /// frame without links nearby, n × n samples otherwise). The corners are traced as the
+    /// pixels need them.
+    pub(super) fn shade_rect(&mut self, f: &mut Frame, s: PixelRect) {
+        let Frame {
+            view: Some(view),
+            corners,
+            shaded,
+            touched,
+            ..
+        } = f
+        else {
+            return;
+        };
+        let mut buf = std::mem::take(&mut self.buf);
+        let mut stats = self.last_stats;
+        self.for_tiles(s, |t, tu, tv, part| {
+            let bits = tile_mask(part, tu, tv) & !shaded[t];
+            if bits == 0 {
+                return;
+            }
+            if shaded[t] == 0 {
+                touched.push(t);
+            }
+            shaded[t] |= bits;
+            let kind = view.tiles.of(part.u0, part.v0);
+            for v in part.v0..part.v1 {
+                let mut m = ((bits >> (TILE * (v - tv * TILE))) & 0xff) as u32;
+                while m != 0 {
+                    let a = m.trailing_zeros();
+                    let len = (!(m >> a)).trailing_zeros();
+                    m &= !(((1u32 << len) - 1) << a);
+                    let u0 = tu * TILE + a as usize;
+                    let seg = (v, u0, u0 + len as usize);
+                    self.shade_segment(view, corners, kind, seg, &mut buf, &mut stats);
+                }
+            }
+        });
+        self.buf = buf;
         self.last_stats = stats;
-        Some(r.grow(self.blur_radius(), self.w, self.h))
+    }
+
+    /// Pixels a .. b of row v, all in one tile of kind `kind`.
+    fn shade_segment(
+        &self,
+        view: &View,
+        c: &mut Corners,
+        kind: TileKind,
+        (v, a, b): (usize, usize, usize),
+        buf: &mut [f32],
+        stats: &mut RenderStats,
+    ) {
+        let w = self.w;
+        let cw = &view.cw;
+        stats.uniform_pixels += b - a;
+        match kind {
+            // The buffer holds the background already.
+            TileKind::Flat(BACKGROUND) => {}
+            TileKind::Flat(id) => {
+                let colour = self.colour_of(id, 0.0);
+                for px in buf[(v * w + a) * 3..(v * w + b) * 3].chunks_exact_mut(3) {
+                    px.copy_from_slice(&colour);
+                }
+            }
+            TileKind::Capsule(_) => {
+                self.trace(view, c, (a, b), (v, v + 1));
+                for u in a..b {
+                    let colour = link_pixel_colour(cw, &c.colours, u, v);
+                    buf[(v * w + u) * 3..(v * w + u) * 3 + 3].copy_from_slice(&colour);
+                }
+            }
+            TileKind::Mixed(scope) => {
+                stats.uniform_pixels -= b - a;
+                let (i0, _) = cw.columns_around(a);
+                let (_, i1) = cw.columns_around(b - 1);
+                let (j0, j1) = cw.rows_around(v);
+                let i = (cw.cu0 + i0, cw.cu0 + i1);
+                self.trace(view, c, i, (cw.cv0 + j0, cw.cv0 + j1));
+                self.shade_pixels(view, c, (v, a, b), scope, buf, stats);
+            }
+        }
+    }
+
+    /// Traces the corners (i, j), i0 ≤ i ≤ i1, j0 ≤ j ≤ j1 (inside the window) not traced yet:
+    /// a flat tile's corners take its surface, a covering link's its ray alone, the rest are
+    /// traced against the surfaces in their tile's scope.
+    fn trace(
+        &self,
+        view: &View,
+        c: &mut Corners,
+        (i0, i1): (usize, usize),
+        (j0, j1): (usize, usize),
+    ) {
+        let (g, cw) = (&view.g, &view.cw);
+        for j in j0..=j1 {
+            let mut i = i0;
+            while i <= i1 {
+                // The run of corners owned by one tile (the last column's by the last tile).
+                let tu = i.min(self.w - 1) / TILE;
+                let end = if (tu + 1) * TILE >= self.w {
+                    i1 + 1
+                } else {
+                    ((tu + 1) * TILE).min(i1 + 1)
+                };
+                let kind = view.tiles.of(i, j);
+                for ii in i..end {
+                    let k = (j - cw.cv0) * cw.cw + (ii - cw.cu0);
+                    if c.traced[k] {
+                        continue;
+                    }
+                    c.traced[k] = true;
+                    let (id, colour) = match kind {
+                        TileKind::Flat(id) => (id, [0.0; 3]),
+                        TileKind::Capsule(kk) => {
+                            let [x, y] = self.corner(ii, j);
+                            // The capsule misses only by rounding at a corner it covers:
+                            // then the full trace decides it.
+                            match self.eval_capsule(g, kk, x, y) {
+                                Some(colour) => (CAPSULE + kk as u16, colour),
+                                None => self.eval(g, x, y, Scope::ALL),
+                            }
+                        }
+                        TileKind::Mixed(scope) => {
+                            let [x, y] = self.corner(ii, j);
+                            self.eval(g, x, y, scope)
+                        }
+                    };
+                    c.ids[k] = id;
+                    c.colours[k] = colour;
+                }
+                i = end;
+            }
+        }
     }
 
     /// The kind of every tile that holds a corner of the window.
@@ -466,188 +722,56 @@ impl Renderer {
         kind
     }
 
-    /// The id (and, on a capsule, the colour) of every corner of the window, row-major:
-    /// flat tiles' corners from their kind, a covering capsule's by its ray alone, the rest
-    /// traced against every surface.
-    fn trace_corners(
-        &self,
-        g: &FrameGeometry,
-        cw: &CornerWindow,
-        tiles: &Tiles,
-        ids: &mut Vec<u16>,
-        colours: &mut Vec<[f32; 3]>,
-    ) {
-        let n = cw.cw * (cw.cv1 - cw.cv0 + 1);
-        ids.clear();
-        ids.reserve(n);
-        colours.clear();
-        colours.reserve(n);
-        for j in cw.cv0..=cw.cv1 {
-            let mut i = cw.cu0;
-            while i <= cw.cu1 {
-                // The run of corners owned by one tile (the last column's by the last tile).
-                let tu = i.min(self.w - 1) / TILE;
-                let end = if (tu + 1) * TILE >= self.w {
-                    cw.cu1 + 1
-                } else {
-                    ((tu + 1) * TILE).min(cw.cu1 + 1)
-                };
-                match tiles.of(i, j) {
-                    TileKind::Flat(id) => {
-                        ids.extend(std::iter::repeat_n(id, end - i));
-                        colours.extend(std::iter::repeat_n([0.0; 3], end - i));
-                    }
-                    TileKind::Capsule(k) => {
-                        for ii in i..end {
-                            let [x, y] = self.corner(ii, j);
-                            // The capsule misses only by rounding at a corner it covers:
-                            // then the full trace decides it.
-                            let (id, colour) = match self.eval_capsule(g, k, x, y) {
-                                Some(colour) => (CAPSULE + k as u16, colour),
-                                None => self.eval(g, x, y, Scope::ALL),
-                            };
-                            ids.push(id);
-                            colours.push(colour);
-                        }
-                    }
-                    TileKind::Mixed(scope) => {
-                        for ii in i..end {
-                            let [x, y] = self.corner(ii, j);
-                            let (id, colour) = self.eval(g, x, y, scope);
-                            ids.push(id);
-                            colours.push(colour);
-                        }
-                    }
-                }
-                i = end;
-            }
-        }
-    }
-
-    /// The colour of every pixel of region `r` into the float buffer, tile by tile: a tile
-    /// whose corner neighbourhood is one surface is filled; otherwise each pixel takes one
-    /// sample where its 4 × 4 corner neighbourhood agrees, exact coverage at edges of an exact
-    /// frame without capsules nearby, n × n samples otherwise.
-    fn shade_region(
-        &mut self,
-        g: &FrameGeometry,
-        (r, cw): (PixelRect, &CornerWindow),
-        tiles: &Tiles,
-        ids: &[u16],
-        stats: &mut RenderStats,
-        plain: &mut [bool],
-    ) {
-        for tv in r.v0 / TILE..=(r.v1 - 1) / TILE {
-            for tu in r.u0 / TILE..=(r.u1 - 1) / TILE {
-                // Plain background, unless shown to be below.
-                plain[tv * self.tile_grid.tiles_u + tu] = false;
-                let t = PixelRect {
-                    u0: (tu * TILE).max(r.u0),
-                    u1: (tu * TILE + TILE).min(r.u1),
-                    v0: (tv * TILE).max(r.v0),
-                    v1: (tv * TILE + TILE).min(r.v1),
-                };
-                let kind = tiles.of(t.u0, t.v0);
-                let solid = match kind {
-                    TileKind::Flat(id) => neighbourhood_is(ids, cw, t, id),
-                    TileKind::Capsule(k) => neighbourhood_is(ids, cw, t, CAPSULE + k as u16),
-                    TileKind::Mixed(_) => false,
-                };
-                if !solid {
-                    self.shade_pixels(g, cw, t, tiles, ids, stats);
-                    continue;
-                }
-                stats.uniform_pixels += t.area();
-                match kind {
-                    TileKind::Flat(BACKGROUND) => plain[tv * self.tile_grid.tiles_u + tu] = true,
-                    TileKind::Flat(id) => {
-                        let colour = self.colour_of(id, 0.0);
-                        for v in t.v0..t.v1 {
-                            let row =
-                                &mut self.buf[(v * self.w + t.u0) * 3..(v * self.w + t.u1) * 3];
-                            for px in row.chunks_exact_mut(3) {
-                                px.copy_from_slice(&colour);
-                            }
-                        }
-                    }
-                    _ => {
-                        for v in t.v0..t.v1 {
-                            for u in t.u0..t.u1 {
-                                let colour = self.link_pixel_colour(cw, u, v);
-                                let o = (v * self.w + u) * 3;
-                                self.buf[o..o + 3].copy_from_slice(&colour);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-
-    /// A pixel wholly on one link: its shading (smooth over the pixel) is the mean of the
-    /// pixel's four corner samples.
-    #[inline]
-    fn link_pixel_colour(&self, cw: &CornerWindow, u: usize, v: usize) -> [f32; 3] {
-        let k = (v - cw.cv0) * cw.cw + (u - cw.cu0);
-        let cc = &self.corner_colours;
-        let (a, b, c, d) = (cc[k], cc[k + 1], cc[k + cw.cw], cc[k + cw.cw + 1]);
-        std::array::from_fn(|ch| 0.25 * (a[ch] + b[ch] + c[ch] + d[ch]))
-    }
-
-    /// The pixels of tile `t` one by one (see [`Self::shade_region`]).
+    /// Pixels a .. b of row v of a mixed tile one by one (see [`Self::shade_rect`]), the
+    /// samples limited to the tile's `scope`.
     fn shade_pixels(
-        &mut self,
-        g: &FrameGeometry,
-        cw: &CornerWindow,
-        t: PixelRect,
-        tiles: &Tiles,
-        ids: &[u16],
+        &self,
+        view: &View,
+        c: &Corners,
+        (v, a, b): (usize, usize, usize),
+        scope: Scope,
+        buf: &mut [f32],
         stats: &mut RenderStats,
     ) {
+        let (g, cw, ids) = (&view.g, &view.cw, &c.ids);
         let n_feature = self.config.supersample as usize;
         let n_other = (self.config.supersample_other as usize).min(n_feature);
         let exact_frame = g.board_px.is_some();
-        let scope = match tiles.of(t.u0, t.v0) {
-            TileKind::Mixed(scope) => scope,
-            _ => Scope::ALL,
-        };
-        for v in t.v0..t.v1 {
-            let (j0, j1) = cw.rows_around(v);
-            for u in t.u0..t.u1 {
-                let (i0, i1) = cw.columns_around(u);
-                let first = ids[j0 * cw.cw + i0];
-                let uniform = (j0..=j1).all(|j| {
-                    ids[j * cw.cw + i0..=j * cw.cw + i1]
-                        .iter()
-                        .all(|&id| id == first)
-                });
-                if uniform && first == BACKGROUND {
-                    // The buffer holds the background already.
-                    stats.uniform_pixels += 1;
-                    continue;
-                }
-                let colour = if uniform {
-                    stats.uniform_pixels += 1;
-                    if first >= CAPSULE {
-                        self.link_pixel_colour(cw, u, v)
-                    } else {
-                        self.colour_of(first, 0.0)
-                    }
-                } else {
-                    // Ids in the neighbourhood of an edge pixel: any link, any square.
-                    let (any_capsule, any_feature) = edge_ids(ids, cw, (j0, j1), u);
-                    if exact_frame && !any_capsule {
-                        stats.exact_pixels += 1;
-                        self.exact_coverage_colour(g, u, v)
-                    } else {
-                        stats.supersampled_pixels += 1;
-                        let n = if any_feature { n_feature } else { n_other };
-                        self.supersampled_colour(g, u, v, n, scope)
-                    }
-                };
-                let o = (v * self.w + u) * 3;
-                self.buf[o..o + 3].copy_from_slice(&colour);
+        let (j0, j1) = cw.rows_around(v);
+        for u in a..b {
+            let (i0, i1) = cw.columns_around(u);
+            let first = ids[j0 * cw.cw + i0];
+            let uniform = (j0..=j1).all(|j| {
+                ids[j * cw.cw + i0..=j * cw.cw + i1]
+                    .iter()
+                    .all(|&id| id == first)
+            });
+            if uniform && first == BACKGROUND {
+                // The buffer holds the background already.
+                stats.uniform_pixels += 1;
+                continue;
             }
+            let colour = if uniform {
+                stats.uniform_pixels += 1;
+                if first >= CAPSULE {
+                    link_pixel_colour(cw, &c.colours, u, v)
+                } else {
+                    self.colour_of(first, 0.0)
+                }
+            } else {
+                // Ids in the neighbourhood of an edge pixel: any link, any square.
+                let (any_capsule, any_feature) = edge_ids(ids, cw, (j0, j1), u);
+                if exact_frame && !any_capsule {
+                    stats.exact_pixels += 1;
+                    self.exact_coverage_colour(g, u, v)
+                } else {
+                    stats.supersampled_pixels += 1;
+                    let n = if any_feature { n_feature } else { n_other };
+                    self.supersampled_colour(g, u, v, n, scope)
+                }
+            };
+            let o = (v * self.w + u) * 3;
+            buf[o..o + 3].copy_from_slice(&colour);
         }
     }
 
@@ -740,18 +864,18 @@ impl Tiles {
     }
 }
 
-/// Whether every corner that the pixels of `t` read (its corners and one ring, within the
-/// window) is `id`: the check that lets a classified tile be filled.
-fn neighbourhood_is(ids: &[u16], cw: &CornerWindow, t: PixelRect, id: u16) -> bool {
-    let (i0, _) = cw.columns_around(t.u0);
-    let (_, i1) = cw.columns_around(t.u1 - 1);
-    let (j0, _) = cw.rows_around(t.v0);
-    let (_, j1) = cw.rows_around(t.v1 - 1);
-    (j0..=j1).all(|j| {
-        ids[j * cw.cw + i0..=j * cw.cw + i1]
-            .iter()
-            .all(|&x| x == id)
-    })
+/// A pixel wholly on one link: its shading (smooth over the pixel) is the mean of the
+/// pixel's four corner samples.
+#[inline]
+fn link_pixel_colour(cw: &CornerWindow, colours: &[[f32; 3]], u: usize, v: usize) -> [f32; 3] {
+    let k = (v - cw.cv0) * cw.cw + (u - cw.cu0);
+    let (a, b, c, d) = (
+        colours[k],
+        colours[k + 1],
+        colours[k + cw.cw],
+        colours[k + cw.cw + 1],
+    );
+    std::array::from_fn(|ch| 0.25 * (a[ch] + b[ch] + c[ch] + d[ch]))
 }
 
 /// Whether any corner around pixel column `u` in corner rows `j0 ..= j1` is a capsule, and

@@ -49,6 +49,27 @@ impl PixelRect {
             v1: (self.v1 + m).min(h),
         }
     }
+
+    /// The common part, `None` when empty.
+    fn intersect(self, o: Self) -> Option<Self> {
+        let r = Self {
+            u0: self.u0.max(o.u0),
+            u1: self.u1.min(o.u1),
+            v0: self.v0.max(o.v0),
+            v1: self.v1.min(o.v1),
+        };
+        (r.u0 < r.u1 && r.v0 < r.v1).then_some(r)
+    }
+
+    /// The smallest rectangle holding both.
+    fn union(self, o: Self) -> Self {
+        Self {
+            u0: self.u0.min(o.u0),
+            u1: self.u1.max(o.u1),
+            v0: self.v0.min(o.v0),
+            v1: self.v1.max(o.v1),
+        }
+    }
 }
 
 /// What the last frame cost: the region drawn precisely and how its pixels were resolved.
@@ -72,16 +93,16 @@ mod post;
 pub use noise::BackgroundFill;
 
 /// The renderer of one camera and board. Holds the undistorted ray of every pixel corner,
-/// the settings and the random stream of the noise. Cloning copies the stream: a fork renders
-/// the same noise as the original from there on.
-#[derive(Clone)]
+/// the settings and the random stream of the noise. Cloning copies the stream (a fork renders
+/// the same noise as the original from there on) and shares the fixed tables; the scratch
+/// buffers start afresh, so a clone is cheap.
 pub struct Renderer {
     camera: Camera,
     w: usize,
     h: usize,
     /// Normalised undistorted coordinates of pixel corner (i, j) at pixel (i − ½, j − ½),
     /// row-major, (w + 1) × (h + 1); NaN where the undistortion did not converge.
-    grid: Vec<[f64; 2]>,
+    grid: Arc<[[f64; 2]]>,
     grid_extent: [f64; 4],
     undistort_residual_px: f64,
     feature_centres: Vec<[f64; 2]>,
@@ -92,35 +113,63 @@ pub struct Renderer {
     front_sign: f64,
     config: RenderConfig,
     rng: ChaCha8Rng,
-    buf: Vec<f32>,
     /// The background alone, float (copied, not refilled, per frame), and its 8-bit pixel
     /// after the gain.
-    bg_f32: Vec<f32>,
+    bg_f32: Arc<[f32]>,
     bg_u8: [u8; 3],
-    ids: Vec<u16>,
     /// The camera's tiles and the rays they hold (fixed).
-    tile_grid: draw::TileGrid,
-    /// The tiles the last frame drew, blurred and noised itself (the rest: plain background).
-    eager: Arc<draw::EagerTiles>,
+    tile_grid: Arc<draw::TileGrid>,
+    /// The read and shot noise's tables (`None` without noise), shared with the frames'
+    /// [`BackgroundFill`]s.
+    noise: Option<Arc<noise::NoiseTables>>,
     /// Tests: trace every tile's corners (the reference the tile classification must match).
     #[cfg(test)]
     trace_every_tile: bool,
     last_stats: RenderStats,
     last_roi: Option<PixelRect>,
-    /// The read and shot noise's tables (`None` without noise), shared with the frames'
-    /// [`BackgroundFill`]s.
-    noise: Option<Arc<noise::NoiseTables>>,
-    /// Where `buf` may differ from `bg_f32` (the last frame's drawn and blurred region), or
-    /// everywhere (`buf_all_dirty`, after the float path's noise): the next frame restores only
-    /// that.
-    buf_dirty: Option<PixelRect>,
+    /// The frame being drawn and what of it is drawn so far.
+    frame: draw::Frame,
+    /// The float image of the frame (0-255 scale, before blur, gain and noise): the
+    /// background, with the frame's shaded pixels over it (empty until the first frame).
+    buf: Vec<f32>,
+    /// `buf` differs from the background everywhere (after the float path's blur and noise),
+    /// not only in the frame's shaded tiles.
     buf_all_dirty: bool,
-    /// The blur's horizontal pass (kept between frames).
-    blur_tmp: Vec<f32>,
-    /// The colour each traced corner of the last frame saw (beside `ids`).
-    corner_colours: Vec<[f32; 3]>,
-    /// The bytes of the noise's uniforms of one frame (kept between frames).
-    uniforms: Vec<u8>,
+    /// Scratch of the blur and the noise (kept between frames).
+    post: post::Scratch,
+}
+
+impl Clone for Renderer {
+    fn clone(&self) -> Self {
+        Self {
+            camera: self.camera.clone(),
+            w: self.w,
+            h: self.h,
+            grid: self.grid.clone(),
+            grid_extent: self.grid_extent,
+            undistort_residual_px: self.undistort_residual_px,
+            feature_centres: self.feature_centres.clone(),
+            feature_points: self.feature_points.clone(),
+            feature_colours: self.feature_colours.clone(),
+            body_x: self.body_x,
+            body_z: self.body_z,
+            front_sign: self.front_sign,
+            config: self.config.clone(),
+            rng: self.rng.clone(),
+            bg_f32: self.bg_f32.clone(),
+            bg_u8: self.bg_u8,
+            tile_grid: self.tile_grid.clone(),
+            noise: self.noise.clone(),
+            #[cfg(test)]
+            trace_every_tile: self.trace_every_tile,
+            last_stats: self.last_stats,
+            last_roi: self.last_roi,
+            frame: draw::Frame::default(),
+            buf: Vec::new(),
+            buf_all_dirty: false,
+            post: post::Scratch::default(),
+        }
+    }
 }
 
 fn rgb_f32(c: [u8; 3]) -> [f32; 3] {
@@ -172,7 +221,7 @@ impl Renderer {
             FrontNormal::MinusY => -1.0,
         };
         let bg = rgb_f32(config.background);
-        let bg_f32: Vec<f32> = (0..w * h).flat_map(|_| bg).collect();
+        let bg_f32: Arc<[f32]> = (0..w * h).flat_map(|_| bg).collect();
         let bg_q = bg.map(|v| quantise((v * config.gain as f32).min(255.0)));
         let noise =
             (config.read_noise_dn > 0.0 || config.shot_noise_dn_per_electron > 0.0).then(|| {
@@ -183,12 +232,12 @@ impl Renderer {
                     bg,
                 ))
             });
-        let tile_grid = draw::TileGrid::new(&grid, w, h);
+        let tile_grid = Arc::new(draw::TileGrid::new(&grid, w, h));
         Ok(Self {
             camera: camera.clone(),
             w,
             h,
-            grid,
+            grid: grid.into(),
             grid_extent: ext,
             undistort_residual_px: residual,
             feature_centres: board
@@ -203,22 +252,18 @@ impl Renderer {
             front_sign,
             config,
             rng: ChaCha8Rng::seed_from_u64(seed),
-            buf: bg_f32.clone(),
             bg_f32,
             bg_u8: bg_q,
-            ids: Vec::new(),
             tile_grid,
-            eager: Arc::new(draw::EagerTiles::none(w, h)),
+            noise,
             #[cfg(test)]
             trace_every_tile: false,
-            noise,
-            buf_dirty: None,
-            buf_all_dirty: false,
-            blur_tmp: Vec::new(),
-            corner_colours: Vec::new(),
-            uniforms: Vec::new(),
             last_stats: RenderStats::default(),
             last_roi: None,
+            frame: draw::Frame::default(),
+            buf: Vec::new(),
+            buf_all_dirty: false,
+            post: post::Scratch::default(),
         })
     }
 
@@ -243,7 +288,8 @@ impl Renderer {
         self.undistort_residual_px
     }
 
-    /// How the last frame's pixels were resolved.
+    /// How the last frame's pixels were resolved (those drawn so far: of a frame drawn only
+    /// where the tracker reads, [`Self::begin_frame`], those pixels alone).
     pub fn last_stats(&self) -> RenderStats {
         self.last_stats
     }
@@ -305,41 +351,32 @@ impl Renderer {
     /// [`Self::render`] into `image`, reusing its buffer (replaced when it is not of the
     /// camera's size): a camera in a loop allocates no frame.
     pub fn render_into(&mut self, scene: &SceneState, image: &mut RgbImage) {
-        let fill = self.render_drawn(scene, image);
-        fill.fill(image, [0, self.w, 0, self.h]);
+        let whole = [0, self.w, 0, self.h];
+        let fill = self.begin_frame(scene, image);
+        self.finish_region(whole, image);
+        fill.fill(image, whole);
     }
 
-    /// [`Self::render_into`] of the drawn region only (the board, the squares, the links and
-    /// the blur's reach around them): the rest of `image` is left as it was, to be filled on
-    /// demand by the returned [`BackgroundFill`] with the values a whole render gives (the
-    /// noise stream advances by the whole frame).
-    pub fn render_drawn(&mut self, scene: &SceneState, image: &mut RgbImage) -> BackgroundFill {
+    /// Starts the frame of `scene` and draws nothing yet: [`Self::finish_region`] draws the
+    /// pixels the frame draws itself (the board, the squares, the links and the blur's reach
+    /// around them) where it is asked, and the returned [`BackgroundFill`] the rest, with the
+    /// values a whole [`Self::render_into`] gives them, in any order and any number of calls.
+    /// The noise stream advances by the whole frame. `image` is resized to the camera's size
+    /// if it is not; its pixels are the frame's only where the two have filled them.
+    pub fn begin_frame(&mut self, scene: &SceneState, image: &mut RgbImage) -> BackgroundFill {
         let (w, h) = (self.w, self.h);
         if image.dimensions() != (w as u32, h as u32) {
             *image = RgbImage::new(w as u32, h as u32);
         }
-        let dirty = self.draw(scene);
-        self.blur(dirty);
+        self.start_frame(scene);
         let start = self.rng.get_word_pos();
-        let out: &mut [u8] = image;
-        if self.noise.is_some() {
-            self.noisy_region_into(dirty, start, out);
-        } else if let Some(r) = dirty {
-            let gain = self.config.gain as f32;
-            for v in r.v0..r.v1 {
-                self.eager.spans(r, v, |a, b| {
-                    let span = (v * w + a) * 3..(v * w + b) * 3;
-                    for (o, &x) in out[span.clone()].iter_mut().zip(&self.buf[span]) {
-                        *o = quantise((x * gain).min(255.0));
-                    }
-                });
-            }
-        }
+        self.frame.start = start;
+        self.frame.rng = self.noise.is_some().then(|| self.rng.clone());
         let fill = BackgroundFill::new(
             self.noise.clone(),
             self.bg_u8,
             (&self.rng, start),
-            (dirty, self.eager.clone()),
+            (self.frame.dirty(), self.frame.eager.clone()),
             (w, h),
         );
         // Without noise the stream stays put, as before.
@@ -347,6 +384,28 @@ impl Renderer {
             self.rng.set_word_pos(start + noise::frame_words(w * h * 3));
         }
         fill
+    }
+
+    /// Draws, blurs and noises the pixels of the frame begun by [`Self::begin_frame`] that lie
+    /// in `rect` ([u0, u1, v0, v1], clamped to the image) and that the frame draws itself,
+    /// into `image` (the one given to `begin_frame`); those already drawn are left alone.
+    /// Each pixel takes the value a whole render gives it: the surfaces, edges and blur are
+    /// traced as far around it as they reach, no further.
+    pub fn finish_region(&mut self, rect: [usize; 4], image: &mut RgbImage) {
+        assert_eq!(
+            image.dimensions(),
+            (self.w as u32, self.h as u32),
+            "frame of another camera"
+        );
+        let q = PixelRect {
+            u0: rect[0].min(self.w),
+            u1: rect[1].min(self.w),
+            v0: rect[2].min(self.h),
+            v1: rect[3].min(self.h),
+        };
+        if q.u0 < q.u1 && q.v0 < q.v1 {
+            self.finish(q, image);
+        }
     }
 }
 
