@@ -6,7 +6,10 @@
      no capsule geometry, so each capsule is written here as its exact standard equivalent, a
      <cylinder> with a <sphere> at each end; vs-robot reads the capsules themselves from
      m1n6s200.capsules.toml beside this file (RobotModel::capsule_sidecar_path), and uses these
-     shapes only where that file is absent. urdfdom's check_urdf reads this file without error.
+     shapes only where that file is absent. The <visual> meshes are kinova-ros's (its file names, at
+     the link frames, as its kinova_common.xacro has them; the 2-finger hand's fingers are not in
+     this chain): the viewer draws them when given a kinova-ros checkout (the testbed's mesh-path option, or
+     ROS_PACKAGE_PATH), nothing else reads them. urdfdom's check_urdf reads this file without error.
      Angles in radians, lengths in metres, masses in kg, inertias in kg m^2 about the CoM, link axes. -->
 <robot name="m1n6s200">
   <link name="link_base">
@@ -30,6 +33,11 @@
       <origin xyz="0 0 0.15675" rpy="0 0 0"/>
       <geometry><sphere radius="0.04"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/base.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
   </link>
   <link name="link_1">
     <inertial>
@@ -52,6 +60,14 @@
       <origin xyz="0 0.0008 0.000005" rpy="0 0 0"/>
       <geometry><sphere radius="0.04"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/shoulder.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_big.dae"/></geometry>
+    </visual>
   </link>
   <link name="link_2">
     <inertial>
@@ -74,6 +90,14 @@
       <origin xyz="0 -0.29 0" rpy="0 0 0"/>
       <geometry><sphere radius="0.035"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/arm_mico.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_big.dae"/></geometry>
+    </visual>
   </link>
   <link name="link_3">
     <inertial>
@@ -96,6 +120,14 @@
       <origin xyz="0 0.123099958 -0.008600312" rpy="0 0 0"/>
       <geometry><sphere radius="0.03"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/forearm_mico.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_big.dae"/></geometry>
+    </visual>
   </link>
   <link name="link_4">
     <inertial>
@@ -118,6 +150,14 @@
       <origin xyz="0 -0.03703 -0.064138921" rpy="0 0 0"/>
       <geometry><sphere radius="0.03"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/wrist.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_small.dae"/></geometry>
+    </visual>
   </link>
   <link name="link_5">
     <inertial>
@@ -140,6 +180,14 @@
       <origin xyz="0 -0.03703 -0.064138921" rpy="0 0 0"/>
       <geometry><sphere radius="0.03"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/wrist.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_small.dae"/></geometry>
+    </visual>
   </link>
   <link name="link_6">
     <inertial>
@@ -162,6 +210,14 @@
       <origin xyz="0 0 0" rpy="0 0 0"/>
       <geometry><sphere radius="0.03"/></geometry>
     </collision>
+    <!-- Visual meshes (viewer only), as kinova-ros names them; not shipped here: see the README. -->
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/hand_2finger.dae"/></geometry>
+      <material name="carbon_fiber"><color rgba="0.792156862745098 0.819607843137255 0.933333333333333 1"/></material>
+    </visual>
+    <visual>
+      <geometry><mesh filename="package://kinova_description/meshes/ring_small.dae"/></geometry>
+    </visual>
   </link>
   <link name="end_effector"/>
   <joint name="joint_1" type="continuous">

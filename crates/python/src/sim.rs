@@ -172,6 +172,11 @@ impl Simulation {
             trace: None,
             trace_every: 1,
             duration: None,
+            // The viewer's meshes from ROS_PACKAGE_PATH, as the CLI without --mesh-path.
+            mesh_path: testbed::meshes::mesh_path(
+                &[],
+                std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
+            ),
         };
         let drive = match controller {
             None => Drive::Scenario,

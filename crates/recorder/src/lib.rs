@@ -35,7 +35,7 @@ pub use camera_image::{BlobView, CameraImage};
 pub use error::RecorderError;
 pub use feature_view::FeatureView;
 pub use json::write_json_atomic;
-pub use link_shapes::LinkShapes;
+pub use link_shapes::{LinkMesh, LinkShapes};
 pub use primitive::Primitive;
 pub use rerun_recorder::{DEFAULT_TRAIL_LENGTH, RerunRecorder, entity};
 pub use scene_frame::SceneFrame;

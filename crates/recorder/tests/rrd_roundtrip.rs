@@ -11,8 +11,8 @@ use std::process::Command;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 use serde_json::Value;
 use vs_recorder::{
-    BoardGeometry, CameraGeometry, FeatureView, LinkShapes, Primitive, RerunRecorder, RerunSink,
-    SceneFrame, SeriesFrame, StaticScene, entity,
+    BoardGeometry, CameraGeometry, FeatureView, LinkMesh, LinkShapes, Primitive, RerunRecorder,
+    RerunSink, SceneFrame, SeriesFrame, StaticScene, entity,
 };
 
 const SCENE_FRAMES: usize = 50;
@@ -59,7 +59,11 @@ fn static_scene() -> StaticScene {
                     radius: 0.03,
                 });
             }
-            LinkShapes { name, primitives }
+            LinkShapes {
+                name,
+                primitives,
+                meshes: Vec::new(),
+            }
         })
         .collect();
     let colors = [[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0]];
@@ -431,5 +435,97 @@ fn unreachable_viewer_falls_back_to_saving() {
     rec.log_scene(&scene_frame(0)).unwrap();
     rec.finish().unwrap();
     assert!(std::fs::metadata(&fallback).unwrap().len() > 0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A binary STL of a tetrahedron (its four faces).
+fn tetrahedron_stl() -> Vec<u8> {
+    let v = [
+        [0.0f32, 0.0, 0.0],
+        [0.1, 0.0, 0.0],
+        [0.0, 0.1, 0.0],
+        [0.0, 0.0, 0.1],
+    ];
+    let faces = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
+    let mut out = vec![0u8; 80];
+    out.extend_from_slice(&(faces.len() as u32).to_le_bytes());
+    for f in faces {
+        out.extend(std::iter::repeat_n(0u8, 12)); // normal: computed by the reader
+        for i in f {
+            for c in v[i] {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        out.extend_from_slice(&[0, 0]);
+    }
+    out
+}
+
+#[test]
+fn link_meshes_are_assets_under_their_links_beside_the_capsules() {
+    let dir = unique_dir("mesh");
+    let stl = dir.join("link.stl");
+    std::fs::write(&stl, tetrahedron_stl()).unwrap();
+    let mut scene = static_scene();
+    scene.link_shapes[1].meshes.push(LinkMesh {
+        path: stl.clone(),
+        link_from_mesh: Isometry3::translation(0.0, 0.0, 0.05),
+        scale: Vector3::repeat(1.0),
+        rgba: Some([202, 209, 238, 255]),
+    });
+    let rrd = dir.join("mesh.rrd");
+    let (mut rec, _) = RerunRecorder::new(
+        RerunSink::Save { path: rrd.clone() },
+        "vs_recorder_test",
+        &dir.join("fallback.rrd"),
+    )
+    .unwrap();
+    rec.log_static(&scene).unwrap();
+    rec.finish().unwrap();
+    let summary = read_back(&rrd);
+    let entities = summary["entities"].as_object().unwrap();
+    let components = |path: &str| -> Vec<String> {
+        entities[&format!("/{path}")]["components"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_str().unwrap().to_owned())
+            .collect()
+    };
+    let mesh = components("world/robot/link_1/meshes/0");
+    for c in [
+        "Asset3D:blob",
+        "Asset3D:media_type",
+        "Asset3D:albedo_factor",
+        "Transform3D:translation",
+    ] {
+        assert!(mesh.iter().any(|m| m == c), "{c} missing: {mesh:?}");
+    }
+    // The capsules stay, a separate entity (hidden or shown on its own in the viewer).
+    assert!(
+        components("world/robot/link_1/capsules")
+            .iter()
+            .any(|c| c == "Capsules3D:lengths")
+    );
+    assert!(!entities.contains_key("/world/robot/link_0/meshes/0"));
+
+    // A mesh file that cannot be read: an error naming it.
+    let mut scene = static_scene();
+    scene.link_shapes[0].meshes.push(LinkMesh {
+        path: dir.join("missing.stl"),
+        link_from_mesh: Isometry3::identity(),
+        scale: Vector3::repeat(1.0),
+        rgba: None,
+    });
+    let (mut rec, _) = RerunRecorder::new(
+        RerunSink::Save {
+            path: dir.join("missing.rrd"),
+        },
+        "vs_recorder_test",
+        &dir.join("fallback.rrd"),
+    )
+    .unwrap();
+    let err = rec.log_static(&scene).unwrap_err().to_string();
+    assert!(err.contains("missing.stl"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -27,4 +27,6 @@ pub use dh::{DhRow, ModifiedDh};
 pub use dynamics::{PARAMS_PER_LINK, inertial_parameters_of};
 pub use error::RobotModelError;
 pub use kinematics::{CameraMounting, PoseDerivatives};
-pub use model::{CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel};
+pub use model::{
+    CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel, VisualMesh,
+};

@@ -84,6 +84,21 @@ pub enum CollisionShape {
     },
 }
 
+/// A `<visual>` mesh of a link: for the viewer only, never for the dynamics or the camera's
+/// occlusion (those use [`LinkModel::collision`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VisualMesh {
+    /// The file as the URDF names it (`package://PKG/…`, `file://…`, or a path relative to the
+    /// URDF's folder).
+    pub filename: String,
+    /// Pose of the mesh's frame in the link frame.
+    pub link_from_mesh: Isometry3<f64>,
+    /// Scale of the mesh per axis (1 where the URDF gives none).
+    pub scale: Vector3<f64>,
+    /// Colour of its material (RGBA in [0, 1]), where the URDF gives one.
+    pub rgba: Option<[f64; 4]>,
+}
+
 /// One rigid link.
 #[derive(Clone, Debug)]
 pub struct LinkModel {
@@ -93,6 +108,8 @@ pub struct LinkModel {
     pub inertial: LinkInertial,
     /// Collision primitives in the link frame.
     pub collision: Vec<CollisionShape>,
+    /// Visual meshes in the link frame (those of links merged into it included).
+    pub visual: Vec<VisualMesh>,
 }
 
 /// An immutable serial-chain robot: `links[0]` is the fixed base, joint `i` connects `links[i]` to

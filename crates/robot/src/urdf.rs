@@ -8,7 +8,8 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Unit, UnitQuaternion, V
 use crate::RobotModelError;
 use crate::capsules::{Sidecar, capsule, read_sidecar};
 use crate::model::{
-    CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel, combine_inertials,
+    CollisionShape, JointKind, JointModel, LinkInertial, LinkModel, RobotModel, VisualMesh,
+    combine_inertials,
 };
 
 /// Standard gravity (m/s²) along the base frame's −z; a model field, so a user may change it.
@@ -285,6 +286,62 @@ fn link_shapes(
     Ok(out)
 }
 
+/// The link's `<visual>` meshes (other visual geometry is not drawn: the viewer shows the
+/// collision primitives).
+fn link_visual(src: &str, link: &urdf_rs::Link) -> Result<Vec<VisualMesh>, RobotModelError> {
+    let bad = |field: &'static str, reason: String| RobotModelError::BadNumber {
+        source_name: src.to_string(),
+        element: "link",
+        name: link.name.clone(),
+        field,
+        reason,
+    };
+    let mut out = Vec::new();
+    for v in &link.visual {
+        let urdf_rs::Geometry::Mesh { filename, scale } = &v.geometry else {
+            continue;
+        };
+        finite(
+            src,
+            "link",
+            &link.name,
+            "visual/origin",
+            &[v.origin.xyz.0, v.origin.rpy.0].concat(),
+        )?;
+        if filename.trim().is_empty() {
+            return Err(bad("visual/mesh/filename", "empty file name".into()));
+        }
+        let scale = scale.map_or([1.0; 3], |s| s.0);
+        if !scale
+            .iter()
+            .all(|s| s.is_normal() && s.abs() <= MAX_MAGNITUDE)
+        {
+            return Err(bad(
+                "visual/mesh/scale",
+                format!("scale must be finite and non-zero, got {scale:?}"),
+            ));
+        }
+        let rgba = v
+            .material
+            .as_ref()
+            .and_then(|m| m.color.as_ref())
+            .map(|c| c.rgba.0);
+        if let Some(c) = rgba.filter(|c| !c.iter().all(|x| (0.0..=1.0).contains(x))) {
+            return Err(bad(
+                "visual/material/color",
+                format!("rgba must lie in [0, 1], got {c:?}"),
+            ));
+        }
+        out.push(VisualMesh {
+            filename: filename.clone(),
+            link_from_mesh: pose_of(&v.origin),
+            scale: Vector3::from(scale),
+            rgba,
+        });
+    }
+    Ok(out)
+}
+
 fn transform_shape(s: &CollisionShape, t: &Isometry3<f64>) -> CollisionShape {
     match *s {
         CollisionShape::Capsule { a, b, radius } => CollisionShape::Capsule {
@@ -506,6 +563,7 @@ fn build(
         name: root.to_string(),
         inertial: link_inertial(src, links[root])?,
         collision: link_collision(src, links[root], sidecar, &mut skipped)?,
+        visual: link_visual(src, links[root])?,
     }];
     let mut out_joints: Vec<JointModel> = Vec::new();
     // Pose of the current URDF link in the frame of the last chain link it is merged into.
@@ -538,6 +596,12 @@ fn build(
                 for s in link_collision(src, child, sidecar, &mut skipped)? {
                     last.collision.push(transform_shape(&s, &origin));
                 }
+                for v in link_visual(src, child)? {
+                    last.visual.push(VisualMesh {
+                        link_from_mesh: origin * v.link_from_mesh,
+                        ..v
+                    });
+                }
                 merged_from_current = origin;
                 tool_name = child.name.clone();
             }
@@ -548,6 +612,7 @@ fn build(
                     name: child.name.clone(),
                     inertial,
                     collision: link_collision(src, child, sidecar, &mut skipped)?,
+                    visual: link_visual(src, child)?,
                 });
                 merged_from_current = Isometry3::identity();
                 tool_name = child.name.clone();

@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod faults;
+pub mod meshes;
 pub mod observers;
 pub mod rendered;
 pub mod run;

@@ -48,6 +48,11 @@ struct RunArgs {
     /// Override the scenario's duration (s).
     #[arg(long)]
     duration: Option<f64>,
+    /// Folder the URDF's `package://` visual meshes are looked for in (repeatable; a kinova-ros
+    /// checkout for the MICO): the viewer draws them beside the capsules. Default: the
+    /// ROS_PACKAGE_PATH folders.
+    #[arg(long, value_name = "DIR")]
+    mesh_path: Vec<PathBuf>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq)]
@@ -240,6 +245,10 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
         trace: args.trace.clone(),
         trace_every: args.trace_every,
         duration: args.duration,
+        mesh_path: testbed::meshes::mesh_path(
+            &args.mesh_path,
+            std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
+        ),
     };
     let options = cli_run.options(&world.name, root, stop_flag())?;
     let result = run(world, &options)?;

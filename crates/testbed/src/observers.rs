@@ -2,14 +2,14 @@
 //! the controller inputs (for replaying in benchmarks). Each sees every step through
 //! [`Observer::observe`] and cannot change the run.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
 use nalgebra::{Point2, Point3};
 use vs_control::DesiredSample;
 use vs_recorder::{
-    BlobView, BoardGeometry, CameraGeometry, CameraImage, FeatureView, LinkShapes, Primitive,
-    RerunRecorder, RerunSink, SceneFrame, SeriesFrame, StaticScene, TraceWriter,
+    BlobView, BoardGeometry, CameraGeometry, CameraImage, FeatureView, LinkMesh, LinkShapes,
+    Primitive, RerunRecorder, RerunSink, SceneFrame, SeriesFrame, StaticScene, TraceWriter,
 };
 use vs_robot::CollisionShape;
 
@@ -201,6 +201,8 @@ impl Observer for TraceObserver {
 /// recording's scene rate, the time series at its series rate (control updates only).
 pub struct RerunObserver {
     recorder: Option<RerunRecorder>,
+    /// The links' visual meshes found on the mesh path.
+    meshes: Vec<Vec<LinkMesh>>,
     scene_every: u64,
     series_every: u64,
     /// The series are logged at the first control update at or after this step.
@@ -208,24 +210,35 @@ pub struct RerunObserver {
 }
 
 impl RerunObserver {
-    /// Opens `sink` (falling back to saving `fallback` when no viewer can be reached); returns
-    /// the notice to give the user, if any.
+    /// Opens `sink` (falling back to saving `fallback` when no viewer can be reached), the
+    /// URDF's visual meshes looked for in `mesh_path`; returns the notices to give the user.
     pub fn open(
         sink: RerunSink,
         fallback: &Path,
         models: &Models,
-    ) -> Result<(Self, Option<String>)> {
+        mesh_path: &[PathBuf],
+    ) -> Result<(Self, Vec<String>)> {
         let (recorder, notice) =
             RerunRecorder::new(sink, &format!("ibuvs_testbed/{}", models.name), fallback)?;
         let rec = &models.loaded.scenario.recording;
+        let mut notices: Vec<String> = notice.into_iter().collect();
+        let meshes = if recorder.is_enabled() {
+            let urdf = models.loaded.asset(&models.loaded.scenario.robot.urdf);
+            let (meshes, notice) = crate::meshes::link_meshes(&models.model, &urdf, mesh_path);
+            notices.extend(notice);
+            meshes
+        } else {
+            Vec::new()
+        };
         Ok((
             Self {
                 recorder: recorder.is_enabled().then_some(recorder),
+                meshes,
                 scene_every: models.step_at(1.0 / rec.scene_hz).max(1),
                 series_every: models.step_at(1.0 / rec.series_hz).max(1),
                 next_series: 0,
             },
-            notice,
+            notices,
         ))
     }
 
@@ -357,7 +370,7 @@ impl RerunObserver {
 impl Observer for RerunObserver {
     fn start(&mut self, models: &Models, _: &SimState) -> Result<()> {
         if let Some(rec) = self.recorder.as_mut() {
-            rec.log_static(&static_scene(models))?;
+            rec.log_static(&static_scene(models, &self.meshes))?;
         }
         Ok(())
     }
@@ -465,14 +478,17 @@ impl Observer for InputRecorder {
     }
 }
 
-/// What the viewer draws once: link shapes, board, camera, desired image paths, obstacles.
-pub fn static_scene(models: &Models) -> StaticScene {
+/// What the viewer draws once: link shapes (and the links' `meshes`, link order), board,
+/// camera, desired image paths, obstacles.
+pub fn static_scene(models: &Models, meshes: &[Vec<LinkMesh>]) -> StaticScene {
     let link_shapes = models
         .model
         .links
         .iter()
-        .map(|l| LinkShapes {
+        .enumerate()
+        .map(|(i, l)| LinkShapes {
             name: l.name.clone(),
+            meshes: meshes.get(i).cloned().unwrap_or_default(),
             primitives: l
                 .collision
                 .iter()

@@ -46,6 +46,9 @@ pub struct RunOptions {
     pub record_inputs: bool,
     /// Keep [`RunResult::samples`] (tests and studies read them; the CLI does not).
     pub keep_samples: bool,
+    /// Folders the URDF's `package://` visual meshes are looked for in, for the viewer only
+    /// ([`crate::meshes`]); empty: the links are drawn as their capsules.
+    pub mesh_path: Vec<PathBuf>,
 }
 
 impl Default for RunOptions {
@@ -62,6 +65,7 @@ impl Default for RunOptions {
             profile: false,
             record_inputs: false,
             keep_samples: true,
+            mesh_path: Vec::new(),
         }
     }
 }
@@ -122,6 +126,8 @@ pub struct CliRun {
     pub trace_every: usize,
     /// `--duration`.
     pub duration: Option<f64>,
+    /// `--mesh-path` (or `ROS_PACKAGE_PATH`, [`crate::meshes::mesh_path`]).
+    pub mesh_path: Vec<PathBuf>,
 }
 
 impl CliRun {
@@ -158,6 +164,7 @@ impl CliRun {
             profile: false,
             record_inputs: false,
             keep_samples: false, // the CLI prints the summary; samples are for tests and studies
+            mesh_path: self.mesh_path.clone(),
         })
     }
 }
@@ -181,9 +188,13 @@ pub fn simulation(world: World, options: &RunOptions) -> Result<Simulation> {
     if let Some(path) = &options.trace {
         sim.observe(TraceObserver::create(path, options.trace_every, &models)?);
     }
-    let (rerun, notice) =
-        RerunObserver::open(options.rerun.clone(), &options.rerun_fallback, &models)?;
-    if let Some(n) = notice {
+    let (rerun, notices) = RerunObserver::open(
+        options.rerun.clone(),
+        &options.rerun_fallback,
+        &models,
+        &options.mesh_path,
+    )?;
+    for n in notices {
         eprintln!("{n}");
         sim.note(n);
     }

@@ -7,13 +7,15 @@ use std::time::Duration;
 
 use nalgebra::Point3;
 use rerun::{
-    Boxes3D, Capsules3D, Ellipsoids3D, FillMode, LineStrips2D, LineStrips3D, Pinhole, Points2D,
-    Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, ViewCoordinates,
+    Asset3D, Boxes3D, Capsules3D, Ellipsoids3D, FillMode, LineStrips2D, LineStrips3D, Pinhole,
+    Points2D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, Transform3D,
+    ViewCoordinates,
 };
 
 use crate::convert::{capsule_frame, p2, p3, quat, transform, v3};
 use crate::{
-    FeatureView, Primitive, RecorderError, RerunSink, SceneFrame, SeriesFrame, StaticScene,
+    FeatureView, LinkMesh, Primitive, RecorderError, RerunSink, SceneFrame, SeriesFrame,
+    StaticScene,
 };
 
 /// Entity paths and the timeline used by [`RerunRecorder`].

@@ -23,6 +23,7 @@ impl Inner {
         }
         for (i, link) in scene.link_shapes.iter().enumerate() {
             self.log_link_shapes(i, &link.primitives)?;
+            self.log_link_meshes(i, &link.meshes)?;
         }
 
         // Board.
@@ -108,6 +109,35 @@ impl Inner {
             .with_colors([OBSTACLE_COLOR])
             .with_fill_mode(FillMode::Solid),
         )
+    }
+
+    /// Each mesh at `LINK/meshes/k`, under a static transform from the link frame.
+    fn log_link_meshes(&mut self, i: usize, meshes: &[LinkMesh]) -> Result<(), RecorderError> {
+        let base = self.link_path(i).to_owned();
+        for (k, m) in meshes.iter().enumerate() {
+            let entity = format!("{base}/meshes/{k}");
+            self.log_static_at(
+                &entity,
+                &Transform3D::from_translation_rotation_scale(
+                    v3(&m.link_from_mesh.translation.vector),
+                    quat(&m.link_from_mesh.rotation),
+                    v3(&m.scale),
+                ),
+            )?;
+            let asset = Asset3D::from_file_path(&m.path).map_err(|source| RecorderError::Io {
+                action: "reading the mesh",
+                path: m.path.clone(),
+                source,
+            })?;
+            let asset = match m.rgba {
+                Some(c) => asset.with_albedo_factor(rerun::Rgba32::from_unmultiplied_rgba(
+                    c[0], c[1], c[2], c[3],
+                )),
+                None => asset,
+            };
+            self.log_static_at(&entity, &asset)?;
+        }
+        Ok(())
     }
 
     fn log_link_shapes(&mut self, i: usize, primitives: &[Primitive]) -> Result<(), RecorderError> {
