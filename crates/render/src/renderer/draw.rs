@@ -322,6 +322,8 @@ pub(super) struct Frame {
     /// The noise stream at the frame's start (its uniforms are read from there).
     pub(super) rng: Option<rand_chacha::ChaCha8Rng>,
     pub(super) start: u128,
+    /// Begun by [`Renderer::begin_frame`] (the float path's frames are not finished by region).
+    pub(super) begun: bool,
 }
 
 impl Frame {
@@ -415,6 +417,7 @@ impl Renderer {
             }
         }
         f.touched.clear();
+        (f.begun, f.rng) = (false, None);
         let g = self.frame_geometry(scene);
         let roi = self.roi(&g);
         self.last_roi = roi;

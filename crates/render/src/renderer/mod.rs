@@ -372,6 +372,7 @@ impl Renderer {
         let start = self.rng.get_word_pos();
         self.frame.start = start;
         self.frame.rng = self.noise.is_some().then(|| self.rng.clone());
+        self.frame.begun = true;
         let fill = BackgroundFill::new(
             self.noise.clone(),
             self.bg_u8,
@@ -390,8 +391,13 @@ impl Renderer {
     /// in `rect` ([u0, u1, v0, v1], clamped to the image) and that the frame draws itself,
     /// into `image` (the one given to `begin_frame`); those already drawn are left alone.
     /// Each pixel takes the value a whole render gives it: the surfaces, edges and blur are
-    /// traced as far around it as they reach, no further.
+    /// traced as far around it as they reach, no further. Panics without a frame begun (after
+    /// a clone, or after [`Self::render_linear`]) or on an image of another size.
     pub fn finish_region(&mut self, rect: [usize; 4], image: &mut RgbImage) {
+        assert!(
+            self.frame.begun,
+            "finish_region of a frame not begun by begin_frame"
+        );
         assert_eq!(
             image.dimensions(),
             (self.w as u32, self.h as u32),
