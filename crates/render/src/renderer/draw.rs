@@ -458,17 +458,14 @@ impl Renderer {
         self.frame = f;
     }
 
-    /// Draws the whole frame into the float buffer (no post-processing); returns the region
-    /// that differs from the background, grown by the blur radius.
-    pub(super) fn draw(&mut self, scene: &SceneState) -> Option<PixelRect> {
+    /// Draws the whole frame into the float buffer (no post-processing).
+    pub(super) fn draw(&mut self, scene: &SceneState) {
         self.start_frame(scene);
         let mut f = std::mem::take(&mut self.frame);
         if let Some(r) = f.region() {
             self.shade_rect(&mut f, r);
         }
-        let dirty = f.dirty();
         self.frame = f;
-        dirty
     }
 
     /// Shades the pixels of `s` (inside the frame's region) that are not shaded yet into the
@@ -528,17 +525,18 @@ impl Renderer {
     ) {
         let w = self.w;
         let cw = &view.cw;
-        stats.uniform_pixels += b - a;
         match kind {
             // The buffer holds the background already.
-            TileKind::Flat(BACKGROUND) => {}
+            TileKind::Flat(BACKGROUND) => stats.uniform_pixels += b - a,
             TileKind::Flat(id) => {
+                stats.uniform_pixels += b - a;
                 let colour = self.colour_of(id, 0.0);
                 for px in buf[(v * w + a) * 3..(v * w + b) * 3].chunks_exact_mut(3) {
                     px.copy_from_slice(&colour);
                 }
             }
             TileKind::Capsule(_) => {
+                stats.uniform_pixels += b - a;
                 self.trace(view, c, (a, b), (v, v + 1));
                 for u in a..b {
                     let colour = link_pixel_colour(cw, &c.colours, u, v);
@@ -546,7 +544,6 @@ impl Renderer {
                 }
             }
             TileKind::Mixed(scope) => {
-                stats.uniform_pixels -= b - a;
                 let (i0, _) = cw.columns_around(a);
                 let (_, i1) = cw.columns_around(b - 1);
                 let (j0, j1) = cw.rows_around(v);

@@ -137,6 +137,8 @@ pub struct Renderer {
     buf_all_dirty: bool,
     /// Scratch of the blur and the noise (kept between frames).
     post: post::Scratch,
+    /// The blur's Gaussian kernel (empty without blur), made once.
+    blur_kernel: Arc<[f32]>,
 }
 
 impl Clone for Renderer {
@@ -168,6 +170,7 @@ impl Clone for Renderer {
             buf: Vec::new(),
             buf_all_dirty: false,
             post: post::Scratch::default(),
+            blur_kernel: self.blur_kernel.clone(),
         }
     }
 }
@@ -233,6 +236,7 @@ impl Renderer {
                 ))
             });
         let tile_grid = Arc::new(draw::TileGrid::new(&grid, w, h));
+        let blur_kernel = post::gaussian_kernel(config.blur_sigma_px).into();
         Ok(Self {
             camera: camera.clone(),
             w,
@@ -264,6 +268,7 @@ impl Renderer {
             buf: Vec::new(),
             buf_all_dirty: false,
             post: post::Scratch::default(),
+            blur_kernel,
         })
     }
 

@@ -63,8 +63,12 @@ fn blur_horizontal(
     }
 }
 
-/// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉, normalised.
-fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+/// Gaussian kernel of standard deviation `sigma`, radius ⌈3σ⌉ (at least 1), normalised; empty
+/// (no blur) for σ ≤ 0.
+pub(super) fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    if sigma <= 0.0 {
+        return Vec::new();
+    }
     let r = (3.0 * sigma).ceil().max(1.0) as i64;
     let k: Vec<f64> = (-r..=r)
         .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
@@ -77,10 +81,7 @@ impl Renderer {
     /// Blur, gain, noise and clipping of the whole float buffer: one 16-bit uniform per value
     /// in raster order ([`super::noise`]), the same draws as [`Self::noisy_u8`] makes.
     pub(super) fn post_float(&mut self) {
-        let dirty = self
-            .last_roi
-            .map(|r| r.grow(self.blur_radius(), self.w, self.h));
-        self.blur(dirty);
+        self.blur(self.frame.dirty());
         self.buf_all_dirty = true;
         let gain = self.config.gain as f32;
         match &self.noise {
@@ -129,12 +130,7 @@ impl Renderer {
     /// ([`super::noise::uniform_bytes`]), and marks them finished.
     fn output(&mut self, f: &mut Frame, b: PixelRect, image: &mut RgbImage) {
         let (w, h) = (self.w, self.h);
-        let sigma = self.config.blur_sigma_px;
-        let k = if sigma > 0.0 {
-            gaussian_kernel(sigma)
-        } else {
-            Vec::new()
-        };
+        let k = self.blur_kernel.clone();
         let rad = k.len() / 2;
         let (vr0, vr1) = (b.v0.saturating_sub(rad), (b.v1 + rad).min(h));
         let mut s = std::mem::take(&mut self.post);
@@ -182,12 +178,9 @@ impl Renderer {
         self.post = s;
     }
 
+    /// The blur kernel's radius (px; 0 without blur).
     pub(super) fn blur_radius(&self) -> usize {
-        if self.config.blur_sigma_px > 0.0 {
-            (3.0 * self.config.blur_sigma_px).ceil().max(1.0) as usize
-        } else {
-            0
-        }
+        self.blur_kernel.len() / 2
     }
 
     /// Separable Gaussian blur of `region` (already grown by the kernel radius), clamping at
@@ -195,12 +188,10 @@ impl Renderer {
     /// side (the background there, blurred by the same kernel), the vertical pass reads only
     /// that: contiguous rows, no per-tap clamping inside the image.
     pub(super) fn blur(&mut self, region: Option<PixelRect>) {
-        let sigma = self.config.blur_sigma_px;
-        let Some(r) = region else { return };
-        if sigma <= 0.0 {
+        let Some(r) = region.filter(|_| !self.blur_kernel.is_empty()) else {
             return;
-        }
-        let k = gaussian_kernel(sigma);
+        };
+        let k = self.blur_kernel.clone();
         let rad = k.len() / 2;
         let (w, h) = (self.w, self.h);
         let rw3 = (r.u1 - r.u0) * 3;
