@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use testbed::World;
+use testbed::Models;
 use testbed::bench::{TraceBench, base_scenario, closed_loop, remove_trace_files, temp_trace_path};
 
 fn closed_loop_second(c: &mut Criterion) {
@@ -21,7 +21,7 @@ fn closed_loop_second(c: &mut Criterion) {
     ] {
         g.bench_function(name, |bn| {
             bn.iter_batched(
-                || World::build(base.clone()).expect("building the world"),
+                || Models::build(&base.clone()).expect("building the world"),
                 |world| {
                     let path = trace.then(temp_trace_path);
                     let s = closed_loop(world, 1.0, path.clone(), lyapunov).expect("run");

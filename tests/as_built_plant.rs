@@ -4,7 +4,7 @@
 mod common;
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use testbed::World;
+use testbed::Models;
 use vs_scenario::{AsBuiltSpec, MountedMassSpec};
 
 const SCALES: [f64; 6] = [1.1, 0.9, 1.15, 0.85, 1.1, 0.95];
@@ -21,7 +21,7 @@ fn as_built() -> AsBuiltSpec {
     }
 }
 
-fn worlds() -> (World, World) {
+fn worlds() -> (Models, Models) {
     let root = common::repo();
     let path = vs_scenario::resolve("eth_cam2", &root).unwrap();
     let mut loaded = vs_scenario::load(&path, &root).unwrap();
@@ -30,7 +30,10 @@ fn worlds() -> (World, World) {
     other.scenario.plant.as_built = Some(as_built());
     // No dry friction, which would hold a slightly wrong gravity torque still.
     other.scenario.plant.friction = Some(vec![0.0; 6]);
-    (World::build(loaded).unwrap(), World::build(other).unwrap())
+    (
+        Models::build(&loaded).unwrap(),
+        Models::build(&other).unwrap(),
+    )
 }
 
 #[test]
@@ -52,11 +55,14 @@ fn the_plant_is_the_arm_as_built_and_the_controller_still_reads_the_urdf() {
     assert!(rel > 0.05, "{rel}");
 
     // The controller's estimates, θ̂_d(0) included, are identical bit for bit.
-    assert_eq!(urdf.controller.estimates(), built.controller.estimates());
+    assert_eq!(
+        urdf.controller().unwrap().estimates(),
+        built.controller().unwrap().estimates()
+    );
 
     // The multibody obeys the as-built model: held at q(0) by the as-built gravity torque it
     // stays, held by the URDF's it sags.
-    let q0 = built.loaded.scenario.robot.initial_q.clone();
+    let q0 = built.prior.initial_q.clone();
     let g_built = expected
         .gravity_torques(&q0, &expected.inertial_parameters())
         .unwrap();

@@ -2,7 +2,7 @@
 //!
 //! - The leak test: change the TRUE camera of a shipped scenario (focal lengths × 1.2, principal
 //!   point moved 20 px, a camera file written to a temporary directory) and the controller's
-//!   configuration as the World resolves it (the `controller` entry of `World::resolved`, the
+//!   configuration as the Models resolves it (the `controller` entry of `Models::resolved`, the
 //!   scheme of `vs_scenario::resolve_controller_units`) and its initial estimates θ̂(0) are
 //!   unchanged, bit for bit, while the plant's camera did change.
 //! - No number of any shipped scenario's controller equals (within 0.5 %) a true calibration
@@ -13,7 +13,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use testbed::World;
+use testbed::Models;
 use vs_scenario::SchemeSpec;
 
 /// The scenarios this test holds to the rule: every single-run file under `scenarios/`.
@@ -129,8 +129,8 @@ fn changing_the_true_camera_leaves_the_controller_unchanged_bit_for_bit() {
             serde_json::to_string(&prov_b).unwrap()
         );
 
-        let a = World::build(loaded).unwrap();
-        let b = World::build(other).unwrap();
+        let a = Models::build(&loaded).unwrap();
+        let b = Models::build(&other).unwrap();
         // The plant's camera did change...
         for (key, f) in [("fx", 1.2), ("fy", 1.2)] {
             let (va, vb) = (
@@ -160,7 +160,10 @@ fn changing_the_true_camera_leaves_the_controller_unchanged_bit_for_bit() {
             serde_json::to_string(cb).unwrap(),
             "{stem}: the resolved controller depends on the true camera"
         );
-        let (ea, eb) = (a.controller.estimates(), b.controller.estimates());
+        let (ea, eb) = (
+            a.controller().unwrap().estimates(),
+            b.controller().unwrap().estimates(),
+        );
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
         assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");
@@ -308,8 +311,8 @@ fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_
         });
         other.scenario.plant.as_built = Some(ab);
 
-        let a = World::build(loaded).unwrap();
-        let b = World::build(other).unwrap();
+        let a = Models::build(&loaded).unwrap();
+        let b = Models::build(&other).unwrap();
         // The truth did change...
         assert_ne!(a.truth.theta_d, b.truth.theta_d, "{stem}: θ_d");
         assert_ne!(a.truth.theta_k, b.truth.theta_k, "{stem}: θ_k (features)");
@@ -319,7 +322,10 @@ fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_
             serde_json::to_string(&b.resolved["controller"]).unwrap(),
             "{stem}: the resolved controller depends on the true board or dynamics"
         );
-        let (ea, eb) = (a.controller.estimates(), b.controller.estimates());
+        let (ea, eb) = (
+            a.controller().unwrap().estimates(),
+            b.controller().unwrap().estimates(),
+        );
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
         assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");

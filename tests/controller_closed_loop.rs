@@ -4,12 +4,12 @@
 
 mod common;
 
-use testbed::{RunOptions, World, run};
+use testbed::{Models, RunOptions, run};
 use vs_control::GainSchedule;
 use vs_scenario::SchemeSpec;
 
 /// eth_cam2 reduced to the proof's setting: one feature, regulation to a fixed image point.
-fn world(alpha1: f64, lambda: f64) -> World {
+fn world(alpha1: f64, lambda: f64) -> Models {
     let root = common::repo();
     let mut loaded = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
     let sc = &mut loaded.scenario;
@@ -54,10 +54,10 @@ fn world(alpha1: f64, lambda: f64) -> World {
         // Q̂ᵀK_y sig(Δy)^α1 (NOTES §2) and the K_y term, the finite-time one, fades.
         cfg.psi_d_inv = 0.0;
     }
-    World::build(loaded).unwrap()
+    Models::build(&loaded).unwrap()
 }
 
-fn run_for(world: World, seconds: f64) -> testbed::RunResult {
+fn run_for(world: Models, seconds: f64) -> testbed::RunResult {
     let opts = RunOptions {
         duration: Some(seconds),
         ..RunOptions::default()

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use testbed::study::{GridParam, MonteCarlo, ParallelOptions, SweepSpec, run_parallel, sweep_csv};
-use testbed::{RunOptions, World, run};
+use testbed::{Models, RunOptions, run};
 
 fn noisy_eth_cam2() -> vs_scenario::LoadedScenario {
     let root = common::repo();
@@ -32,7 +32,7 @@ fn same_seed_gives_byte_identical_traces() {
     let mut summaries = Vec::new();
     for p in &paths {
         let r = run(
-            World::build(noisy_eth_cam2()).unwrap(),
+            Models::build(&noisy_eth_cam2()).unwrap(),
             &RunOptions {
                 duration: Some(2.0),
                 trace: Some(p.clone()),
@@ -70,7 +70,7 @@ fn same_seed_gives_byte_identical_traces() {
     other.scenario.seed += 1;
     let p = temp("c.csv");
     run(
-        World::build(other).unwrap(),
+        Models::build(&other).unwrap(),
         &RunOptions {
             duration: Some(2.0),
             trace: Some(p.clone()),

@@ -9,7 +9,7 @@ mod common;
 
 use nalgebra::Point3;
 use testbed::faults::FaultReport;
-use testbed::{RunOptions, RunResult, World, run};
+use testbed::{Models, RunOptions, RunResult, run};
 use vs_plant::{Plant, PlantConfig};
 use vs_scenario::FaultSpec;
 
@@ -18,13 +18,13 @@ const SECONDS: f64 = 5.0;
 /// Fault onset (s): eth_cam2 is below 10 px from about 1.6 s on.
 const ONSET: f64 = 3.0;
 
-fn world(faults: Vec<FaultSpec>) -> World {
+fn world(faults: Vec<FaultSpec>) -> Models {
     let root = common::repo();
     let mut loaded = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
     loaded.scenario.faults = faults;
     // The same checks a scenario file gets (times, joints, magnitudes).
     testbed::study::check(&loaded).unwrap();
-    World::build(loaded).unwrap()
+    Models::build(&loaded).unwrap()
 }
 
 fn run_faults(faults: Vec<FaultSpec>, trace: Option<std::path::PathBuf>) -> RunResult {

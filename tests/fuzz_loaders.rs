@@ -13,7 +13,7 @@
 //! Every mutant goes through the real loaders, each under `catch_unwind`:
 //! - scenarios: `vs_scenario::load` (from a file in a temporary copy of the repository layout, so
 //!   that relative asset paths resolve to copies of `assets/`), `vs_scenario::parse` on the same
-//!   text, `vs_scenario::list`, `testbed::study::Table5::load`, and `testbed::World::build` on
+//!   text, `vs_scenario::list`, `testbed::study::Table5::load`, and `testbed::Models::build` on
 //!   whatever loads (which reads the URDF, camera and board files the mutant names);
 //! - URDF: `RobotModel::from_urdf_file` and `RobotModel::from_urdf_str`.
 //!
@@ -36,6 +36,13 @@ use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vs_robot::{CollisionShape, JointKind, RobotModel};
+
+/// The scenario compiled and its controller built: what a run needs before its first step.
+fn runnable(l: &vs_scenario::LoadedScenario) -> anyhow::Result<testbed::Models> {
+    let m = testbed::Models::build(l)?;
+    m.controller()?;
+    Ok(m)
+}
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -938,19 +945,19 @@ fn scenario_problems(
             }
         }
         if let Some(l) = loaded {
-            match guarded(|| testbed::World::build(l)) {
-                Err(p) => problems.push(format!("World::build panicked: {p}")),
+            match guarded(|| runnable(&l)) {
+                Err(p) => problems.push(format!("Models::build panicked: {p}")),
                 Ok(Err(e)) => {
                     count("build: rejected");
                     let msg = format!("{e:#}");
                     if !msg.contains(&shown) {
-                        problems.push(format!("World::build error does not name the file: {msg}"));
+                        problems.push(format!("Models::build error does not name the file: {msg}"));
                     }
                 }
                 Ok(Ok(w)) => {
                     count("build: accepted");
-                    let ok = w.model.dof() == w.loaded.scenario.robot.initial_q.len()
-                        && w.steps_per_control >= 1
+                    let ok = w.model.dof() == l.scenario.robot.initial_q.len()
+                        && w.rates.steps_per_control >= 1
                         && all_finite(w.truth.theta_d.iter().copied())
                         && w.truth
                             .theta_k
@@ -961,7 +968,7 @@ fn scenario_problems(
                             .iter()
                             .all(|t| all_finite(t.iter().copied()));
                     if !ok {
-                        problems.push("World::build accepted a non-finite world".into());
+                        problems.push("Models::build accepted a non-finite world".into());
                     }
                 }
             }
@@ -1088,7 +1095,7 @@ fn corpus_seeds_behave_as_expected() {
         let result = vs_scenario::load(&path, &root);
         match (name.starts_with("bad_"), result) {
             // Some bad seeds parse and validate but cannot be built (tests/bad_scenarios/).
-            (true, Ok(l)) => match testbed::World::build(l) {
+            (true, Ok(l)) => match runnable(&l) {
                 Ok(_) => panic!("{name}: a bad seed loads and builds"),
                 Err(e) => assert!(
                     format!("{e:#}").contains(&path.display().to_string()),
@@ -1112,7 +1119,7 @@ fn corpus_seeds_behave_as_expected() {
             }
             (false, Err(e)) => panic!("{name}: {e} (refresh the seed from scenarios/)"),
             (false, Ok(l)) => {
-                testbed::World::build(l).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+                runnable(&l).unwrap_or_else(|e| panic!("{name}: {e:#}"));
             }
         }
     }

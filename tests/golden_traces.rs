@@ -13,7 +13,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde_json::{Value, json};
-use testbed::{RunOptions, World, run};
+use testbed::{Models, RunOptions, run};
 
 const BLOCK_ROWS: usize = 1000;
 
@@ -74,7 +74,7 @@ fn trace_of(path: &Path, root: &Path, out: &Path) -> Vec<u8> {
     let loaded = vs_scenario::load(path, root).unwrap();
     let every = trace_every(loaded.scenario.duration);
     let r = run(
-        World::build(loaded).unwrap(),
+        Models::build(&loaded).unwrap(),
         &RunOptions {
             trace: Some(out.to_path_buf()),
             trace_every: every,

@@ -25,7 +25,7 @@
 mod common;
 
 use testbed::sim::{Models, Observer, SimState, StepEvent};
-use testbed::{SimOptions, Simulation, World};
+use testbed::{SimOptions, Simulation};
 use vs_control::{AdaptOn, IbuvsConfig, LawMode, RobustAdaptation};
 use vs_scenario::SchemeSpec;
 
@@ -292,7 +292,7 @@ fn run_long(name: &str, edit: impl FnOnce(&mut IbuvsConfig)) -> Figures {
     else {
         unreachable!()
     };
-    let world = World::build(loaded).unwrap();
+    let world = Models::build(&loaded).unwrap();
     let mut sim = Simulation::new(
         world,
         SimOptions {

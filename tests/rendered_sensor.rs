@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use testbed::rendered::vs_render;
 use testbed::sim::{SimOptions, Simulation};
-use testbed::{RunOptions, Summary, load_world, run};
+use testbed::{RunOptions, Summary, load_models, run};
 
 /// Simulated seconds of each closed-loop run (eth_cam2 and eih_pose1 converge in under 3 s;
 /// the 20 s of `tests/scenarios_converge.rs`).
@@ -19,7 +19,7 @@ const SECONDS: f64 = 20.0;
 
 fn summary(name: &str, seconds: f64) -> Summary {
     let root = common::repo();
-    let world = load_world(name, &root).unwrap();
+    let world = load_models(name, &root).unwrap();
     run(
         world,
         &RunOptions {
@@ -93,7 +93,7 @@ fn eih_pose1_converges_with_the_rendered_sensor() {
 
 fn trace(name: &str, seconds: f64, dir: &Path, file: &str) -> String {
     let out = dir.join(file);
-    let world = load_world(name, &common::repo()).unwrap();
+    let world = load_models(name, &common::repo()).unwrap();
     let r = run(
         world,
         &RunOptions {
@@ -173,7 +173,7 @@ fn same_seed_same_bytes_and_a_fork_continues_identically() {
     // Fork at 0.2 s: the clone's renderer noise stream and tracks continue as the original's.
     let root = common::repo();
     let mut sim = Simulation::new(
-        load_world("rendered/eih_pose1", &root).unwrap(),
+        load_models("rendered/eih_pose1", &root).unwrap(),
         SimOptions {
             duration: Some(0.6),
             ..SimOptions::default()
@@ -194,7 +194,7 @@ fn same_seed_same_bytes_and_a_fork_continues_identically() {
     let (s, f) = (sim.state(), fork.state());
     assert_eq!(s.signals.pixels, f.signals.pixels);
     assert_eq!(s.signals.q, f.signals.q);
-    let (rs, rf) = (s.rendered.as_ref().unwrap(), f.rendered.as_ref().unwrap());
+    let (rs, rf) = (s.camera.rendered().unwrap(), f.camera.rendered().unwrap());
     assert_eq!(rs.frames(), rf.frames());
     assert_eq!(rs.last().unwrap().image(), rf.last().unwrap().image());
 }
@@ -261,8 +261,9 @@ fn bad_sensor_settings_name_the_file_field_and_reason() {
 fn the_rrd_has_the_rendered_image_and_blobs_at_image_every() {
     use vs_recorder::{RerunSink, entity};
     let root = common::repo();
-    let mut world = load_world("rendered/eth_cam2", &root).unwrap();
-    world.loaded.scenario.recording.image_every = 3;
+    let mut loaded = common::loaded("rendered/eth_cam2");
+    loaded.scenario.recording.image_every = 3;
+    let world = testbed::Models::build(&loaded).unwrap();
     let dir = temp_dir("rrd");
     let rrd = dir.join("r.rrd");
     let r = run(
@@ -314,11 +315,11 @@ fn the_rrd_has_the_rendered_image_and_blobs_at_image_every() {
 /// tracked − exact square centroid and its mean (the bias left by blur and noise), pooled over
 /// the four features.
 fn rendered_pixel_noise(n: u64) -> (f64, f64, f64) {
-    let root = common::repo();
-    let world = load_world("rendered/eth_cam2", &root).unwrap();
+    let loaded = common::loaded("rendered/eth_cam2");
+    let world = testbed::Models::build(&loaded).unwrap();
     let rig = world.rig();
-    let config = world.loaded.scenario.sensor.rendered_config();
-    let q = &world.loaded.scenario.robot.initial_q;
+    let config = loaded.scenario.sensor.rendered_config();
+    let q = &loaded.scenario.robot.initial_q;
     let scene = vs_render::SceneState::from_rig(rig, q).unwrap();
     let cfb = scene.camera_from_board();
     let reference: Vec<_> = rig
@@ -358,7 +359,6 @@ fn monte_carlo_rendered_noise_against_the_analytic_sensor_at_the_matching_sigma(
     assert!(mean.abs() < 0.02, "mean {mean}");
 
     // Closed loop: the rendered sensor against the analytic one at that σ, a few seeds each.
-    let root = common::repo();
     // 12 s: the RMS over the last 10 s starts after the 1.6 s transient.
     let seconds = 12.0;
     let mut rows = Vec::new();
@@ -370,13 +370,12 @@ fn monte_carlo_rendered_noise_against_the_analytic_sensor_at_the_matching_sigma(
             } else {
                 "eth_cam2"
             };
-            let mut world = load_world(name, &root).unwrap();
-            world.loaded.scenario.seed = seed;
+            let mut loaded = common::loaded(name);
+            loaded.scenario.seed = seed;
             if !rendered {
-                world.loaded.scenario.sensor.noise_sigma_px = sigma;
+                loaded.scenario.sensor.noise_sigma_px = sigma;
             }
-            // Rebuild: the seed and σ live in the world's sensor.
-            let world = testbed::World::build(world.loaded).unwrap();
+            let world = testbed::Models::build(&loaded).unwrap();
             let s = run(
                 world,
                 &RunOptions {

@@ -65,8 +65,8 @@ fn read_back(rrd: &Path) -> Value {
 #[test]
 fn eth_cam2_rrd_has_the_scene_image_plane_and_series_at_the_recording_rates() {
     let root = common::repo();
-    let world = testbed::load_world("eth_cam2", &root).expect("eth_cam2 builds");
-    let recording = world.loaded.scenario.recording.clone();
+    let world = testbed::load_models("eth_cam2", &root).expect("eth_cam2 builds");
+    let recording = world.recording.clone();
     let links: Vec<String> = world.model.links.iter().map(|l| l.name.clone()).collect();
     assert!(!links.is_empty());
 

@@ -1,7 +1,7 @@
 //! The bad-scenario corpus (`tests/bad_scenarios/`): every file is `scenarios/eth_cam2.toml`
 //! with one thing broken, and `expected.json` says which field the error must name and a
 //! substring of the reason. Each file must be rejected, by `vs_scenario::load` (stage "load") or,
-//! where it parses and validates but cannot be built, by `testbed::World::build` (stage "build"),
+//! where it parses and validates but cannot be built, by `testbed::Models::build` (stage "build"),
 //! with an error that names the file and the field, and without a panic.
 
 mod common;
@@ -49,7 +49,7 @@ fn cases() -> BTreeMap<String, Case> {
 enum Outcome {
     /// `vs_scenario::load` failed.
     Load(ScenarioError),
-    /// Loading succeeded, `World::build` failed (its full context chain).
+    /// Loading succeeded, `Models::build` failed (its full context chain).
     Build(String),
     /// Both succeeded.
     Accepted,
@@ -58,7 +58,8 @@ enum Outcome {
 fn try_scenario(path: &Path, root: &Path) -> Outcome {
     match vs_scenario::load(path, root) {
         Err(e) => Outcome::Load(e),
-        Ok(loaded) => match testbed::World::build(loaded) {
+        Ok(loaded) => match testbed::Models::build(&loaded).and_then(|m| m.controller().map(|_| m))
+        {
             Err(e) => Outcome::Build(format!("{e:#}")),
             Ok(_) => Outcome::Accepted,
         },

@@ -5,7 +5,7 @@
 mod common;
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use testbed::{RunOptions, World, load_world, run};
+use testbed::{Models, RunOptions, run};
 
 const SECONDS: f64 = 20.0;
 
@@ -68,9 +68,9 @@ fn fit_circle(points: &[Point3<f64>]) -> Circle {
 }
 
 fn check(name: &str, eye_in_hand: bool) -> Point3<f64> {
-    let root = common::repo();
-    let world = load_world(name, &root).unwrap();
-    let radius = world.loaded.scenario.trajectory.radius;
+    let loaded = common::loaded(name);
+    let radius = loaded.scenario.trajectory.radius;
+    let world = testbed::Models::build(&loaded).unwrap();
     let r = run(
         world,
         &RunOptions {
@@ -197,7 +197,7 @@ fn summary_does_not_depend_on_keeping_samples() {
             keep_samples,
             ..RunOptions::default()
         };
-        run(World::build(loaded).unwrap(), &opts).unwrap().summary
+        run(Models::build(&loaded).unwrap(), &opts).unwrap().summary
     };
     let (with, without) = (run_with(true), run_with(false));
     println!(

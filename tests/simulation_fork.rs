@@ -8,16 +8,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use testbed::observers::TraceObserver;
-use testbed::{RunOptions, SimOptions, Simulation, StepStatus, World, run};
+use testbed::{Models, RunOptions, SimOptions, Simulation, StepStatus, run};
 
 /// eth_cam2 with pixel noise and dropped frames, so that the sensor's random stream is part of
 /// what a fork must carry.
-fn noisy_eth_cam2() -> World {
+fn noisy_eth_cam2() -> Models {
     let root = common::repo();
     let mut l = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
     l.scenario.sensor.noise_sigma_px = 0.5;
     l.scenario.sensor.drop_probability = 0.1;
-    World::build(l).unwrap()
+    Models::build(&l).unwrap()
 }
 
 fn temp(name: &str) -> PathBuf {

@@ -10,7 +10,7 @@ mod common;
 use anyhow::Result;
 use nalgebra::{DMatrix, DVector};
 use testbed::sim::{Models, Observer, SimState, StepEvent};
-use testbed::{SimOptions, Simulation, World};
+use testbed::{SimOptions, Simulation};
 use vs_robot::RobotModel;
 
 /// (q, q̇, τ held + disturbance) at every physics step.
@@ -89,7 +89,7 @@ fn substeps_against_rk4(scenario: &str) {
         l.scenario.plant.substeps = substeps;
         let arm = l.scenario.plant.armature.clone();
         let dt = l.scenario.plant.dt;
-        let world = World::build(l).unwrap();
+        let world = Models::build(&l).unwrap();
         // The reference is the plant's true model: the URDF as built.
         let model = world.model.clone();
         let mut sim = Simulation::new(

@@ -10,7 +10,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use testbed::watchdog::Stage;
-use testbed::{RunOptions, RunResult, World, run};
+use testbed::{Models, RunOptions, RunResult, run, run_with_controller};
 use vs_control::{ControlError, ControlInput, ControlOutput, Controller, Telemetry};
 
 /// Sabotage starts here (s).
@@ -66,45 +66,31 @@ impl Controller for Saboteur {
     }
 }
 
-fn sabotaged(what: Sabotage) -> World {
+fn sabotaged(what: Sabotage) -> (Models, Box<dyn Controller>) {
     let root = common::repo();
     let mut loaded = vs_scenario::load(&root.join("scenarios/eth_cam2.toml"), &root).unwrap();
     // Unclamped, so that the pumped wrist is not held back by its 20 N·m effort limit.
     loaded.scenario.plant.clamp_to_effort_limits = false;
-    let mut world = World::build(loaded).unwrap();
+    let world = Models::build(&loaded).unwrap();
     let what = match what {
         Sabotage::PumpWrist { .. } => {
             // I6 = H66(q0) + armature6 of the true arm.
             let q0 = world.plant.q();
             let h = world.model.mass_matrix(&q0, &world.truth.theta_d).unwrap();
-            let i6 = h[(5, 5)] + world.loaded.scenario.plant.armature[5];
-            let k = 2.5 * i6 / world.loaded.scenario.plant.dt;
+            let i6 = h[(5, 5)] + world.armature[5];
+            let k = 2.5 * i6 / world.rates.dt;
             println!("wrist: I6 = {i6:.5} kg·m², sampled feedback gain k = {k:.2} N·m·s/rad");
             Sabotage::PumpWrist { k }
         }
         w => w,
     };
-    let inner = std::mem::replace(&mut world.controller, Box::new(Idle));
-    world.controller = Box::new(Saboteur {
+    let inner = world.controller().unwrap();
+    let saboteur = Box::new(Saboteur {
         inner,
         what,
         t: 0.0,
     });
-    world
-}
-
-#[derive(Clone)]
-struct Idle;
-impl Controller for Idle {
-    fn name(&self) -> &str {
-        "idle"
-    }
-    fn update(&mut self, _: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
-        unreachable!()
-    }
-    fn telemetry(&self) -> Telemetry {
-        Telemetry::default()
-    }
+    (world, saboteur)
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -145,8 +131,10 @@ fn check_trace(path: &Path) -> (usize, usize, f64) {
 fn run_sabotaged(what: Sabotage, name: &str) -> (RunResult, (usize, usize, f64)) {
     let dir = temp_dir(name);
     let trace = dir.join("t.csv");
-    let r = run(
-        sabotaged(what),
+    let (models, controller) = sabotaged(what);
+    let r = run_with_controller(
+        models,
+        controller,
         &RunOptions {
             duration: Some(SECONDS),
             trace: Some(trace.clone()),
@@ -222,7 +210,7 @@ fn energy_pumping_wrist_feedback_stops_at_the_energy_stage() {
 #[test]
 fn unsabotaged_run_keeps_its_energy_balance() {
     let root = common::repo();
-    let world = testbed::load_world("eth_cam2", &root).unwrap();
+    let world = testbed::load_models("eth_cam2", &root).unwrap();
     let r = run(
         world,
         &RunOptions {

@@ -24,6 +24,13 @@ pub fn unique_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// The shipped scenario `name` (under `scenarios/`), loaded.
+pub fn loaded(name: &str) -> vs_scenario::LoadedScenario {
+    let root = repo();
+    let path = vs_scenario::resolve(name, &root).expect("a shipped scenario");
+    vs_scenario::load(&path, &root).expect("a shipped scenario loads")
+}
+
 /// The MICO model from `assets/`.
 pub fn mico() -> RobotModel {
     RobotModel::from_urdf_file(repo().join("assets/robots/mico/m1n6s200.urdf"))
@@ -55,7 +62,7 @@ pub fn random_vec(n: usize, scale: f64, rng: &mut ChaCha8Rng) -> Vec<f64> {
 /// eth_cam2 for 0.2 s with `--rerun spawn` and `fallback` as the fallback `.rrd`; the summary
 /// and the wall time of the run (the spawn tests).
 pub fn run_with_spawn(fallback: &std::path::Path) -> (testbed::Summary, std::time::Duration) {
-    let world = testbed::load_world("eth_cam2", &repo()).expect("eth_cam2 builds");
+    let world = testbed::load_models("eth_cam2", &repo()).expect("eth_cam2 builds");
     let options = testbed::RunOptions {
         rerun: vs_recorder::RerunSink::Spawn,
         rerun_fallback: fallback.to_path_buf(),

@@ -504,10 +504,12 @@ impl RustController {
         let ov = crate::overrides::parse(overrides)?;
         let root = testbed::repo_root();
         let loaded = crate::overrides::load(scenario, &root, &ov).map_err(to_py_err)?;
-        let world = testbed::World::build(loaded).map_err(to_py_err)?;
+        let controller = testbed::Models::build(&loaded)
+            .and_then(|m| m.controller())
+            .map_err(to_py_err)?;
         Ok(Self {
-            initial: world.controller.clone(),
-            inner: world.controller,
+            initial: controller.clone(),
+            inner: controller,
         })
     }
 

@@ -10,8 +10,8 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use testbed::run::{CliRun, RerunMode};
-use testbed::setup::ControllerPrior;
-use testbed::{StepStatus, Summary, World};
+use testbed::{Models, StepStatus, Summary};
+use vs_control::Controller;
 use vs_scenario::LoadedScenario;
 
 use crate::controller::{
@@ -58,23 +58,21 @@ fn status_name(s: StepStatus) -> &'static str {
 }
 
 impl Simulation {
-    /// A fresh simulation of `self.loaded` with the drive and observers asked for.
+    /// A fresh simulation of `models` with the drive and observers asked for: the scenario's
+    /// controller comes from the testbed's controller factory, as in the CLI.
     fn build(
         py: Python<'_>,
-        loaded: &LoadedScenario,
+        models: Models,
         root: &std::path::Path,
         cli: &CliRun,
         drive: &Drive,
         kinematics: &Py<Kinematics>,
         trace_every: Option<usize>,
     ) -> PyResult<(testbed::Simulation, Option<Py<PyAny>>)> {
-        let mut world = World::build(loaded.clone()).map_err(to_py_err)?;
         let mut obj = None;
-        match drive {
-            Drive::Scenario => {}
-            Drive::External(tau) => {
-                world.controller = Box::new(HeldTorque { tau: tau.clone() });
-            }
+        let controller: Box<dyn Controller> = match drive {
+            Drive::Scenario => models.controller().map_err(to_py_err)?,
+            Drive::External(tau) => Box::new(HeldTorque { tau: tau.clone() }),
             Drive::Python(c) => {
                 let c = c.bind(py);
                 // An object with `update` is the controller; a class or anything else callable
@@ -91,12 +89,13 @@ impl Simulation {
                 };
                 let wrapped = PyController::new(&controller)?;
                 obj = Some(wrapped.object().clone_ref(py));
-                world.controller = Box::new(wrapped);
+                Box::new(wrapped)
             }
-        }
+        };
         let stop = Arc::new(AtomicBool::new(false));
-        let options = cli.options(&world.name, root, stop).map_err(to_py_err)?;
-        let mut sim = testbed::run::simulation(world, &options).map_err(to_py_err)?;
+        let options = cli.options(&models.name, root, stop).map_err(to_py_err)?;
+        let mut sim = testbed::run::simulation_with_controller(models, controller, &options)
+            .map_err(to_py_err)?;
         if let Some(every) = trace_every {
             let buffer = TraceBuffer::new(every, sim.models());
             sim.observe(buffer);
@@ -194,10 +193,10 @@ impl Simulation {
                 Err(_) => Drive::Python(c.clone().unbind()),
             },
         };
-        let prior = ControllerPrior::of(&loaded).map_err(to_py_err)?;
-        let kinematics = Py::new(py, Kinematics::new(prior))?;
+        let models = Models::build(&loaded).map_err(to_py_err)?;
+        let kinematics = Py::new(py, Kinematics::new(models.prior.clone()))?;
         let (sim, controller_obj) =
-            Self::build(py, &loaded, &root, &cli, &drive, &kinematics, trace_every)?;
+            Self::build(py, models, &root, &cli, &drive, &kinematics, trace_every)?;
         Ok(Self {
             loaded,
             root,
@@ -230,9 +229,10 @@ impl Simulation {
         {
             t.iter_mut().for_each(|x| *x = 0.0);
         }
+        let models = Models::build(&self.loaded).map_err(to_py_err)?;
         let (sim, obj) = Self::build(
             py,
-            &self.loaded,
+            models,
             &self.root,
             &self.cli,
             &self.drive,
@@ -412,7 +412,7 @@ impl Simulation {
     #[getter]
     fn rates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let m = self.sim.models();
-        let sc = &m.loaded.scenario;
+        let sc = &self.loaded.scenario;
         let d = PyDict::new(py);
         d.set_item("dt", m.rates.dt)?;
         d.set_item("steps_per_control", m.rates.steps_per_control)?;

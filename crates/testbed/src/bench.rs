@@ -18,8 +18,7 @@ use vs_vision::{CameraSensor, OcclusionScene};
 
 pub use crate::run::{PLANT_STAGE, RecordedInput, STAGES, StageTimes};
 use crate::run::{RunOptions, Summary, run};
-use crate::setup::World;
-use crate::sim::{SimOptions, Simulation};
+use crate::sim::{Models, SimOptions, Simulation};
 
 /// The scenario every benchmark runs.
 pub const BENCH_SCENARIO: &str = "eth_cam2";
@@ -30,11 +29,11 @@ pub fn base_scenario(root: &Path) -> Result<LoadedScenario> {
     Ok(vs_scenario::load(&path, root)?)
 }
 
-/// Builds a world from `loaded` after `edit` changes its scenario.
-pub fn world_with(loaded: &LoadedScenario, edit: impl FnOnce(&mut Scenario)) -> Result<World> {
+/// Compiles `loaded` after `edit` changes its scenario.
+pub fn models_with(loaded: &LoadedScenario, edit: impl FnOnce(&mut Scenario)) -> Result<Models> {
     let mut l = loaded.clone();
     edit(&mut l.scenario);
-    World::build(l)
+    Models::build(&l)
 }
 
 /// Run options for a benchmark run: Rerun off, the trace where asked.
@@ -54,7 +53,7 @@ pub fn bench_run_options(duration: f64, trace: Option<PathBuf>, lyapunov: bool) 
 
 /// Runs `world` closed-loop for `duration` s with Rerun off.
 pub fn closed_loop(
-    world: World,
+    world: Models,
     duration: f64,
     trace: Option<PathBuf>,
     lyapunov: bool,
@@ -82,7 +81,7 @@ pub fn remove_trace_files(path: &Path) {
 /// The first `seconds` of eth_cam2's closed loop, recorded (the inputs the controller benches
 /// replay).
 pub fn record_inputs(loaded: &LoadedScenario, seconds: f64) -> Result<Vec<RecordedInput>> {
-    let world = World::build(loaded.clone())?;
+    let world = Models::build(loaded)?;
     let options = RunOptions {
         record_inputs: true,
         ..bench_run_options(seconds, None, false)
@@ -93,7 +92,7 @@ pub fn record_inputs(loaded: &LoadedScenario, seconds: f64) -> Result<Vec<Record
 /// `seconds` of `loaded`'s closed loop through [`run`] with its profiler on, trace and Rerun off,
 /// the Lyapunov check as the CLI runs it (at the series rate) when `lyapunov`.
 pub fn profiled_loop(loaded: &LoadedScenario, seconds: f64, lyapunov: bool) -> Result<StageTimes> {
-    let world = World::build(loaded.clone())?;
+    let world = Models::build(loaded)?;
     let options = RunOptions {
         profile: true,
         lyapunov_every: 0,
@@ -119,8 +118,8 @@ pub struct PlantBench {
 impl PlantBench {
     /// The benchmark scenario's plant with `substeps`.
     pub fn new(loaded: &LoadedScenario, substeps: usize) -> Result<Self> {
-        let world = world_with(loaded, |s| s.plant.substeps = substeps)?;
-        let q0 = world.loaded.scenario.robot.initial_q.clone();
+        let world = models_with(loaded, |s| s.plant.substeps = substeps)?;
+        let q0 = world.prior.initial_q.clone();
         let dq0 = vec![0.0; q0.len()];
         let tau = world
             .model
@@ -163,11 +162,11 @@ pub struct CameraBench {
 impl CameraBench {
     /// The benchmark scenario's camera over the recorded configurations.
     pub fn new(loaded: &LoadedScenario, inputs: &[RecordedInput]) -> Result<Self> {
-        let world = World::build(loaded.clone())?;
+        let world = Models::build(loaded)?;
         let period = 1.0 / world.sensor.config().frame_rate_hz;
         let mut qs: Vec<Vec<f64>> = inputs.iter().map(|r| r.q.clone()).collect();
         if qs.is_empty() {
-            qs.push(world.loaded.scenario.robot.initial_q.clone());
+            qs.push(world.prior.initial_q.clone());
         }
         Ok(Self {
             scene: world.scene,
@@ -281,7 +280,7 @@ impl ControllerBench {
             return Err(anyhow!("no recorded inputs to replay"));
         }
         let loaded = kind.scenario(base)?;
-        let controller = World::build(loaded.clone())?.controller;
+        let controller = Models::build(&loaded)?.controller()?;
         Ok(Self {
             loaded,
             controller,
@@ -297,7 +296,7 @@ impl ControllerBench {
 
     /// A fresh controller at the start of the recording (not part of the timed work).
     pub fn restart(&mut self) -> Result<()> {
-        self.controller = World::build(self.loaded.clone())?.controller;
+        self.controller = Models::build(&self.loaded)?.controller()?;
         self.i = 0;
         Ok(())
     }
@@ -327,7 +326,7 @@ pub struct TraceBench {
 impl TraceBench {
     /// A trace in a temporary file (removed on drop).
     pub fn new(loaded: &LoadedScenario) -> Result<Self> {
-        let mut sim = Simulation::new(World::build(loaded.clone())?, SimOptions::default())?;
+        let mut sim = Simulation::new(Models::build(loaded)?, SimOptions::default())?;
         sim.run_until(1.0)?;
         let cols = crate::observers::trace_columns_of(sim.models());
         let path = temp_trace_path();
@@ -453,7 +452,7 @@ pub fn rendered_frame_timing(
     inputs: &[RecordedInput],
     frames: usize,
 ) -> Result<vs_render::FrameTiming> {
-    let world = World::build(loaded.clone())?;
+    let world = Models::build(loaded)?;
     let rig = world.rig();
     let config = loaded.scenario.sensor.rendered_config();
     let mut sensor = vs_render::RenderedSensor::from_rig(&config, rig, loaded.scenario.seed)
@@ -544,7 +543,7 @@ fn component_timings(
             "both as the loop takes them (drawn where tracked)",
             (t.frames as u64, us(t.measure_us)),
         );
-        let cam = World::build(rendered.clone())?;
+        let cam = Models::build(&rendered)?;
         let b = vs_render::bench_trajectory(cam.rig().camera(), cam.rig().board(), frames)
             .map_err(|e| anyhow!("{e}"))?;
         let us = |v: f64| Duration::from_secs_f64(v * 1e-6 * b.frames as f64);
@@ -590,7 +589,7 @@ fn closed_loop_rates(
         let start = Instant::now();
         let (mut sim, mut wall) = (0.0, 0.0);
         while sim == 0.0 || start.elapsed().as_secs_f64() < seconds {
-            let world = World::build(loaded.clone())?;
+            let world = Models::build(loaded)?;
             let path = trace.then(temp_trace_path);
             let s = closed_loop(world, 1.0, path.clone(), lyapunov)?;
             if let Some(p) = &path {

@@ -20,8 +20,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
-pub use run::{RunOptions, RunResult, Sample, Summary, run};
-pub use setup::World;
+pub use run::{RunOptions, RunResult, Sample, Summary, run, run_with_controller};
 pub use sim::{Models, SimOptions, SimState, Simulation, StepStatus};
 
 /// The repository root: `$IBUVS_ROOT`, else the directory holding `scenarios/` at or above the
@@ -43,9 +42,7 @@ pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-/// Loads a scenario by name or path and builds its world.
-pub fn load_world(name_or_path: &str, root: &Path) -> Result<World> {
-    let path = vs_scenario::resolve(name_or_path, root)?;
-    let loaded = vs_scenario::load(&path, root)?;
-    World::build(loaded)
+/// Loads a scenario by name or path and compiles its models ([`Models::load`]).
+pub fn load_models(name_or_path: &str, root: &Path) -> Result<Models> {
+    Models::load(name_or_path, root)
 }

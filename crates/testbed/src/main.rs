@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::{Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use testbed::run::{CliRun, RerunMode};
-use testbed::{load_world, repo_root, run};
+use testbed::{load_models, repo_root, run};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -231,7 +231,7 @@ fn real_main() -> Result<i32> {
 /// three cases.
 fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
     check_output_paths(args)?;
-    let world = load_world(name, root)?;
+    let world = load_models(name, root)?;
     let mode = match args.rerun {
         Viewer::Spawn => RerunMode::Spawn,
         Viewer::Connect => RerunMode::Connect,

@@ -72,7 +72,7 @@ pub fn rendered_trace_columns(nf: usize) -> Vec<String> {
 pub fn trace_columns_of(models: &Models) -> Vec<String> {
     let nf = models.feature_count();
     let mut c = trace_columns(nf);
-    if models.loaded.scenario.sensor.kind == vs_scenario::SensorKind::Rendered {
+    if models.rendered.is_some() {
         c.extend(rendered_trace_columns(nf));
     }
     c
@@ -129,7 +129,7 @@ pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) 
     let angles = jacobian_angles(models, state);
     row.push(angles.as_ref().map(|a| a.matrix_angle));
     row.push(angles.as_ref().map(|a| a.largest_principal_angle));
-    if let Some(cam) = &state.rendered {
+    if let Some(cam) = state.camera.rendered() {
         let last = cam.last();
         for i in 0..models.feature_count() {
             let tracked = last.and_then(|f| f.tracked.get(i)?.centroid);
@@ -220,11 +220,11 @@ impl RerunObserver {
     ) -> Result<(Self, Vec<String>)> {
         let (recorder, notice) =
             RerunRecorder::new(sink, &format!("ibuvs_testbed/{}", models.name), fallback)?;
-        let rec = &models.loaded.scenario.recording;
+        let rec = &models.recording;
         let mut notices: Vec<String> = notice.into_iter().collect();
         let meshes = if recorder.is_enabled() {
-            let urdf = models.loaded.asset(&models.loaded.scenario.robot.urdf);
-            let (meshes, notice) = crate::meshes::link_meshes(&models.model, &urdf, mesh_path);
+            let urdf = &models.urdf;
+            let (meshes, notice) = crate::meshes::link_meshes(&models.model, urdf, mesh_path);
             notices.extend(notice);
             meshes
         } else {
@@ -332,10 +332,10 @@ impl RerunObserver {
     /// The rendered camera's frame just captured, every `recording.image_every`-th, with the
     /// tracker's blobs (issue 14); nothing for the analytic camera.
     fn camera_image(&mut self, models: &Models, state: &SimState) -> Result<()> {
-        let every = u64::from(models.loaded.scenario.recording.image_every);
+        let every = u64::from(models.recording.image_every);
         let (Some(rec), Some(frame)) = (
             self.recorder.as_mut(),
-            state.rendered.as_ref().and_then(|c| c.last()),
+            state.camera.rendered().and_then(|c| c.last()),
         ) else {
             return Ok(());
         };
@@ -519,7 +519,7 @@ pub fn static_scene(models: &Models, meshes: &[Vec<LinkMesh>]) -> StaticScene {
     let board = rig.board();
     let cam = rig.camera();
     // Desired image paths: one period of the circle, sampled.
-    let period = models.loaded.scenario.trajectory.period;
+    let period = models.trajectory.period();
     let samples: Vec<DesiredSample> = (0..120)
         .map(|k| models.trajectory.sample(rig, period * k as f64 / 120.0))
         .collect();

@@ -10,13 +10,13 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Result, bail};
+use vs_control::Controller;
 use vs_recorder::RerunSink;
 
 use crate::observers::{InputRecorder, RerunObserver, SampleObserver, TraceObserver};
 pub use crate::observers::{RecordedInput, Sample, trace_columns};
-use crate::setup::World;
 pub use crate::sim::{CONVERGENCE_PX, PLANT_STAGE, STAGES, StageTimes};
-use crate::sim::{SimOptions, Simulation};
+use crate::sim::{Models, SimOptions, Simulation};
 pub use crate::summary::{JointLimitSummary, LimitSummary, Summary};
 
 /// What to record and when to stop.
@@ -181,9 +181,20 @@ pub struct RunResult {
     pub inputs: Vec<RecordedInput>,
 }
 
-/// A simulation of `world` with the observers `options` asks for attached.
-pub fn simulation(world: World, options: &RunOptions) -> Result<Simulation> {
-    let mut sim = Simulation::new(world, options.sim_options())?;
+/// A simulation of `models` with the scenario's controller and the observers `options` asks
+/// for attached.
+pub fn simulation(models: Models, options: &RunOptions) -> Result<Simulation> {
+    let controller = models.controller()?;
+    simulation_with_controller(models, controller, options)
+}
+
+/// [`simulation`] with another controller.
+pub fn simulation_with_controller(
+    models: Models,
+    controller: Box<dyn Controller>,
+    options: &RunOptions,
+) -> Result<Simulation> {
+    let mut sim = Simulation::with_controller(models, controller, options.sim_options())?;
     let models = sim.models().clone();
     if let Some(path) = &options.trace {
         sim.observe(TraceObserver::create(path, options.trace_every, &models)?);
@@ -208,9 +219,20 @@ pub fn simulation(world: World, options: &RunOptions) -> Result<Simulation> {
     Ok(sim)
 }
 
-/// Runs a world to its end (or until `options.stop` is set), recording as asked.
-pub fn run(world: World, options: &RunOptions) -> Result<RunResult> {
-    let mut sim = simulation(world, options)?;
+/// Runs `models` with the scenario's controller to the end (or until `options.stop` is set),
+/// recording as asked.
+pub fn run(models: Models, options: &RunOptions) -> Result<RunResult> {
+    let controller = models.controller()?;
+    run_with_controller(models, controller, options)
+}
+
+/// [`run`] with another controller.
+pub fn run_with_controller(
+    models: Models,
+    controller: Box<dyn Controller>,
+    options: &RunOptions,
+) -> Result<RunResult> {
+    let mut sim = simulation_with_controller(models, controller, options)?;
     sim.run_to_end()?;
     let summary = sim.finish()?;
     Ok(RunResult {

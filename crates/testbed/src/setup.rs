@@ -17,6 +17,8 @@ use vs_vision::{
     rotation_from_rows,
 };
 
+use crate::rendered::RenderedCamera;
+use crate::sim::{Models, Rates};
 use crate::trajectory::CircleTrajectory;
 
 /// The plant-side truth an evaluator needs (Lyapunov function, depth plots); never given to the
@@ -29,40 +31,6 @@ pub struct Truth {
     pub theta_k: Vec<nalgebra::SVector<f64, P1>>,
     /// θ_z,i.
     pub theta_z: Vec<nalgebra::SVector<f64, P2>>,
-}
-
-/// Everything a run needs, built from one scenario.
-pub struct World {
-    /// Scenario name (file stem).
-    pub name: String,
-    /// The scenario as loaded.
-    pub loaded: LoadedScenario,
-    /// The plant's true robot model: the URDF as built (`plant.as_built`: link masses, bodies
-    /// mounted on the tool). Its kinematics are the URDF's, which the controller reads; its
-    /// inertials are the truth, which it never does.
-    pub model: RobotModel,
-    /// The rapier multibody.
-    pub plant: Plant,
-    /// True rig with occluders.
-    pub scene: OcclusionScene,
-    /// The scenario's static boxes (also inside `scene`), for the viewer.
-    pub obstacles: Vec<BoxObstacle>,
-    /// Frame rate, latency, noise.
-    pub sensor: CameraSensor,
-    /// Observe at every control update instead of at the frame rate.
-    pub continuous_camera: bool,
-    /// The controller.
-    pub controller: Box<dyn Controller>,
-    /// Plant truth for evaluation.
-    pub truth: Truth,
-    /// Desired trajectory.
-    pub trajectory: CircleTrajectory,
-    /// Physics steps per control update.
-    pub steps_per_control: usize,
-    /// The fully resolved scenario (every default filled in), for the trace's JSON.
-    pub resolved: serde_json::Value,
-    /// Things done to the input worth saying (re-orthonormalised rotations).
-    pub notes: Vec<String>,
 }
 
 /// A scenario's 3×4 transform as an isometry, its rotation re-orthonormalised if needed (then
@@ -346,8 +314,9 @@ pub fn prior_image_jacobian(
 /// What a controller of a scenario may know besides its inputs, for controllers built outside
 /// the testbed (the Python package's): the robot's kinematic model, the camera mounting kind,
 /// the prior rig (believed intrinsics, placement, features: `controller.prior`) and the dynamics
-/// prior θ̂_d(0) = `controller.prior.dynamics_scale` × θ_d of the URDF, exactly what
-/// [`World::build`] gives the shipped controllers. Nothing of the true camera or board.
+/// prior θ̂_d(0) = `controller.prior.dynamics_scale` × θ_d of the URDF, exactly what the
+/// shipped controllers are built from ([`Models::controller`]). Nothing of the true camera or
+/// board.
 #[derive(Clone, Debug)]
 pub struct ControllerPrior {
     /// The kinematic model (URDF).
@@ -360,33 +329,11 @@ pub struct ControllerPrior {
     pub theta_d0: DVector<f64>,
     /// Control rate (Hz).
     pub rate_hz: f64,
+    /// q(0), where the Broyden baseline takes its J0.
+    pub initial_q: Vec<f64>,
 }
 
 impl ControllerPrior {
-    /// The prior of a loaded scenario; errors name the file and field.
-    pub fn of(loaded: &LoadedScenario) -> Result<Self> {
-        let file = loaded.path.display().to_string();
-        let sc = &loaded.scenario;
-        let model = RobotModel::from_urdf_file(loaded.asset(&sc.robot.urdf))
-            .with_context(|| format!("{file}: field `robot.urdf`"))?;
-        // The true files give only what the prior keeps of them: the image size, the number of
-        // features, their names and colours (see `believed_rig`).
-        let camera = Camera::from_toml_file(loaded.asset(&sc.camera.file))
-            .with_context(|| format!("{file}: field `camera.file`"))?;
-        let board = Board::from_toml_file(loaded.asset(&sc.board.file))
-            .with_context(|| format!("{file}: field `board.file`"))?;
-        let rig = believed_rig(sc, &model, (&camera, &board), &file, &mut Vec::new())?;
-        let mounting = camera_mounting(sc.mounting.kind);
-        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
-        Ok(Self {
-            model,
-            mounting,
-            rig,
-            theta_d0,
-            rate_hz: sc.controller.rate_hz,
-        })
-    }
-
     /// [`prior_image_jacobian`] at `q`.
     pub fn image_jacobian(&self, q: &[f64]) -> Result<nalgebra::DMatrix<f64>> {
         prior_image_jacobian(&self.rig, self.mounting, q)
@@ -398,46 +345,42 @@ impl ControllerPrior {
     }
 }
 
-/// The controller of `scheme`, started from the prior (IBUVS, Broyden) or from the true
-/// calibration (the calibrated baseline).
-fn build_controller(
-    scheme: &SchemeSpec,
-    (sc, model, kind): (&Scenario, &RobotModel, CameraMounting),
-    prior_rig: &Rig,
-    (camera, mounting): (&Camera, &Mounting),
-    theta_d0: DVector<f64>,
-    file: &str,
-) -> Result<Box<dyn Controller>> {
-    let controller: Box<dyn Controller> = match scheme {
+/// The controller factory: the controller of the scheme of `m`, started from its prior (IBUVS,
+/// Broyden) or, for the calibrated baseline alone, from the true calibration.
+pub fn build_controller(m: &Models) -> Result<Box<dyn Controller>> {
+    let p = &m.prior;
+    let file = m.scenario_file.display();
+    let field = || format!("{file}: field `controller.scheme`");
+    let theta_d0 = p.theta_d0.clone();
+    let controller: Box<dyn Controller> = match &m.scheme {
         SchemeSpec::Ibuvs(cfg) => {
-            let (theta_k0, theta_z0) = rig_parameters(prior_rig);
+            let (theta_k0, theta_z0) = rig_parameters(&p.rig);
             let init = InitialEstimates {
                 theta_d: theta_d0,
                 theta_k: theta_k0,
                 theta_z: theta_z0,
             };
             Box::new(
-                Ibuvs::new(model.clone(), kind, cfg.clone(), init)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                Ibuvs::new(p.model.clone(), p.mounting, cfg.clone(), init).with_context(field)?,
             )
         }
         SchemeSpec::CalibratedIbvs(cfg) => {
+            let camera = m.rig().camera();
             let calib = Calibration {
                 intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
-                mounting: kind,
-                camera_from_mount: mounting.fixed,
+                mounting: p.mounting,
+                camera_from_mount: m.rig().mounting().fixed,
             };
             Box::new(
-                CalibratedIbvs::new(model.clone(), calib, cfg.clone(), theta_d0)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                CalibratedIbvs::new(p.model.clone(), calib, cfg.clone(), theta_d0)
+                    .with_context(field)?,
             )
         }
         SchemeSpec::Broyden(cfg) => {
             // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
-            let j0 = prior_image_jacobian(prior_rig, kind, &sc.robot.initial_q)?;
+            let j0 = p.image_jacobian(&p.initial_q)?;
             Box::new(
-                BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
+                BroydenIbvs::new(p.model.clone(), cfg.clone(), j0, theta_d0).with_context(field)?,
             )
         }
     };
@@ -479,11 +422,13 @@ fn mounting_json(
     })
 }
 
-impl World {
-    /// Builds the world of a loaded scenario.
-    pub fn build(loaded: LoadedScenario) -> Result<Self> {
+impl Models {
+    /// Compiles a loaded scenario into the models of its runs: every file read, every
+    /// section turned into its typed model once (errors name the file and field); nothing of
+    /// the scenario is read after this.
+    pub fn build(loaded: &LoadedScenario) -> Result<Self> {
         let file = loaded.path.display().to_string();
-        let sc = loaded.scenario.clone();
+        let sc = &loaded.scenario;
         let name = loaded
             .path
             .file_stem()
@@ -512,19 +457,19 @@ impl World {
         )
         .with_context(|| file.clone())?;
         let rig = Rig::new(model.clone(), camera.clone(), board.clone(), mounting);
-        let obstacles = obstacles_of(&sc, &file, &mut notes)?;
+        let obstacles = obstacles_of(sc, &file, &mut notes)?;
         let scene = OcclusionScene::new(rig.clone(), obstacles.clone());
 
         // The plant is the arm as built; the controller reads the URDF (`model`) alone.
-        let true_model = as_built_model(&sc, &model, &file)?;
-        let plant = initial_plant(&sc, &true_model, &file)?;
+        let true_model = as_built_model(sc, &model, &file)?;
+        let plant = initial_plant(sc, &true_model, &file)?;
 
         let continuous = sc.sensor.continuous;
-        let sensor_cfg = sensor_config(&sc);
+        let sensor_cfg = sensor_config(sc);
         let sensor = CameraSensor::new(sensor_cfg, sc.seed)
             .with_context(|| format!("{file}: field `sensor`"))?;
 
-        let trajectory = desired_trajectory(&sc, &model, &rig, &file)?;
+        let trajectory = desired_trajectory(sc, &model, &rig, &file)?;
 
         // Truth, for evaluation only.
         let (theta_k, theta_z) = rig_parameters(&rig);
@@ -534,72 +479,135 @@ impl World {
             theta_z,
         };
 
-        let prior_rig = believed_rig(&sc, &model, (&camera, &board), &file, &mut notes)?;
-        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
+        let prior_rig = believed_rig(sc, &model, (&camera, &board), &file, &mut notes)?;
         let kind = camera_mounting(sc.mounting.kind);
+        let prior = ControllerPrior {
+            theta_d0: model.inertial_parameters() * sc.controller.prior.dynamics_scale,
+            model: model.clone(),
+            mounting: kind,
+            rig: prior_rig,
+            rate_hz: sc.controller.rate_hz,
+            initial_q: sc.robot.initial_q.clone(),
+        };
         // The controller's units come from its own prior (or an explicit number), never from
         // the true camera: the resolver sees only the controller spec.
         let (scheme, unit_provenance) = vs_scenario::resolve_controller_units(&sc.controller)
             .map_err(|e| anyhow!("{file}: {e}"))?;
-        let controller = build_controller(
-            &scheme,
-            (&sc, &model, kind),
-            &prior_rig,
-            (&camera, &mounting),
-            theta_d0,
-            &file,
-        )?;
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
+        let rates = Rates {
+            dt: sc.plant.dt,
+            steps_per_control: steps_per_control as u64,
+            continuous_camera: continuous,
+            control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
+        };
+        crate::faults::check(&sc.faults, n, rig.feature_count()).with_context(|| file.clone())?;
 
-        let resolved = json!({
-            "testbed_version": env!("CARGO_PKG_VERSION"),
-            "scenario_file": loaded.path.display().to_string(),
-            "scenario": serde_json::to_value(&sc)?,
-            "robot": robot_json(&urdf, &model, &true_model),
-            "camera": camera_json(&camera),
-            "board": board_json(&board),
-            "mounting": mounting_json(sc.mounting.kind, &mounting, kind, &rig),
-            "sensor": {
-                "frame_rate_hz": sensor_cfg.frame_rate_hz, "latency_frames": sensor_cfg.latency_frames,
-                "noise_sigma_px": sensor_cfg.noise_sigma_px, "quantise": sensor_cfg.quantise,
-                "drop_probability": sensor_cfg.drop_probability, "continuous": continuous,
-            },
-            "rates": {
-                "physics_dt_s": sc.plant.dt, "substeps": sc.plant.substeps,
-                "control_rate_hz": sc.controller.rate_hz, "steps_per_control": steps_per_control,
-            },
-            "controller": {
-                "scheme_as_run": serde_json::to_value(&scheme)?,
-                "units": unit_provenance,
-                "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario",
-                "parameters": parameter_provenance(&scheme),
-            },
-            "seed": sc.seed,
-            "duration_s": sc.duration,
-            "notes": notes,
-        });
+        let mut resolved = resolved_json(
+            loaded,
+            (&urdf, &model, &true_model),
+            (&camera, &board, &mounting, &rig),
+            (&sensor_cfg, steps_per_control),
+            (&scheme, unit_provenance),
+            &notes,
+        )?;
+        let rendered = rendered_camera(sc, &rig, &file, &mut resolved)?;
         Ok(Self {
             name,
-            loaded,
+            scenario_file: loaded.path.clone(),
+            duration: sc.duration,
             model: true_model,
+            urdf,
+            armature: sc.plant.armature.clone(),
             plant,
             scene,
             obstacles,
             sensor,
-            continuous_camera: continuous,
-            controller,
+            rendered,
+            prior,
+            scheme,
             truth,
             trajectory,
-            steps_per_control,
+            rates,
+            faults: sc.faults.clone(),
+            watchdog: sc.watchdog.clone(),
+            recording: sc.recording.clone(),
             resolved,
             notes,
         })
     }
 
-    /// The true rig.
-    pub fn rig(&self) -> &Rig {
-        self.scene.rig()
+    /// Loads a scenario by name or path (under `root`) and compiles it.
+    pub fn load(name_or_path: &str, root: &std::path::Path) -> Result<Self> {
+        let path = vs_scenario::resolve(name_or_path, root)?;
+        Self::build(&vs_scenario::load(&path, root)?)
     }
+}
+
+/// The fully resolved scenario (every default filled in, the files' contents, the controller's
+/// units and parameters with their sources), for the trace's JSON.
+fn resolved_json(
+    loaded: &LoadedScenario,
+    (urdf, model, true_model): (&std::path::Path, &RobotModel, &RobotModel),
+    (camera, board, mounting, rig): (&Camera, &Board, &Mounting, &Rig),
+    (sensor_cfg, steps_per_control): (&SensorConfig, usize),
+    (scheme, unit_provenance): (&SchemeSpec, Vec<vs_scenario::UnitProvenance>),
+    notes: &[String],
+) -> Result<serde_json::Value> {
+    let sc = &loaded.scenario;
+    let continuous = sc.sensor.continuous;
+    let kind = camera_mounting(sc.mounting.kind);
+    Ok(json!({
+        "testbed_version": env!("CARGO_PKG_VERSION"),
+        "scenario_file": loaded.path.display().to_string(),
+        "scenario": serde_json::to_value(sc)?,
+        "robot": robot_json(urdf, model, true_model),
+        "camera": camera_json(camera),
+        "board": board_json(board),
+        "mounting": mounting_json(sc.mounting.kind, mounting, kind, rig),
+        "sensor": {
+            "frame_rate_hz": sensor_cfg.frame_rate_hz, "latency_frames": sensor_cfg.latency_frames,
+            "noise_sigma_px": sensor_cfg.noise_sigma_px, "quantise": sensor_cfg.quantise,
+            "drop_probability": sensor_cfg.drop_probability, "continuous": continuous,
+        },
+        "rates": {
+            "physics_dt_s": sc.plant.dt, "substeps": sc.plant.substeps,
+            "control_rate_hz": sc.controller.rate_hz, "steps_per_control": steps_per_control,
+        },
+        "controller": {
+            "scheme_as_run": serde_json::to_value(scheme)?,
+            "units": unit_provenance,
+            "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario",
+            "parameters": parameter_provenance(scheme),
+        },
+        "seed": sc.seed,
+        "duration_s": sc.duration,
+        "notes": notes,
+    }))
+}
+
+/// With `sensor.kind = "rendered"`: the rendered camera of the true rig at the start, and its
+/// every setting into the resolved scenario.
+fn rendered_camera(
+    sc: &Scenario,
+    rig: &Rig,
+    file: &str,
+    resolved: &mut serde_json::Value,
+) -> Result<Option<RenderedCamera>> {
+    if sc.sensor.kind != vs_scenario::SensorKind::Rendered {
+        return Ok(None);
+    }
+    let config = sc.sensor.rendered_config();
+    let camera = RenderedCamera::new(&config, rig, sc.seed)
+        .with_context(|| format!("{file}: field `sensor`"))?;
+    if let Some(obj) = resolved.get_mut("sensor").and_then(|v| v.as_object_mut()) {
+        obj.insert("kind".into(), json!("rendered"));
+        obj.insert("rendered".into(), serde_json::to_value(&config)?);
+        obj.insert(
+            "render_seed".into(),
+            json!(sc.seed ^ crate::rendered::RENDER_STREAM),
+        );
+    }
+    Ok(Some(camera))
 }
 
 /// Every other IBUVS parameter that has a physical unit, with its value, unit and source (all

@@ -18,6 +18,7 @@ pub struct CircleTrajectory {
     e1: Vector3<f64>,
     e2: Vector3<f64>,
     radius: f64,
+    period: f64,
     omega: f64,
     phase: f64,
 }
@@ -46,9 +47,15 @@ impl CircleTrajectory {
             e1,
             e2,
             radius,
+            period,
             omega: 2.0 * std::f64::consts::PI / period,
             phase,
         }
+    }
+
+    /// Period of one revolution (s).
+    pub fn period(&self) -> f64 {
+        self.period
     }
 
     /// The reference tool pose at time t.

@@ -30,9 +30,9 @@ use nalgebra::DVector;
 use serde::Serialize;
 use vs_control::Controller;
 use vs_robot::RobotModel;
-use vs_scenario::{SchemeSpec, WatchdogSpec};
+use vs_scenario::WatchdogSpec;
 
-use crate::setup::World;
+use crate::faults::EnergyLedger;
 
 /// Where the watchdog saw the problem.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -132,15 +132,6 @@ pub fn mechanical_energy(
     Ok((kinetic, potential))
 }
 
-#[derive(Clone, Debug)]
-struct Energy {
-    armature: Vec<f64>,
-    reference: f64,
-    work: f64,
-    through: f64,
-    balance: EnergyBalance,
-}
-
 /// The watchdog of one run.
 #[derive(Clone, Debug)]
 pub struct Watchdog {
@@ -150,7 +141,9 @@ pub struct Watchdog {
     next_energy: f64,
     depth_range: Option<(f64, f64)>,
     initial_norms: [f64; 3],
-    energy: Option<Energy>,
+    /// The energy balance's worst point, when the energy is checked (the work put in is the
+    /// plant's [`EnergyLedger`]).
+    energy: Option<EnergyBalance>,
 }
 
 fn first_bad(v: &[f64]) -> Option<(usize, f64)> {
@@ -162,47 +155,36 @@ fn norm(v: &[f64]) -> f64 {
 }
 
 impl Watchdog {
-    /// The watchdog of a world about to run (its controller not yet updated: its estimates are
-    /// the initial ones the growth check compares with).
-    pub fn new(world: &World) -> Result<Self> {
-        let sc = &world.loaded.scenario;
-        let spec = sc.watchdog.clone();
-        let depth_range = match &sc.controller.scheme {
-            SchemeSpec::Ibuvs(c) => Some((c.depth_min, c.depth_max)),
-            _ => None,
-        };
-        let (d, k, z) = world.controller.estimates();
-        let energy = if spec.enabled && spec.energy {
-            let (kin, pot) = mechanical_energy(
-                &world.model,
-                &world.truth.theta_d,
-                &sc.plant.armature,
-                &world.plant.q(),
-                &world.plant.dq(),
-            )?;
-            Some(Energy {
-                armature: sc.plant.armature.clone(),
-                reference: kin + pot,
-                work: 0.0,
-                through: 0.0,
-                balance: EnergyBalance {
-                    initial_j: kin + pot,
-                    max_excess_j: f64::NEG_INFINITY,
-                    ..EnergyBalance::default()
-                },
-            })
-        } else {
-            None
-        };
-        Ok(Self {
+    /// The watchdog of a run about to start with the thresholds `spec`: the controller's
+    /// depth range (if it has one) for the estimates check, the controller itself not yet
+    /// updated (its estimates are the initial ones the growth check compares with), and E(0)
+    /// where the energy is checked ([`Self::checks_energy`]).
+    pub fn new(
+        spec: &WatchdogSpec,
+        depth_range: Option<(f64, f64)>,
+        controller: &dyn Controller,
+        initial_energy: Option<f64>,
+    ) -> Self {
+        let (d, k, z) = controller.estimates();
+        let energy = initial_energy.map(|e0| EnergyBalance {
+            initial_j: e0,
+            max_excess_j: f64::NEG_INFINITY,
+            ..EnergyBalance::default()
+        });
+        Self {
             period: 1.0 / spec.check_hz,
-            spec,
+            spec: spec.clone(),
             next_signals: 0.0,
             next_energy: 0.0,
             depth_range,
             initial_norms: [norm(&d), norm(&k), norm(&z)],
             energy,
-        })
+        }
+    }
+
+    /// Whether `spec` asks for the energy balance (then the plant keeps an [`EnergyLedger`]).
+    pub fn checks_energy(spec: &WatchdogSpec) -> bool {
+        spec.enabled && spec.energy
     }
 
     fn trip(stage: Stage, t: f64, message: String) -> Result<(), WatchdogTrip> {
@@ -324,47 +306,16 @@ impl Watchdog {
         Ok(())
     }
 
-    /// Every physics step, before it: the held torque (motor and disturbance) and q̇ at its start.
-    pub fn add_work(&mut self, dq: &[f64], motor: &[f64], disturbance: &[f64], dt: f64) {
-        if let Some(e) = &mut self.energy {
-            let mut power = 0.0;
-            for ((v, m), d) in dq.iter().zip(motor).zip(disturbance) {
-                let p = (m + d) * v;
-                power += p;
-                e.through += p.abs() * dt;
-            }
-            e.work += power.max(0.0) * dt;
-        }
-    }
-
-    /// The true θ_d changed (a payload was picked up) at (q, q̇): the jump of E from the new mass
-    /// is not work, so the reference moves with it.
-    pub fn rebase_energy(
-        &mut self,
-        model: &RobotModel,
-        old: &DVector<f64>,
-        new: &DVector<f64>,
-        q: &[f64],
-        dq: &[f64],
-    ) -> Result<()> {
-        if let Some(e) = &mut self.energy {
-            let (k0, p0) = mechanical_energy(model, old, &e.armature, q, dq)?;
-            let (k1, p1) = mechanical_energy(model, new, &e.armature, q, dq)?;
-            e.reference += (k1 + p1) - (k0 + p0);
-        }
-        Ok(())
-    }
-
     /// At `check_hz`: the energy balance at (q, q̇), with all the work up to t.
     pub fn check_energy(
         &mut self,
         t: f64,
         model: &RobotModel,
         theta: &DVector<f64>,
-        q: &[f64],
-        dq: &[f64],
+        (q, dq): (&[f64], &[f64]),
+        ledger: Option<&EnergyLedger>,
     ) -> Result<(), WatchdogTrip> {
-        let Some(e) = &mut self.energy else {
+        let (Some(balance), Some(e)) = (&mut self.energy, ledger) else {
             return Ok(());
         };
         if t + 1e-12 < self.next_energy {
@@ -377,11 +328,11 @@ impl Watchdog {
         };
         let energy = kin + pot;
         let excess = energy - e.reference - e.work;
-        e.balance.checks += 1;
-        e.balance.energy_through_joints_j = e.through;
-        if excess > e.balance.max_excess_j || !excess.is_finite() {
-            e.balance.max_excess_j = excess;
-            e.balance.max_excess_t = t;
+        balance.checks += 1;
+        balance.energy_through_joints_j = e.through;
+        if excess > balance.max_excess_j || !excess.is_finite() {
+            balance.max_excess_j = excess;
+            balance.max_excess_t = t;
         }
         let margin = self.spec.energy_margin_j + self.spec.energy_margin_fraction * e.work;
         // NaN (an overflowed E) trips too.
@@ -398,15 +349,13 @@ impl Watchdog {
         Ok(())
     }
 
-    /// The energy balance so far (when checked).
-    pub fn energy_balance(&self) -> Option<EnergyBalance> {
-        self.energy
-            .as_ref()
-            .filter(|e| e.balance.checks > 0)
-            .map(|e| EnergyBalance {
-                energy_in_j: e.work,
-                energy_through_joints_j: e.through,
-                ..e.balance
-            })
+    /// The energy balance so far (when checked), with the plant's `ledger`.
+    pub fn energy_balance(&self, ledger: Option<&EnergyLedger>) -> Option<EnergyBalance> {
+        let (b, e) = (self.energy.as_ref()?, ledger?);
+        (b.checks > 0).then_some(EnergyBalance {
+            energy_in_j: e.work,
+            energy_through_joints_j: e.through,
+            ..*b
+        })
     }
 }

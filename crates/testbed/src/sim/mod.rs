@@ -2,27 +2,29 @@
 //! [`Simulation::step`] watched by [`Observer`]s. The CLI, the studies, the bench and the tests
 //! all drive this one loop.
 //!
-//! One physics step, in order (each stage a small function with its own timer, [`STAGES`]):
-//! 1. **sense** the encoders (q, q̇ at t);
-//! 2. **check**: the watchdog on q, q̇ and the energy balance;
-//! 3. **sense** the camera when a frame is due (occlusion rays, faults' occlusion; with
-//!    `sensor.kind = "rendered"` the rendered image of the true scene and the tracker's
-//!    centroids; the sensor's noise and queue) and take what it delivers (faults' freeze and drop, the watchdog on the
-//!    pixels);
+//! One physics step, in order ([`stages::step`]; each stage a function of the parts of the
+//! state it reads and writes, with its own timer, [`STAGES`]):
+//! 1. **sense** the encoders: q, q̇ of the [`crate::faults::FaultedPlant`] at t;
+//! 2. **check**: the watchdog on q, q̇ and the energy balance (before any geometry sees q);
+//! 3. **sense** the camera: a frame of the true scene when one is due (occlusion rays, or the
+//!    rendered image and the tracker's centroids) and the frame delivered, both through the
+//!    [`crate::faults::FaultedCamera`] (occlusion, freeze, drop); the watchdog on its pixels;
 //! 4. **truth**: y_d(t) and the true projection, at control updates and where an observer asks;
-//! 5. **control** when an update is due (the torque is held in between, zero-order hold): the
-//!    controller sees encoders (after encoder faults), pixels, their age and y_d, nothing else;
-//!    the watchdog checks the torque and the controller's signals;
+//! 5. **control** when an update is due ([`Rates`]: the control rate and the zero-order hold,
+//!    the torque held in between): the controller sees the encoders (through the plant's
+//!    encoder faults), the held pixels, their age and y_d, nothing else; the watchdog vetoes
+//!    its command (a failed update, a non-finite τ, its signals) before the plant gets it;
 //! 6. **actuate**: the torque to the plant (clamped), the Lyapunov check (52) where asked, the
-//!    running measures, then the faults' disturbance and payload for the coming step;
+//!    running measures, then the plant faults' disturbance and payload for the coming step;
 //! 7. **record**: every observer sees the step;
-//! 8. **integrate**: the plant steps by dt.
+//! 8. **integrate**: the plant steps by dt (its work into the energy ledger).
 //!
 //! A stop (watchdog, controller or plant failure, the user's flag) ends the run at that point:
 //! the observers' [`Observer::finish`] still runs, so a trace keeps every row written so far.
 //!
-//! The watchdog and the faults are stages, not observers: the watchdog must veto a non-finite
-//! torque before it reaches the plant, and the faults change what the sensor and the plant do.
+//! The watchdog and the faults are part of the loop, not observers: the watchdog must veto a
+//! non-finite torque before it reaches the plant, and the faults change what the sensor and the
+//! plant do.
 //!
 //! ```
 //! use testbed::sim::Simulation;
@@ -46,16 +48,19 @@
 //!     fn telemetry(&self) -> Telemetry { Telemetry::default() }
 //! }
 //!
-//! let mut world = testbed::load_world("eth_cam2", &testbed::repo_root()).unwrap();
-//! let theta = world.model.inertial_parameters() * 0.8; // the user's prior, not the truth
-//! world.controller = Box::new(Proportional { model: world.model.clone(), theta, k: 1e-3 });
-//! let mut sim = Simulation::new(world, Default::default()).unwrap();
+//! let models = testbed::Models::load("eth_cam2", &testbed::repo_root()).unwrap();
+//! // The user's prior: the URDF the controller reads, its masses scaled, never the truth.
+//! let model = models.prior.model.clone();
+//! let theta = model.inertial_parameters() * 0.8;
+//! let user = Box::new(Proportional { model, theta, k: 1e-3 });
+//! let mut sim = Simulation::with_controller(models, user, Default::default()).unwrap();
 //! sim.run_until(0.5).unwrap();
 //! let s = sim.summary();
 //! assert_eq!(s.controller, "user P");
 //! assert!((s.simulated_s - 0.5).abs() < 1e-9 && s.final_error_px.is_finite());
 //! ```
 
+mod hold;
 mod observe;
 mod profile;
 mod stages;
@@ -65,18 +70,15 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 pub use observe::{Observer, StepEvent};
 pub use profile::{PLANT_STAGE, STAGES, Stage, StageTimes};
 pub use state::{LyapunovTrack, Metrics, Models, Rates, Signals, SimState};
 
-use crate::faults::Faults;
-use crate::rendered::RenderedCamera;
-use crate::setup::World;
 use crate::summary::{LimitSummary, Summary};
-use crate::watchdog::Watchdog;
 use profile::StageClock;
+use vs_control::Controller;
 
 /// Convergence threshold of the paper: average pixel error of the four features below 10 px.
 pub const CONVERGENCE_PX: f64 = 10.0;
@@ -137,98 +139,31 @@ pub struct Simulation {
 }
 
 impl Simulation {
-    /// A simulation of a built world from its initial state.
-    pub fn new(world: World, options: SimOptions) -> Result<Self> {
-        let watchdog = Watchdog::new(&world)?;
-        let World {
-            name,
-            loaded,
-            model,
-            plant,
-            scene,
-            obstacles,
-            sensor,
-            continuous_camera,
-            controller,
-            truth,
-            trajectory,
-            steps_per_control,
-            resolved,
-            notes,
-        } = world;
-        let sc = &loaded.scenario;
-        let nf = scene.rig().feature_count();
-        let n = model.dof();
-        let faults =
-            Faults::new(&sc.faults, n, nf).with_context(|| loaded.path.display().to_string())?;
-        let rates = Rates {
-            dt: sc.plant.dt,
-            steps_per_control: steps_per_control as u64,
-            continuous_camera,
-            control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
-        };
-        let desired = trajectory.sample(scene.rig(), 0.0);
-        let mut resolved = resolved;
-        let rendered = match sc.sensor.kind {
-            vs_scenario::SensorKind::Analytic => None,
-            vs_scenario::SensorKind::Rendered => {
-                let config = sc.sensor.rendered_config();
-                let camera = RenderedCamera::new(&config, scene.rig(), sc.seed)
-                    .with_context(|| format!("{}: field `sensor`", loaded.path.display()))?;
-                // The resolved scenario gains the rendered camera's every setting.
-                if let Some(obj) = resolved.get_mut("sensor").and_then(|v| v.as_object_mut()) {
-                    obj.insert("kind".into(), serde_json::json!("rendered"));
-                    obj.insert("rendered".into(), serde_json::to_value(&config)?);
-                    obj.insert(
-                        "render_seed".into(),
-                        serde_json::json!(sc.seed ^ crate::rendered::RENDER_STREAM),
-                    );
-                }
-                Some(camera)
-            }
-        };
-        let state = SimState {
-            step: 0,
-            theta_d: truth.theta_d.clone(),
-            plant,
-            sensor,
-            rendered,
-            controller,
-            faults,
-            watchdog,
-            signals: Signals {
-                pixels: vec![None; nf],
-                desired,
-                true_px: vec![None; nf],
-                depths: vec![f64::NAN; nf],
-                err_avg: f64::NAN,
-                ..Signals::default()
-            },
-            metrics: Metrics {
-                peak_torque: vec![0.0; n],
-                ..Metrics::default()
-            },
-        };
-        let models = Arc::new(Models {
-            name,
-            loaded,
-            model,
-            scene,
-            obstacles,
-            truth,
-            trajectory,
-            rates,
-            resolved,
-            notes,
-        });
+    /// A simulation of `models` from its initial state, with the scenario's controller (from
+    /// the controller factory, [`Models::controller`]).
+    pub fn new(models: impl Into<Arc<Models>>, options: SimOptions) -> Result<Self> {
+        let models = models.into();
+        let controller = models.controller()?;
+        Self::with_controller(models, controller, options)
+    }
+
+    /// A simulation of `models` from its initial state with another controller (a user's, a
+    /// Python one, a sabotaged one in a test).
+    pub fn with_controller(
+        models: impl Into<Arc<Models>>,
+        controller: Box<dyn Controller>,
+        options: SimOptions,
+    ) -> Result<Self> {
+        let models = models.into();
+        let state = SimState::initial(&models, controller)?;
         Ok(Self::resume(models, state, options))
     }
 
     /// A simulation continuing from `state` (a fork or a checkpoint of a run of `models`).
     pub fn resume(models: Arc<Models>, state: SimState, options: SimOptions) -> Self {
-        let duration = options.duration.unwrap_or(models.loaded.scenario.duration);
+        let duration = options.duration.unwrap_or(models.duration);
         let end_step = models.step_at(duration);
-        let rec = &models.loaded.scenario.recording;
+        let rec = &models.recording;
         let series_every = models.step_at(1.0 / rec.series_hz).max(1);
         let lyapunov_every = match options.lyapunov_every {
             0 => (series_every / models.rates.steps_per_control).max(1),
@@ -352,6 +287,42 @@ impl Simulation {
         Ok(self.status())
     }
 
+    /// The stages of one step ([`stages::step`]); a stop becomes the state's `stopped_early`.
+    fn staged_step(&mut self) -> Result<()> {
+        self.clock.mark();
+        let metrics = &mut self.state.metrics;
+        if self.stop.load(Ordering::Relaxed) {
+            let t = self.state.step as f64 * self.models.rates.dt;
+            metrics.stopped_early = Some(format!("stopped by the user at t = {t:.3} s"));
+            metrics.interrupted = true;
+            return Ok(());
+        }
+        let eval = stages::Evaluation {
+            lyapunov_every: self.lyapunov.then_some(self.lyapunov_every),
+        };
+        let r = stages::step(
+            &self.models,
+            &mut self.state,
+            &mut self.observers,
+            &eval,
+            &mut self.clock,
+        );
+        let metrics = &mut self.state.metrics;
+        match r {
+            Ok(()) => Ok(()),
+            Err(stages::Halt::Fail(e)) => Err(e),
+            Err(stages::Halt::Stop(stages::Stop::Other(reason))) => {
+                metrics.stopped_early = Some(reason);
+                Ok(())
+            }
+            Err(stages::Halt::Stop(stages::Stop::Trip(trip))) => {
+                metrics.stopped_early = Some(trip.to_string());
+                metrics.watchdog = Some(trip);
+                Ok(())
+            }
+        }
+    }
+
     /// The summary of the run so far.
     pub fn summary(&self) -> Summary {
         let m = &self.state.metrics;
@@ -368,7 +339,7 @@ impl Simulation {
             .filter(|&&(t, _)| t >= tail_start)
             .fold((0.0, 0u64), |(s, k), &(_, e2)| (s + e2, k + 1));
         let clamp_events = st.plant.clamp_events();
-        let (frames_frozen, frames_withheld) = st.faults.frame_counts();
+        let (frames_frozen, frames_withheld) = st.camera.frame_counts();
         Summary {
             scenario: self.models.name.clone(),
             controller: st.controller.name().to_string(),
@@ -393,7 +364,7 @@ impl Simulation {
             clamp_fraction: clamp_events as f64 / (step.max(1) * n as u64) as f64,
             features_lost: m.features_lost,
             frames: m.frames,
-            frames_dropped: st.sensor.dropped_frames(),
+            frames_dropped: st.camera.sensor().dropped_frames(),
             frames_frozen,
             frames_withheld,
             warnings: m.warnings.clone(),
@@ -407,8 +378,8 @@ impl Simulation {
             complete: m.stopped_early.is_none() && step >= self.end_step,
             interrupted: m.interrupted,
             watchdog: m.watchdog.clone(),
-            energy_balance: st.watchdog.energy_balance(),
-            faults: st.faults.reports(simulated_s),
+            energy_balance: st.watchdog.energy_balance(st.plant.energy()),
+            faults: st.fault_log.reports(simulated_s, st.plant.payloads_fixed()),
             limits: LimitSummary::from(st.plant.limit_report()),
             wall_s: self.wall_s,
             real_time_factor: simulated_s / self.wall_s.max(1e-9),
@@ -439,10 +410,5 @@ impl Simulation {
             Some(e) => Err(e),
             None => Ok(summary),
         }
-    }
-
-    /// Whether the user's stop flag is set.
-    fn stop_requested(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
     }
 }

@@ -2,51 +2,68 @@
 //! model/data split: a state can be cloned to fork, checkpoint or roll out a run.
 
 use std::collections::{BTreeMap, VecDeque};
+use std::path::PathBuf;
 
-use nalgebra::DVector;
+use anyhow::Result;
 use vs_control::{Controller, DesiredSample};
 use vs_plant::Plant;
 use vs_robot::RobotModel;
-use vs_scenario::LoadedScenario;
+use vs_scenario::{FaultSpec, RecordingSpec, SchemeSpec, WatchdogSpec};
 use vs_vision::{BoxObstacle, CameraSensor, OcclusionScene, Rig, Visibility};
 
-use crate::faults::Faults;
-use crate::setup::Truth;
+pub use super::hold::Rates;
+use crate::faults::{EnergyLedger, FaultLog, FaultedCamera, FaultedPlant};
+use crate::rendered::RenderedCamera;
+use crate::setup::{ControllerPrior, Truth};
 use crate::trajectory::CircleTrajectory;
-use crate::watchdog::{Watchdog, WatchdogTrip};
+use crate::watchdog::{Watchdog, WatchdogTrip, mechanical_energy};
 
-/// The time base of a run.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rates {
-    /// Physics step (s).
-    pub dt: f64,
-    /// Physics steps per control update (the torque is held in between).
-    pub steps_per_control: u64,
-    /// The camera observes at every control update instead of at its frame rate.
-    pub continuous_camera: bool,
-    /// The controller updates when a frame is delivered (and at t = 0), not on the clock.
-    pub control_on_frames: bool,
-}
-
-/// The immutable part of a simulation, shared by every state forked from it.
+/// What never changes in a run, compiled once from a scenario by [`Models::build`]: the
+/// plant's truth (the arm as built, its physics, the true camera and board), the controller's
+/// prior and scheme, the desired trajectory, the rates, the faults and the watchdog's
+/// thresholds. Shared by every state forked from it; nothing in the loop reads the scenario.
 #[derive(Clone)]
 pub struct Models {
     /// Scenario name (file stem).
     pub name: String,
-    /// The scenario as loaded.
-    pub loaded: LoadedScenario,
-    /// The robot model (URDF): the plant's truth and the controller's kinematic model.
+    /// The scenario file it was compiled from.
+    pub scenario_file: PathBuf,
+    /// Duration of the run (s).
+    pub duration: f64,
+    /// The plant's true robot model: the URDF as built (`plant.as_built`: link masses, bodies
+    /// mounted on the tool). Its kinematics are the URDF's, which the controller reads; its
+    /// inertials are the truth, which it never does.
     pub model: RobotModel,
+    /// The URDF file (the viewer's meshes are resolved against it).
+    pub urdf: PathBuf,
+    /// Reflected rotor inertia per joint (kg·m²): the plant's, for the energy and (52).
+    pub armature: Vec<f64>,
+    /// The rapier multibody at its initial state.
+    pub plant: Plant,
     /// The true rig (camera, board, mounting) with its occluders.
     pub scene: OcclusionScene,
     /// The scenario's static boxes (also in `scene`), for the viewer.
     pub obstacles: Vec<BoxObstacle>,
+    /// The camera sensor at the start (frame clock, latency, noise, its seeded stream).
+    pub sensor: CameraSensor,
+    /// The rendered camera at the start, with `sensor.kind = "rendered"`.
+    pub rendered: Option<RenderedCamera>,
+    /// What the controller knows: its kinematic model, mounting, prior rig and θ̂_d(0).
+    pub prior: ControllerPrior,
+    /// The controller's scheme and gains as run (units resolved from the prior).
+    pub scheme: SchemeSpec,
     /// Plant truth for evaluation (θ_k, θ_z; θ_d before any payload): never the controller's.
     pub truth: Truth,
     /// Desired trajectory.
     pub trajectory: CircleTrajectory,
     /// Time base.
     pub rates: Rates,
+    /// The faults injected, checked against the robot and the board.
+    pub faults: Vec<FaultSpec>,
+    /// The watchdog's thresholds.
+    pub watchdog: WatchdogSpec,
+    /// Logging rates of the viewer.
+    pub recording: RecordingSpec,
     /// The fully resolved scenario, for the trace's JSON.
     pub resolved: serde_json::Value,
     /// Things done to the input worth saying (re-orthonormalised rotations).
@@ -66,7 +83,12 @@ impl Models {
 
     /// The physics step at time `t` (s), rounded.
     pub fn step_at(&self, t: f64) -> u64 {
-        (t / self.rates.dt).round().max(0.0) as u64
+        self.rates.step_at(t)
+    }
+
+    /// The scenario's controller, from the controller factory.
+    pub fn controller(&self) -> Result<Box<dyn Controller>> {
+        crate::setup::build_controller(self)
     }
 }
 
@@ -170,21 +192,17 @@ pub struct Metrics {
 pub struct SimState {
     /// Physics steps taken.
     pub step: u64,
-    /// The rapier multibody.
-    pub plant: Plant,
-    /// The camera's timing, noise and random stream.
-    pub sensor: CameraSensor,
-    /// With `sensor.kind = "rendered"`: the renderer, the tracker and the last frame, whose
-    /// tracked centroids `sensor` delivers (issue 14). `None` for the analytic camera.
-    pub rendered: Option<crate::rendered::RenderedCamera>,
+    /// The rapier multibody with the plant faults, its true θ_d and the energy put in.
+    pub plant: FaultedPlant,
+    /// The camera sensor (with `sensor.kind = "rendered"` the renderer, the tracker and the
+    /// last frame, whose centroids it delivers) with the camera faults.
+    pub camera: FaultedCamera,
     /// The controller and its estimates.
     pub controller: Box<dyn Controller>,
-    /// The scenario's faults and their bookkeeping.
-    pub faults: Faults,
-    /// The numerical watchdog and its energy balance.
+    /// How the run went around each fault.
+    pub fault_log: FaultLog,
+    /// The numerical watchdog.
     pub watchdog: Watchdog,
-    /// The plant's true θ_d (a payload changes it).
-    pub theta_d: DVector<f64>,
     /// The current step's signals.
     pub signals: Signals,
     /// The summary's running measures.
@@ -192,6 +210,67 @@ pub struct SimState {
 }
 
 impl SimState {
+    /// The state at t = 0 of a run of `models` with `controller` (the scenario's own from
+    /// [`Models::controller`], or any other): the initial plant and camera with the faults,
+    /// and the watchdog of that controller (E(0) where it checks the energy).
+    pub fn initial(models: &Models, controller: Box<dyn Controller>) -> Result<Self> {
+        let n = models.model.dof();
+        let nf = models.feature_count();
+        let plant0 = &models.plant;
+        let initial_energy = if Watchdog::checks_energy(&models.watchdog) {
+            let (kin, pot) = mechanical_energy(
+                &models.model,
+                &models.truth.theta_d,
+                &models.armature,
+                &plant0.q(),
+                &plant0.dq(),
+            )?;
+            Some(kin + pot)
+        } else {
+            None
+        };
+        let depth_range = match &models.scheme {
+            SchemeSpec::Ibuvs(c) => Some((c.depth_min, c.depth_max)),
+            _ => None,
+        };
+        let watchdog = Watchdog::new(
+            &models.watchdog,
+            depth_range,
+            controller.as_ref(),
+            initial_energy,
+        );
+        let ledger = initial_energy.map(|e0| EnergyLedger::new(models.armature.clone(), e0));
+        Ok(Self {
+            step: 0,
+            plant: FaultedPlant::new(
+                plant0.clone(),
+                &models.faults,
+                models.truth.theta_d.clone(),
+                ledger,
+            ),
+            camera: FaultedCamera::new(
+                models.sensor.clone(),
+                models.rendered.clone(),
+                &models.faults,
+            ),
+            controller,
+            fault_log: FaultLog::new(&models.faults),
+            watchdog,
+            signals: Signals {
+                pixels: vec![None; nf],
+                desired: models.trajectory.sample(models.rig(), 0.0),
+                true_px: vec![None; nf],
+                depths: vec![f64::NAN; nf],
+                err_avg: f64::NAN,
+                ..Signals::default()
+            },
+            metrics: Metrics {
+                peak_torque: vec![0.0; n],
+                ..Metrics::default()
+            },
+        })
+    }
+
     /// Simulated time (s).
     pub fn time(&self, models: &Models) -> f64 {
         self.step as f64 * models.rates.dt

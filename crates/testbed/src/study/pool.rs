@@ -13,8 +13,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use vs_control::{ControlError, ControlInput, ControlOutput, Controller};
 use vs_scenario::LoadedScenario;
 
-use crate::run::{CONVERGENCE_PX, RunOptions, Sample, Summary, run};
-use crate::setup::World;
+use crate::run::{CONVERGENCE_PX, RunOptions, Sample, Summary, run_with_controller};
+use crate::sim::Models;
 
 /// One prepared run: a label for the progress bar and errors, and the scenario to run.
 #[derive(Clone, Debug)]
@@ -206,9 +206,8 @@ impl Controller for FiniteGuard {
 }
 
 fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<RunStats> {
-    let mut world = World::build(job.scenario)?;
-    let inner = std::mem::replace(&mut world.controller, Box::new(Placeholder));
-    world.controller = Box::new(FiniteGuard::new(inner));
+    let models = Models::build(&job.scenario)?;
+    let controller = Box::new(FiniteGuard::new(models.controller()?));
     let options = RunOptions {
         trace: None,
         trace_every: 1,
@@ -219,7 +218,7 @@ fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<R
         lyapunov: false,
         ..RunOptions::default()
     };
-    let result = run(world, &options)?;
+    let result = run_with_controller(models, controller, &options)?;
     let (c, s) = convergence(&result.samples, opts.threshold_px);
     Ok(RunStats {
         summary: result.summary,
@@ -381,25 +380,6 @@ fn progress_bar(show: bool, runs: usize, threads: usize) -> ProgressBar {
     b.set_message(format!("{threads} threads"));
     b.tick();
     b
-}
-
-/// Stands in for a controller while it is being wrapped.
-#[derive(Clone)]
-struct Placeholder;
-
-impl Controller for Placeholder {
-    fn name(&self) -> &str {
-        "placeholder"
-    }
-    fn update(&mut self, _: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
-        Err(ControlError::BadInput {
-            controller: "placeholder".into(),
-            reason: "not a controller".into(),
-        })
-    }
-    fn telemetry(&self) -> vs_control::Telemetry {
-        vs_control::Telemetry::default()
-    }
 }
 
 #[cfg(test)]

@@ -287,11 +287,11 @@ impl Table5 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{SimOptions, Simulation, World};
+    use crate::{Models, SimOptions, Simulation};
 
     /// Control updates of `t`'s group 1 `scheme` over `seconds` simulated.
     fn updates_over(t: &Table5, scheme: Table5Scheme, seconds: f64) -> u64 {
-        let world = World::build(t.scenario(0, scheme)).unwrap();
+        let world = Models::build(&t.scenario(0, scheme)).unwrap();
         let mut sim = Simulation::new(world, SimOptions::default()).unwrap();
         sim.run_until(seconds).unwrap();
         sim.state().metrics.updates

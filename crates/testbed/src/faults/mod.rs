@@ -20,13 +20,15 @@
 //! fault's end (a window fault) or its onset (a step fault) until the error is back below the
 //! convergence threshold.
 
+mod camera;
+mod plant;
+
 use anyhow::{Result, bail};
-use nalgebra::{DVector, Point3};
 use serde::Serialize;
-use vs_plant::Plant;
-use vs_robot::RobotModel;
 use vs_scenario::FaultSpec;
-use vs_vision::{Frame, Visibility};
+
+pub use camera::FaultedCamera;
+pub use plant::{EnergyLedger, FaultedPlant};
 
 /// How one fault went, for the run summary.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
@@ -98,8 +100,6 @@ impl FaultReport {
 #[derive(Clone, Debug, Default)]
 struct Track {
     applied: bool,
-    /// A payload fixed to the plant (done once).
-    fixed: bool,
     onset: Option<f64>,
     onset_error: Option<f64>,
     peak_during: Option<f64>,
@@ -116,169 +116,47 @@ fn max_opt(a: Option<f64>, v: f64) -> Option<f64> {
     Some(a.map_or(v, |a| a.max(v)))
 }
 
-/// The faults of one run and their state.
+/// Checks the faults against the robot (`dof` joints) and board (`features` features); an
+/// error names the field as `faults[i].…`.
+pub fn check(specs: &[FaultSpec], dof: usize, features: usize) -> Result<()> {
+    for (i, f) in specs.iter().enumerate() {
+        match *f {
+            FaultSpec::Occlusion { feature, .. } if !(1..=features).contains(&feature) => {
+                bail!(
+                    "field `faults[{i}].feature`: the board has {features} features (numbered from 1), got {feature}"
+                )
+            }
+            FaultSpec::TorqueDisturbance { joint, .. } | FaultSpec::EncoderBias { joint, .. }
+                if !(1..=dof).contains(&joint) =>
+            {
+                bail!(
+                    "field `faults[{i}].joint`: the robot has {dof} joints (numbered from 1), got {joint}"
+                )
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// How the run went around each fault: the error at the control updates, for the reports.
+/// The faults themselves act through [`FaultedPlant`] and [`FaultedCamera`].
 #[derive(Clone, Debug)]
-pub struct Faults {
+pub struct FaultLog {
     specs: Vec<FaultSpec>,
     tracks: Vec<Track>,
     /// Error at the previous control update, for `error_at_onset_px`.
     last_error: Option<f64>,
-    /// Pixels of the last frame delivered while not frozen (what a freeze repeats).
-    last_live: Option<Vec<Option<[f64; 2]>>>,
-    /// Encoder readings handed to the controller.
-    measured_q: Vec<f64>,
-    /// Disturbance torque of the current step, per joint.
-    disturbance: Vec<f64>,
-    /// Whether a disturbance was set on the plant last step (to clear it once).
-    disturbing: bool,
-    /// The true robot with the payloads picked up so far (`None` before the first).
-    loaded_model: Option<RobotModel>,
-    /// Frames that arrived frozen, and frames withheld by a drop.
-    frozen_frames: u64,
-    withheld_frames: u64,
 }
 
-impl Faults {
-    /// The faults of a scenario, checked against the robot (`dof` joints) and board
-    /// (`features` features); an error names the field as `faults[i].…`.
-    pub fn new(specs: &[FaultSpec], dof: usize, features: usize) -> Result<Self> {
-        for (i, f) in specs.iter().enumerate() {
-            match *f {
-                FaultSpec::Occlusion { feature, .. } if !(1..=features).contains(&feature) => {
-                    bail!(
-                        "field `faults[{i}].feature`: the board has {features} features (numbered from 1), got {feature}"
-                    )
-                }
-                FaultSpec::TorqueDisturbance { joint, .. }
-                | FaultSpec::EncoderBias { joint, .. }
-                    if !(1..=dof).contains(&joint) =>
-                {
-                    bail!(
-                        "field `faults[{i}].joint`: the robot has {dof} joints (numbered from 1), got {joint}"
-                    )
-                }
-                _ => {}
-            }
-        }
-        Ok(Self {
+impl FaultLog {
+    /// The log of a run with these (checked) faults.
+    pub fn new(specs: &[FaultSpec]) -> Self {
+        Self {
             specs: specs.to_vec(),
             tracks: vec![Track::default(); specs.len()],
             last_error: None,
-            last_live: None,
-            measured_q: vec![0.0; dof],
-            disturbance: vec![0.0; dof],
-            disturbing: false,
-            loaded_model: None,
-            frozen_frames: 0,
-            withheld_frames: 0,
-        })
-    }
-
-    /// Whether the scenario has no faults.
-    pub fn is_empty(&self) -> bool {
-        self.specs.is_empty()
-    }
-
-    /// Frames delivered frozen and frames withheld by a drop so far.
-    pub fn frame_counts(&self) -> (u64, u64) {
-        (self.frozen_frames, self.withheld_frames)
-    }
-
-    /// Hook: the visibility about to be captured at t; occluded features are marked not visible.
-    pub fn occlude(&self, t: f64, visibility: &mut [Visibility]) {
-        for f in &self.specs {
-            if let FaultSpec::Occlusion { feature, .. } = *f
-                && f.active(t)
-                && let Some(v) = visibility.get_mut(feature - 1)
-            {
-                v.visible = false;
-            }
         }
-    }
-
-    /// Hook: the frame the sensor delivers at t (if any) as the controller gets it: withheld
-    /// during a drop, with the last live image during a freeze.
-    pub fn deliver(&mut self, t: f64, frame: Option<Frame>) -> Option<Frame> {
-        let mut frame = frame?;
-        let active = |k: &str| self.specs.iter().any(|f| f.kind() == k && f.active(t));
-        if active("camera_drop") {
-            self.withheld_frames += 1;
-            return None;
-        }
-        if active("camera_freeze") {
-            if let Some(live) = &self.last_live {
-                frame.pixels.clone_from(live);
-                self.frozen_frames += 1;
-            } else {
-                // Frozen before any image arrived: it stays this first one.
-                self.last_live = Some(frame.pixels.clone());
-            }
-        } else {
-            self.last_live = Some(frame.pixels.clone());
-        }
-        Some(frame)
-    }
-
-    /// Hook: the joint positions the controller reads at t (true q plus any encoder bias).
-    pub fn encoders(&mut self, t: f64, q: &[f64]) -> &[f64] {
-        self.measured_q.copy_from_slice(q);
-        for f in &self.specs {
-            if let FaultSpec::EncoderBias {
-                joint, bias_rad, ..
-            } = *f
-                && f.active(t)
-            {
-                self.measured_q[joint - 1] += bias_rad;
-            }
-        }
-        &self.measured_q
-    }
-
-    /// Hook, before the plant steps from t: sets the disturbance torque on the plant and fixes
-    /// the payloads due. Returns the new true θ_d when a payload was picked up (the caller
-    /// updates the evaluation's truth and the energy reference).
-    pub fn before_plant_step(
-        &mut self,
-        t: f64,
-        plant: &mut Plant,
-        model: &RobotModel,
-    ) -> Result<Option<DVector<f64>>> {
-        if self.specs.is_empty() {
-            return Ok(None);
-        }
-        self.disturbance.iter_mut().for_each(|d| *d = 0.0);
-        let mut any = false;
-        let mut theta = None;
-        for (f, track) in self.specs.iter().zip(&mut self.tracks) {
-            match *f {
-                FaultSpec::TorqueDisturbance {
-                    joint, torque_nm, ..
-                } if f.active(t) => {
-                    self.disturbance[joint - 1] += torque_nm;
-                    any = true;
-                }
-                FaultSpec::Payload {
-                    start,
-                    mass_kg,
-                    offset_m,
-                } if t >= start && !track.fixed => {
-                    let com = Point3::from(offset_m);
-                    plant.add_payload(mass_kg, com)?;
-                    let base = self.loaded_model.as_ref().unwrap_or(model);
-                    let loaded = base.with_tool_payload(mass_kg, com, nalgebra::Matrix3::zeros());
-                    theta = Some(loaded.inertial_parameters());
-                    self.loaded_model = Some(loaded);
-                    track.fixed = true;
-                    track.applied = true;
-                }
-                _ => {}
-            }
-        }
-        if any || self.disturbing {
-            plant.set_disturbance(&self.disturbance)?;
-            self.disturbing = any;
-        }
-        Ok(theta)
     }
 
     /// Hook: the average pixel error at a control update at t.
@@ -324,13 +202,15 @@ impl Faults {
         self.last_error = Some(err);
     }
 
-    /// The reports, at the end of a run that reached `t_end`.
-    pub fn reports(&self, t_end: f64) -> Vec<FaultReport> {
+    /// The reports, at the end of a run that reached `t_end`; `payloads_fixed[i]`: fault i is a
+    /// payload the plant picked up ([`FaultedPlant::payloads_fixed`]).
+    pub fn reports(&self, t_end: f64, payloads_fixed: &[bool]) -> Vec<FaultReport> {
         self.specs
             .iter()
             .zip(&self.tracks)
+            .zip(payloads_fixed)
             .enumerate()
-            .map(|(index, (f, tr))| {
+            .map(|(index, ((f, tr), &fixed))| {
                 let reference = f.end().unwrap_or(f.start());
                 let rel = |t: Option<f64>| t.map(|t| (t - reference).max(0.0));
                 let reached_reference = t_end >= reference;
@@ -340,7 +220,7 @@ impl Faults {
                     description: describe(f),
                     start_s: f.start(),
                     end_s: f.end(),
-                    applied: tr.applied,
+                    applied: tr.applied || fixed,
                     error_at_onset_px: tr.onset_error,
                     peak_error_during_px: tr.peak_during,
                     peak_error_after_px: if f.end().is_some() {
