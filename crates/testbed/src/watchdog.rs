@@ -132,6 +132,24 @@ pub fn mechanical_energy(
     Ok((kinetic, potential))
 }
 
+/// What one step sensed and commanded, for [`Watchdog::check_step`].
+pub struct StepCheck<'a> {
+    /// The plant's q at t.
+    pub q: &'a [f64],
+    /// The plant's q̇ at t.
+    pub dq: &'a [f64],
+    /// The plant's true robot model (kinematics for the energy).
+    pub model: &'a RobotModel,
+    /// The plant's true θ_d now.
+    pub theta_d: &'a DVector<f64>,
+    /// The energy put in, when the energy is checked.
+    pub energy: Option<&'a EnergyLedger>,
+    /// The pixels of the frame delivered at this step, if one was.
+    pub pixels: Option<&'a [Option<[f64; 2]>]>,
+    /// At a control update: the torque the controller returned, and the controller.
+    pub command: Option<(&'a [f64], &'a dyn Controller)>,
+}
+
 /// The watchdog of one run.
 #[derive(Clone, Debug)]
 pub struct Watchdog {
@@ -187,12 +205,29 @@ impl Watchdog {
         spec.enabled && spec.energy
     }
 
+    /// The one check of a step, after the controller's update and before the plant gets its
+    /// command, in the order a failure spreads: the plant's q and q̇ (every step), the energy
+    /// balance (at `check_hz`), the pixels delivered this step, then the command (τ finite,
+    /// and at `check_hz` the controller's signals and estimates).
+    pub fn check_step(&mut self, t: f64, c: &StepCheck<'_>) -> Result<(), WatchdogTrip> {
+        self.check_state(t, c.q, c.dq)?;
+        self.check_energy(t, c.model, c.theta_d, (c.q, c.dq), c.energy)?;
+        if let Some(pixels) = c.pixels {
+            self.check_pixels(t, pixels)?;
+        }
+        if let Some((tau, controller)) = c.command {
+            self.check_torque(t, tau)?;
+            self.check_controller(t, controller)?;
+        }
+        Ok(())
+    }
+
     fn trip(stage: Stage, t: f64, message: String) -> Result<(), WatchdogTrip> {
         Err(WatchdogTrip { stage, t, message })
     }
 
     /// Every physics step: the plant's q and q̇ at t.
-    pub fn check_state(&self, t: f64, q: &[f64], dq: &[f64]) -> Result<(), WatchdogTrip> {
+    fn check_state(&self, t: f64, q: &[f64], dq: &[f64]) -> Result<(), WatchdogTrip> {
         if !self.spec.enabled {
             return Ok(());
         }
@@ -206,7 +241,7 @@ impl Watchdog {
     }
 
     /// Every delivered frame: its pixels.
-    pub fn check_pixels(&self, t: f64, pixels: &[Option<[f64; 2]>]) -> Result<(), WatchdogTrip> {
+    fn check_pixels(&self, t: f64, pixels: &[Option<[f64; 2]>]) -> Result<(), WatchdogTrip> {
         if !self.spec.enabled {
             return Ok(());
         }
@@ -225,7 +260,7 @@ impl Watchdog {
     }
 
     /// Every control update: the torque the controller returned.
-    pub fn check_torque(&self, t: f64, tau: &[f64]) -> Result<(), WatchdogTrip> {
+    fn check_torque(&self, t: f64, tau: &[f64]) -> Result<(), WatchdogTrip> {
         if !self.spec.enabled {
             return Ok(());
         }
@@ -240,7 +275,7 @@ impl Watchdog {
     }
 
     /// After a control update: at `check_hz`, the controller's signals and estimates.
-    pub fn check_controller(
+    fn check_controller(
         &mut self,
         t: f64,
         controller: &dyn Controller,
@@ -307,7 +342,7 @@ impl Watchdog {
     }
 
     /// At `check_hz`: the energy balance at (q, q̇), with all the work up to t.
-    pub fn check_energy(
+    fn check_energy(
         &mut self,
         t: f64,
         model: &RobotModel,

@@ -8,6 +8,16 @@ use vs_vision::{CameraSensor, Frame, OcclusionScene, Visibility};
 
 use crate::rendered::RenderedCamera;
 
+/// What the camera did at one step.
+pub struct Sensed {
+    /// A frame was taken.
+    pub captured: bool,
+    /// Features that frame lost (not visible, occluded, lost by the tracker).
+    pub lost: u64,
+    /// The frame delivered, if one was.
+    pub frame: Option<Frame>,
+}
+
 /// The sensor, the rendered camera (`sensor.kind = "rendered"`) and the camera faults.
 #[derive(Clone)]
 pub struct FaultedCamera {
@@ -53,9 +63,29 @@ impl FaultedCamera {
         (self.frozen_frames, self.withheld_frames)
     }
 
-    /// Whether the sensor's frame clock takes a frame at t.
-    pub fn due(&self, t: f64) -> bool {
-        self.sensor.due(t)
+    /// The camera at t: a frame taken when one is due (`on_clock`: `Some(due)` for a camera
+    /// that observes on the control clock, `None` for its own frame clock) of the true `scene`
+    /// at the plant's `q` ([`Self::capture`]), and the frame delivered at t, if any
+    /// ([`Self::deliver`]).
+    pub fn sense(
+        &mut self,
+        t: f64,
+        on_clock: Option<bool>,
+        scene: &OcclusionScene,
+        q: &[f64],
+        visibility: &mut Vec<Visibility>,
+    ) -> Result<Sensed> {
+        let captured = on_clock.unwrap_or_else(|| self.sensor.due(t));
+        let lost = if captured {
+            self.capture(t, scene, q, visibility)?
+        } else {
+            0
+        };
+        Ok(Sensed {
+            captured,
+            lost,
+            frame: self.deliver(t),
+        })
     }
 
     /// Occluded features marked not visible in the visibility about to be captured at t.
@@ -74,7 +104,7 @@ impl FaultedCamera {
     /// `visibility` (kept for the viewer), then the analytic projection or, rendered, the
     /// tracker's centroids in the image of the true scene; a fault's occlusion withholds the
     /// feature whatever the camera saw. Returns how many features the frame lost.
-    pub fn capture(
+    fn capture(
         &mut self,
         t: f64,
         scene: &OcclusionScene,
@@ -104,7 +134,7 @@ impl FaultedCamera {
 
     /// The frame the sensor delivers at t (if any) as the controller gets it: withheld during
     /// a drop, with the last live image during a freeze.
-    pub fn deliver(&mut self, t: f64) -> Option<Frame> {
+    fn deliver(&mut self, t: f64) -> Option<Frame> {
         let mut frame = self.sensor.poll(t)?;
         let active = |k: &str| self.specs.iter().any(|f| f.kind() == k && f.active(t));
         if active("camera_drop") {

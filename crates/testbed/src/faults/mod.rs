@@ -27,7 +27,7 @@ use anyhow::{Result, bail};
 use serde::Serialize;
 use vs_scenario::FaultSpec;
 
-pub use camera::FaultedCamera;
+pub use camera::{FaultedCamera, Sensed};
 pub use plant::{EnergyLedger, FaultedPlant};
 
 /// How one fault went, for the run summary.

@@ -143,14 +143,32 @@ impl FaultedPlant {
         &self.measured_q
     }
 
-    /// The motor torque, clamped to the effort limits (held until the next command).
-    pub fn apply_torque(&mut self, tau: &[f64]) -> Result<ClampReport, PlantError> {
-        self.plant.apply_torque(tau)
+    /// Actuation for the step from t at (q, q̇): the controller's new torque `tau` if there is
+    /// one (clamped to the effort limits, then held), and the plant faults' disturbance and
+    /// payloads due. The error is the reason the run stops.
+    pub fn actuate(
+        &mut self,
+        t: f64,
+        tau: Option<&[f64]>,
+        model: &RobotModel,
+        (q, dq): (&[f64], &[f64]),
+    ) -> Result<Option<ClampReport>, String> {
+        let report = match tau {
+            Some(tau) => Some(
+                self.plant
+                    .apply_torque(tau)
+                    .map_err(|e| format!("plant refused the torque: {e}"))?,
+            ),
+            None => None,
+        };
+        self.before_step(t, model, q, dq)
+            .map_err(|e| format!("fault injection failed: {e:#}"))?;
+        Ok(report)
     }
 
     /// Before the plant steps from t at (q, q̇): the disturbance torque of the step, and the
     /// payloads due fixed to the tool (the truth θ_d and the energy reference follow).
-    pub fn before_step(&mut self, t: f64, model: &RobotModel, q: &[f64], dq: &[f64]) -> Result<()> {
+    fn before_step(&mut self, t: f64, model: &RobotModel, q: &[f64], dq: &[f64]) -> Result<()> {
         if self.specs.is_empty() {
             return Ok(());
         }

@@ -17,29 +17,34 @@ pub struct Rates {
 }
 
 impl Rates {
-    /// Whether the control clock ticks at `step`.
-    pub fn clock_due(&self, step: u64) -> bool {
-        step.is_multiple_of(self.steps_per_control)
+    /// For a camera that observes on the control clock (`sensor.continuous`): whether the
+    /// clock ticks at `step`; `None` for a camera on its own frame clock.
+    pub fn camera_clock(&self, step: u64) -> Option<bool> {
+        self.continuous_camera
+            .then(|| step.is_multiple_of(self.steps_per_control))
     }
 
-    /// Whether a camera frame is taken at `step`: on the clock for a continuous camera, else
-    /// when the sensor's own frame clock (`sensor_due`) says so.
-    pub fn frame_due(&self, step: u64, sensor_due: impl FnOnce() -> bool) -> bool {
-        if self.continuous_camera {
-            self.clock_due(step)
-        } else {
-            sensor_due()
-        }
-    }
-
-    /// Whether the controller updates at `step`: on a delivered frame (and at t = 0) with
-    /// `update_on = "frame"`, else on the clock.
-    pub fn control_due(&self, step: u64, delivered: bool) -> bool {
-        if self.control_on_frames {
+    /// Whether the controller updates at `step` (on a delivered frame, and at t = 0, with
+    /// `update_on = "frame"`; else on the clock) and, when it does, the hold of that update
+    /// at t into `signals`: the controller's `dt` (on the clock, the period; on frames, the
+    /// time since the last update, the period at t = 0), the pixels' age and whether they are
+    /// new.
+    pub fn control_tick(&self, step: u64, delivered: bool, t: f64, signals: &mut Signals) -> bool {
+        let due = if self.control_on_frames {
             step == 0 || delivered
         } else {
-            self.clock_due(step)
+            step.is_multiple_of(self.steps_per_control)
+        };
+        if due {
+            signals.control_dt = match (self.control_on_frames, signals.last_update_t) {
+                (true, Some(t0)) => t - t0,
+                _ => self.period(),
+            };
+            signals.last_update_t = Some(t);
+            signals.control_pixel_age = t - signals.pixel_time;
+            signals.control_new_frame = signals.new_frame;
         }
+        due
     }
 
     /// The control period (s).
@@ -50,18 +55,5 @@ impl Rates {
     /// The physics step at time `t` (s), rounded.
     pub fn step_at(&self, t: f64) -> u64 {
         (t / self.dt).round().max(0.0) as u64
-    }
-
-    /// An update at t: the controller's `dt` (on the clock, the period; on frames, the time
-    /// since the last update, the period at t = 0), the pixels' age and whether they are new,
-    /// into `signals`.
-    pub fn hold(&self, t: f64, signals: &mut Signals) {
-        signals.control_dt = match (self.control_on_frames, signals.last_update_t) {
-            (true, Some(t0)) => t - t0,
-            _ => self.period(),
-        };
-        signals.last_update_t = Some(t);
-        signals.control_pixel_age = t - signals.pixel_time;
-        signals.control_new_frame = signals.new_frame;
     }
 }

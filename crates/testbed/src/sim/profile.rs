@@ -7,11 +7,11 @@ use std::time::Instant;
 /// the wall time (loop, observers' bookkeeping outside their stage).
 pub const STAGES: [&str; 9] = [
     "sense: encoders (q, q̇)",
-    "check: watchdog on the plant state",
+    "check: the watchdog (state, energy, pixels, command)",
     "sense: camera (occlusion rays + sensor, poll)",
     "truth: y_d(t) + true projection",
     "control: controller update",
-    "actuate: torque apply + clamp, faults",
+    "actuate: torque apply + clamp, plant faults",
     "evaluate: Lyapunov check (52)",
     "record: observers (trace, Rerun, samples)",
     "integrate: plant step (rapier)",

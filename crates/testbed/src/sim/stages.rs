@@ -7,14 +7,12 @@ use vs_control::{
     ControlError, ControlInput, ControlOutput, Controller, DesiredSample, LyapunovTruth,
     WarningKind,
 };
-use vs_vision::{Frame, OcclusionScene};
 
-use super::hold::Rates;
 use super::profile::{Stage, StageClock};
 use super::state::{Metrics, Models, Signals, SimState};
 use super::{CONVERGENCE_PX, Observer, StepEvent};
 use crate::faults::{FaultLog, FaultedCamera, FaultedPlant};
-use crate::watchdog::{Watchdog, WatchdogTrip};
+use crate::watchdog::{StepCheck, WatchdogTrip};
 
 /// Why a stage stopped the run.
 pub(super) enum Stop {
@@ -75,41 +73,21 @@ pub(super) fn step(
     let (step, t) = (st.step, st.time(m));
     sense_encoders(&st.plant, &mut st.signals, t);
     clock.lap(Stage::Encoders, true);
-    check_state(m, &mut st.watchdog, &st.plant, &st.signals, t).map_err(Stop::Trip)?;
-    clock.lap(Stage::Check, true);
-    let frame_due = m.rates.frame_due(step, || st.camera.due(t));
-    let frame = sense_camera(
-        &m.scene,
-        &mut st.camera,
-        &mut st.signals,
-        &mut st.metrics,
-        t,
-        frame_due,
-    )?;
-    let delivered = frame.is_some();
-    if let Some(frame) = frame {
-        check_frame(&st.watchdog, &frame, t).map_err(Stop::Trip)?;
-        accept_frame(frame, &mut st.signals, &mut st.metrics);
-    }
-    clock.lap(Stage::Camera, frame_due);
-    let control_due = m.rates.control_due(step, delivered);
+    let (captured, delivered) =
+        sense_camera(m, &mut st.camera, &mut st.signals, &mut st.metrics, step, t)?;
+    clock.lap(Stage::Camera, captured);
+    let control_due = m.rates.control_tick(step, delivered, t, &mut st.signals);
     let truth_fresh = control_due || observers.iter().any(|o| o.wants_truth(step));
     if truth_fresh {
         truth(m, &mut st.signals, t)?;
         clock.lap(Stage::Truth, true);
     }
-    if control_due {
-        let out = control(
-            &m.rates,
-            &mut st.controller,
-            &mut st.plant,
-            &mut st.signals,
-            t,
-        );
-        let tau = veto(&mut st.watchdog, out, st.controller.as_ref(), t)?;
-        clock.lap(Stage::Control, true);
-        actuate(&mut st.plant, &mut st.metrics, &tau)?;
-        clock.lap(Stage::Actuate, true);
+    let out = control_due.then(|| control(&mut st.controller, &mut st.plant, &mut st.signals, t));
+    clock.lap(Stage::Control, control_due);
+    let command = check(m, st, delivered, out, t)?;
+    clock.lap(Stage::Check, true);
+    if let Some(out) = &command {
+        count_warnings(&mut st.metrics, out);
         if let Some(every) = eval.lyapunov_every
             && st.metrics.updates.is_multiple_of(every)
         {
@@ -120,16 +98,14 @@ pub(super) fn step(
         }
         update_measures(&mut st.metrics, &mut st.fault_log, &st.signals, step, t);
     }
-    let (q, dq) = (&st.signals.q, &st.signals.dq);
-    st.plant
-        .before_step(t, &m.model, q, dq)
-        .map_err(|e| Stop::Other(format!("fault injection failed: {e:#}")))?;
+    actuate(m, st, command.as_ref(), t)?;
+    clock.lap(Stage::Actuate, true);
     let event = StepEvent {
         step,
         t,
         control_updated: control_due,
         truth_fresh,
-        frame_captured: frame_due,
+        frame_captured: captured,
     };
     for o in observers.iter_mut() {
         o.observe(m, st, &event)?;
@@ -148,47 +124,28 @@ fn sense_encoders(plant: &FaultedPlant, signals: &mut Signals, t: f64) {
     plant.read_encoders(&mut signals.q, &mut signals.dq);
 }
 
-/// Check: the watchdog on the plant's state, and the energy balance at its check rate (before
-/// anything uses q: a NaN must not reach the geometry queries).
-fn check_state(
-    m: &Models,
-    watchdog: &mut Watchdog,
-    plant: &FaultedPlant,
-    signals: &Signals,
-    t: f64,
-) -> Result<(), WatchdogTrip> {
-    let (q, dq) = (&signals.q[..], &signals.dq[..]);
-    watchdog.check_state(t, q, dq)?;
-    watchdog.check_energy(t, &m.model, plant.theta_d(), (q, dq), plant.energy())
-}
-
-/// Sense: a camera frame when one is due (the occlusion rays only then), and the frame the
-/// camera delivers, if any.
+/// Sense: the camera ([`FaultedCamera::sense`]) at the plant's q: a frame when one is due (the
+/// occlusion rays only then), and the frame delivered, whose pixels the controller holds from
+/// now. Gives whether a frame was taken and whether one was delivered.
 fn sense_camera(
-    scene: &OcclusionScene,
+    m: &Models,
     camera: &mut FaultedCamera,
     signals: &mut Signals,
     metrics: &mut Metrics,
+    step: u64,
     t: f64,
-    frame_due: bool,
-) -> Result<Option<Frame>> {
-    if frame_due {
-        metrics.features_lost += camera.capture(t, scene, &signals.q, &mut signals.visibility)?;
-    }
-    Ok(camera.deliver(t))
-}
-
-/// Check: the watchdog on a delivered frame's pixels.
-fn check_frame(watchdog: &Watchdog, frame: &Frame, t: f64) -> Result<(), WatchdogTrip> {
-    watchdog.check_pixels(t, &frame.pixels)
-}
-
-/// The delivered frame becomes the pixels the controller holds until the next one.
-fn accept_frame(frame: Frame, signals: &mut Signals, metrics: &mut Metrics) {
-    signals.pixels = frame.pixels;
-    signals.pixel_time = frame.t_capture;
-    signals.new_frame = true;
-    metrics.frames += 1;
+) -> Result<(bool, bool)> {
+    let on_clock = m.rates.camera_clock(step);
+    let sensed = camera.sense(t, on_clock, &m.scene, &signals.q, &mut signals.visibility)?;
+    metrics.features_lost += sensed.lost;
+    let captured = sensed.captured;
+    let delivered = sensed.frame.map(|frame| {
+        signals.pixels = frame.pixels;
+        signals.pixel_time = frame.t_capture;
+        signals.new_frame = true;
+        metrics.frames += 1;
+    });
+    Ok((captured, delivered.is_some()))
 }
 
 /// Truth: y_d(t), the true projection and the average error (evaluation only).
@@ -206,7 +163,6 @@ fn truth(m: &Models, sig: &mut Signals, t: f64) -> Result<()> {
 /// Control: the controller's update on what a real controller sees: the encoders (through the
 /// plant's encoder faults), the held pixels, their age and y_d.
 fn control(
-    rates: &Rates,
     controller: &mut Box<dyn Controller>,
     plant: &mut FaultedPlant,
     sig: &mut Signals,
@@ -215,7 +171,6 @@ fn control(
     let q_read = plant.controller_encoders(t, &sig.q);
     sig.control_q.clear();
     sig.control_q.extend_from_slice(q_read);
-    rates.hold(t, sig);
     let input = ControlInput {
         t,
         dt: sig.control_dt,
@@ -231,38 +186,66 @@ fn control(
     out
 }
 
-/// Check: the watchdog on the controller's command before it reaches the plant (a failed
-/// update, a non-finite τ, the controller's signals and estimates). Gives the torque.
-fn veto(
-    watchdog: &mut Watchdog,
-    out: Result<ControlOutput, ControlError>,
-    controller: &dyn Controller,
+/// Check: the watchdog's one check of the step ([`Watchdog::check_step`]) on what it sensed and
+/// commanded, before the plant gets the command; a failed update stops the run after the
+/// sensed state's checks and before the command's. Gives the command of an update.
+fn check(
+    m: &Models,
+    st: &mut SimState,
+    delivered: bool,
+    out: Option<Result<ControlOutput, ControlError>>,
     t: f64,
-) -> Result<ControlOutput, Stop> {
-    let out = out.map_err(|e| Stop::Other(format!("controller failure: {e}")))?;
-    watchdog
-        .check_torque(t, &out.tau)
-        .and_then(|()| watchdog.check_controller(t, controller))
-        .map_err(Stop::Trip)?;
+) -> Result<Option<ControlOutput>, Stop> {
+    let (q, dq) = (&st.signals.q[..], &st.signals.dq[..]);
+    let mut c = StepCheck {
+        q,
+        dq,
+        model: &m.model,
+        theta_d: st.plant.theta_d(),
+        energy: st.plant.energy(),
+        pixels: delivered.then_some(&st.signals.pixels[..]),
+        command: None,
+    };
+    let out = match out {
+        None => None,
+        Some(Ok(o)) => Some(o),
+        Some(Err(e)) => {
+            st.watchdog.check_step(t, &c).map_err(Stop::Trip)?;
+            return Err(Stop::Other(format!("controller failure: {e}")));
+        }
+    };
+    c.command = out.as_ref().map(|o| (&o.tau[..], st.controller.as_ref()));
+    st.watchdog.check_step(t, &c).map_err(Stop::Trip)?;
     Ok(out)
 }
 
-/// Actuate: the torque to the plant (clamped), its warnings and peaks into the measures.
-fn actuate(
-    plant: &mut FaultedPlant,
-    metrics: &mut Metrics,
-    out: &ControlOutput,
-) -> Result<(), Stop> {
+/// The kinds of warning of an update, counted once each.
+fn count_warnings(metrics: &mut Metrics, out: &ControlOutput) {
     let mut kinds: Vec<WarningKind> = out.warnings.iter().map(|w| w.kind).collect();
     kinds.dedup();
     for k in kinds {
         *metrics.warnings.entry(format!("{k:?}")).or_default() += 1;
     }
-    let report = plant
-        .apply_torque(&out.tau)
-        .map_err(|e| Stop::Other(format!("plant refused the torque: {e}")))?;
-    for (p, a) in metrics.peak_torque.iter_mut().zip(&report.applied) {
-        *p = p.max(a.abs());
+}
+
+/// Actuate: the command of an update to the plant (clamped; its peaks into the measures) and
+/// the plant faults for the coming step ([`FaultedPlant::actuate`]).
+fn actuate(
+    m: &Models,
+    st: &mut SimState,
+    command: Option<&ControlOutput>,
+    t: f64,
+) -> Result<(), Stop> {
+    let (q, dq) = (&st.signals.q[..], &st.signals.dq[..]);
+    let tau = command.map(|o| &o.tau[..]);
+    let report = st
+        .plant
+        .actuate(t, tau, &m.model, (q, dq))
+        .map_err(Stop::Other)?;
+    if let Some(report) = report {
+        for (p, a) in st.metrics.peak_torque.iter_mut().zip(&report.applied) {
+            *p = p.max(a.abs());
+        }
     }
     Ok(())
 }
