@@ -2,8 +2,9 @@
 //!
 //! - The leak test: change the TRUE camera of a shipped scenario (focal lengths × 1.2, principal
 //!   point moved 20 px, a camera file written to a temporary directory) and the controller's
-//!   configuration as the World resolves it (the `controller` entry of `World::resolved`, the
-//!   scheme of `vs_scenario::resolve_controller_units`) and its initial estimates θ̂(0) are
+//!   configuration as the World resolves it (the `controller` entry of `World::resolved`: the
+//!   scheme as its registered parser made it, with its units' provenance) and its initial
+//!   estimates θ̂(0) are
 //!   unchanged, bit for bit, while the plant's camera did change.
 //! - No number of any shipped scenario's controller equals (within 0.5 %) a true calibration
 //!   value fx, fy, u0, v0 of `assets/cameras/*.toml`, and every image unit comes from the
@@ -13,8 +14,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use testbed::World;
-use vs_scenario::SchemeSpec;
+use testbed::{ControllerRegistry, World};
 
 /// The scenarios this test holds to the rule: every single-run file under `scenarios/`.
 fn shipped_scenarios() -> Vec<PathBuf> {
@@ -118,17 +118,6 @@ fn changing_the_true_camera_leaves_the_controller_unchanged_bit_for_bit() {
             .to_string_lossy()
             .into_owned();
 
-        let resolve = |l: &vs_scenario::LoadedScenario| {
-            vs_scenario::resolve_controller_units(&l.scenario.controller).unwrap()
-        };
-        let (scheme_a, prov_a) = resolve(&loaded);
-        let (scheme_b, prov_b) = resolve(&other);
-        assert_eq!(scheme_a, scheme_b, "{stem}: resolved scheme");
-        assert_eq!(
-            serde_json::to_string(&prov_a).unwrap(),
-            serde_json::to_string(&prov_b).unwrap()
-        );
-
         let a = World::build(loaded).unwrap();
         let b = World::build(other).unwrap();
         // The plant's camera did change...
@@ -206,10 +195,12 @@ fn no_controller_number_of_a_shipped_scenario_is_a_true_calibration_value() {
         }
         // Every number of the controller as a single-run scenario resolves it.
         if let Ok(loaded) = vs_scenario::load(&path, &root) {
-            let (scheme, prov) =
-                vs_scenario::resolve_controller_units(&loaded.scenario.controller).unwrap();
+            let scheme =
+                testbed::controllers::parse_scheme(&ControllerRegistry::shipped(), &loaded)
+                    .unwrap();
+            let prov = scheme.units();
             let mut all = Vec::new();
-            numbers(&serde_json::to_value(&scheme).unwrap(), &stem, &mut all);
+            numbers(&scheme.as_run(), &stem, &mut all);
             for (at, v) in &all {
                 assert!(
                     near(*v).is_none(),
@@ -217,7 +208,7 @@ fn no_controller_number_of_a_shipped_scenario_is_a_true_calibration_value() {
                     near(*v)
                 );
             }
-            if let SchemeSpec::Ibuvs(_) = scheme {
+            if loaded.scenario.controller.scheme.kind == "ibuvs" {
                 for p in &prov {
                     assert!(
                         near(p.value).is_none(),

@@ -6,7 +6,6 @@ mod common;
 
 use testbed::{RunOptions, World, run};
 use vs_control::GainSchedule;
-use vs_scenario::SchemeSpec;
 
 /// eth_cam2 reduced to the proof's setting: one feature, regulation to a fixed image point.
 fn world(alpha1: f64, lambda: f64) -> World {
@@ -37,7 +36,7 @@ fn world(alpha1: f64, lambda: f64) -> World {
             .map(|f| f.position.coords.into())
             .collect(),
     );
-    if let SchemeSpec::Ibuvs(cfg) = &mut sc.controller.scheme {
+    testbed::controllers::edit_ibuvs(&mut loaded, |cfg| {
         cfg.alpha1 = alpha1;
         cfg.name = if alpha1 < 1.0 {
             "IBUVS-F".into()
@@ -53,7 +52,8 @@ fn world(alpha1: f64, lambda: f64) -> World {
         // (44) off: with θ̂_d adapting, its integral of s_q absorbs the slowly varying image torque
         // Q̂ᵀK_y sig(Δy)^α1 (NOTES §2) and the K_y term, the finite-time one, fades.
         cfg.psi_d_inv = 0.0;
-    }
+    })
+    .unwrap();
     World::build(loaded).unwrap()
 }
 

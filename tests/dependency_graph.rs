@@ -1,6 +1,7 @@
 //! The controller sees only what a real one would: vs-control must not depend (through normal
 //! dependencies, directly or through other workspace crates) on the plant, the camera simulation
-//! or the physics engine, and the robot model must not depend on the physics engine. Checked on
+//! or the physics engine, the robot model must not depend on the physics engine, and the scenario
+//! crate (data) on no crate whose types it describes. Checked on
 //! `cargo metadata`'s resolved graph.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -142,6 +143,24 @@ fn controller_does_not_depend_on_plant_vision_or_physics() {
 fn robot_model_does_not_depend_on_physics() {
     let g = graph();
     assert_free_of(&g, "vs-robot", &["rapier3d-f64", "parry3d-f64"]);
+}
+
+/// The scenario crate is data: the controller's and the renderer's types are made from it by
+/// the testbed's compile step, so it depends on neither (issue 19).
+#[test]
+fn scenario_is_data_free_of_control_and_render() {
+    let g = graph();
+    assert_free_of(
+        &g,
+        "vs-scenario",
+        &[
+            "vs-control",
+            "vs-render",
+            "vs-plant",
+            "vs-vision",
+            "vs-robot",
+        ],
+    );
 }
 
 /// The check itself works: the plant does depend on rapier.

@@ -27,7 +27,6 @@ mod common;
 use testbed::sim::{Models, Observer, SimState, StepEvent};
 use testbed::{SimOptions, Simulation, World};
 use vs_control::{AdaptOn, IbuvsConfig, LawMode, RobustAdaptation};
-use vs_scenario::SchemeSpec;
 
 /// Largest relative change of ‖θ̂‖ from its value at t = 60 s.
 const DRIFT: f64 = 0.2;
@@ -281,17 +280,9 @@ impl Figures {
 fn run_long(name: &str, edit: impl FnOnce(&mut IbuvsConfig)) -> Figures {
     let root = common::repo();
     let mut loaded = vs_scenario::load(&root.join("scenarios/eth_cam2_long.toml"), &root).unwrap();
-    let SchemeSpec::Ibuvs(cfg) = &mut loaded.scenario.controller.scheme else {
-        panic!("eth_cam2_long runs IBUVS");
-    };
-    edit(cfg);
+    let resolved = testbed::controllers::edit_ibuvs(&mut loaded, edit).unwrap();
     let duration = loaded.scenario.duration;
     assert_eq!(duration, 600.0);
-    let (SchemeSpec::Ibuvs(resolved), _) =
-        vs_scenario::resolve_controller_units(&loaded.scenario.controller).unwrap()
-    else {
-        unreachable!()
-    };
     let world = World::build(loaded).unwrap();
     let mut sim = Simulation::new(
         world,

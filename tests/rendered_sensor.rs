@@ -199,7 +199,9 @@ fn same_seed_same_bytes_and_a_fork_continues_identically() {
     assert_eq!(rs.last().unwrap().image(), rf.last().unwrap().image());
 }
 
-/// Writes `body` as a scenario extending eth_cam2 and returns the load error.
+/// Writes `body` as a scenario extending eth_cam2 and returns the error of loading it or, for
+/// `[sensor.render]` / `[sensor.tracker]` (the renderer's, parsed by the compile step), of
+/// building its world.
 fn load_error(dir: &Path, file: &str, body: &str) -> String {
     let base = common::repo().join("scenarios/eth_cam2.toml");
     let path = dir.join(file);
@@ -208,9 +210,13 @@ fn load_error(dir: &Path, file: &str, body: &str) -> String {
         format!("extends = {:?}\n{body}", base.display().to_string()),
     )
     .unwrap();
-    let e = vs_scenario::load(&path, &common::repo())
-        .unwrap_err()
-        .to_string();
+    let e = match vs_scenario::load(&path, &common::repo()) {
+        Err(e) => e.to_string(),
+        Ok(l) => match testbed::World::build(l) {
+            Err(e) => format!("{e:#}"),
+            Ok(_) => panic!("{file}: accepted"),
+        },
+    };
     println!("{file}: {e}");
     assert!(e.contains(file), "the error does not name the file: {e}");
     e
@@ -317,7 +323,7 @@ fn rendered_pixel_noise(n: u64) -> (f64, f64, f64) {
     let root = common::repo();
     let world = load_world("rendered/eth_cam2", &root).unwrap();
     let rig = world.rig();
-    let config = world.loaded.scenario.sensor.rendered_config();
+    let config = world.rendered_sensor.clone().unwrap();
     let q = &world.loaded.scenario.robot.initial_q;
     let scene = vs_render::SceneState::from_rig(rig, q).unwrap();
     let cfb = scene.camera_from_board();

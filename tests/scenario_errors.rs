@@ -1,8 +1,9 @@
 //! The bad-scenario corpus (`tests/bad_scenarios/`): every file is `scenarios/eth_cam2.toml`
 //! with one thing broken, and `expected.json` says which field the error must name and a
 //! substring of the reason. Each file must be rejected, by `vs_scenario::load` (stage "load") or,
-//! where it parses and validates but cannot be built, by `testbed::World::build` (stage "build"),
-//! with an error that names the file and the field, and without a panic.
+//! where it parses and validates but cannot be built, by `testbed::World::build` (stage "build":
+//! the assets, and `[controller.scheme]`, which the scheme's registered parser checks), with an
+//! error that names the file and the field, and without a panic.
 
 mod common;
 

@@ -214,7 +214,6 @@ fn paper_scenarios_use_the_calibration_free_frame_adapted_robust_law() {
     // Issue 11: units from the controller's prior, (45)-(46) on measured frames only, and the
     // stacked law with σ-modification and projection of θ̂_k (tests/long_run.rs measures why).
     use vs_control::{AdaptOn, LawMode, UnitSource};
-    use vs_scenario::SchemeSpec;
     let root = common::repo();
     let load =
         |n: &str| vs_scenario::load(&root.join(format!("scenarios/{n}.toml")), &root).unwrap();
@@ -227,9 +226,7 @@ fn paper_scenarios_use_the_calibration_free_frame_adapted_robust_law() {
         "eih_pose3",
     ] {
         let l = load(n);
-        let SchemeSpec::Ibuvs(c) = &l.scenario.controller.scheme else {
-            panic!("{n} runs IBUVS")
-        };
+        let c = testbed::controllers::IbuvsScheme::of(&l).unwrap().config;
         assert_eq!(c.units.image_scale, UnitSource::Prior, "{n}: image_scale");
         assert_eq!(c.adapt_on, AdaptOn::Frames, "{n}: adapt_on");
         assert_eq!(c.law, LawMode::Stacked, "{n}: law");

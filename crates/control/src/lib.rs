@@ -13,29 +13,30 @@
 //! - [`baselines`]: classic calibrated IBVS and a Broyden-Jacobian scheme, not from the paper.
 //! - [`jacobian_angles`]: how far a controller's image Jacobian ([`Controller::image_jacobian`])
 //!   points from the true one ([`regressor::image_jacobian`] of the true parameters).
-//! - [`UnitSpec`]: an image unit as a scenario writes it, `"prior"` or a number; the loader
-//!   fills `"prior"` from the controller's prior ([`IbuvsConfig::resolve_prior_units`]).
+//! - [`IbuvsConfig`]: the typed configuration, every rule of it in [`IbuvsConfig::check`];
+//!   [`UnitSource`] says whether an image unit was written as a number or as `"prior"`.
 //!
-//! To add a scheme, implement [`Controller`] in one file and register it in the testbed's
-//! controller factory.
+//! To add a scheme, implement [`Controller`] (here or in your own crate) and write, in one file,
+//! its typed configuration, its parser and its `testbed::controllers::Scheme`; then add one
+//! registration line to a `testbed::controllers::ControllerRegistry` (the shipped schemes are
+//! registered in `ControllerRegistry::shipped`). No other file matches on the scheme.
 #![warn(missing_docs)]
 // Index loops mirror the paper's component-wise definitions (m_ra x_b, rows r of M).
 #![allow(clippy::needless_range_loop)]
 
 pub mod baselines;
-mod config_file;
 mod error;
 mod ibuvs;
 mod linalg;
 pub mod regressor;
 mod sig;
 mod types;
+mod units;
 
-pub use config_file::{ImageUnits, UnitSource, UnitSpec};
 pub use error::ControlError;
 pub use ibuvs::{
-    AdaptOn, GainSchedule, Ibuvs, IbuvsConfig, InitialEstimates, LawMode, LyapunovTruth,
-    RobustAdaptation, default_max_pixel_age,
+    AdaptOn, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, InitialEstimates, LawMode,
+    LyapunovTruth, RobustAdaptation, default_max_pixel_age,
 };
 pub use linalg::{
     DampedPseudoInverse, DampedSolve, DampedSolver, JacobianAngles, damped_least_squares,
@@ -46,3 +47,4 @@ pub use types::{
     ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, OwnedControlInput,
     Telemetry, Warning, WarningKind,
 };
+pub use units::{ImageUnits, UnitSource};

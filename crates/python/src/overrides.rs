@@ -1,7 +1,8 @@
 //! Scenario overrides from a Python dict: the keys of `testbed sweep --param`
 //! ([`testbed::study::ParamKey`], applied by its own [`ParamKey::apply`]) and any scenario field
 //! as a dotted path into the TOML (`"duration"`, `"sensor.noise_sigma_px"`,
-//! `"controller.scheme.k_y"`), checked by the scenario crate's validator.
+//! `"controller.scheme.k_y"`), checked by the scenario crate's validator and the scheme's
+//! registered parser.
 
 use anyhow::{Context, Result, anyhow, bail};
 use pyo3::prelude::*;

@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use testbed::run::{CliRun, RerunMode};
 use testbed::setup::ControllerPrior;
-use testbed::{StepStatus, Summary, World};
+use testbed::{ControllerChoice, ControllerRegistry, StepStatus, Summary, World};
 use vs_scenario::LoadedScenario;
 
 use crate::controller::{
@@ -68,12 +68,13 @@ impl Simulation {
         kinematics: &Py<Kinematics>,
         trace_every: Option<usize>,
     ) -> PyResult<(testbed::Simulation, Option<Py<PyAny>>)> {
-        let mut world = World::build(loaded.clone()).map_err(to_py_err)?;
+        // The drive's controller goes to the testbed's one factory, which still parses and
+        // checks the scenario's scheme (`ControllerChoice::Given`).
         let mut obj = None;
-        match drive {
-            Drive::Scenario => {}
+        let choice = match drive {
+            Drive::Scenario => ControllerChoice::Scheme,
             Drive::External(tau) => {
-                world.controller = Box::new(HeldTorque { tau: tau.clone() });
+                ControllerChoice::Given(Box::new(HeldTorque { tau: tau.clone() }))
             }
             Drive::Python(c) => {
                 let c = c.bind(py);
@@ -91,9 +92,11 @@ impl Simulation {
                 };
                 let wrapped = PyController::new(&controller)?;
                 obj = Some(wrapped.object().clone_ref(py));
-                world.controller = Box::new(wrapped);
+                ControllerChoice::Given(Box::new(wrapped))
             }
-        }
+        };
+        let world = World::build_with(loaded.clone(), &ControllerRegistry::shipped(), choice)
+            .map_err(to_py_err)?;
         let stop = Arc::new(AtomicBool::new(false));
         let options = cli.options(&world.name, root, stop).map_err(to_py_err)?;
         let mut sim = testbed::run::simulation(world, &options).map_err(to_py_err)?;

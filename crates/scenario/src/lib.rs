@@ -3,21 +3,22 @@
 //! are data; the code holds no scenario constants.
 //!
 //! Every table rejects unknown keys; every number is validated after parsing, and an error names
-//! the file, the field (as a dotted path) and the reason.
+//! the file, the field (as a dotted path) and the reason. This crate is data only: the sections
+//! that belong to another crate's type (`[controller.scheme]`, `[sensor.render]`,
+//! `[sensor.tracker]`) are kept as TOML tables and parsed by the testbed's compile step
+//! ([`parse_section`] keeps its errors' file and field).
 #![warn(missing_docs)]
 
 mod error;
 mod schema;
-mod units;
+mod section;
 mod validate;
 
 use std::path::{Path, PathBuf};
 
 pub use error::ScenarioError;
 pub use schema::*;
-pub use units::{
-    UnitError, UnitProvenance, prior_focal_px, resolve_controller_units, resolve_ibuvs_units,
-};
+pub use section::parse_section;
 
 /// A scenario as loaded: the parsed file, where it came from, and the repository root that its
 /// asset paths are relative to.

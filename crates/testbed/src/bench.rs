@@ -9,8 +9,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
-use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig, JointLoopConfig};
-use vs_control::{Controller, IbuvsConfig};
+use vs_control::Controller;
 use vs_plant::Plant;
 use vs_recorder::{RerunSink, TraceWriter};
 use vs_scenario::{LoadedScenario, Scenario, SchemeSpec};
@@ -222,41 +221,44 @@ impl BenchController {
     /// their cost is measured here).
     pub fn scenario(self, base: &LoadedScenario) -> Result<LoadedScenario> {
         let mut l = base.clone();
-        let ibuvs: IbuvsConfig = match &l.scenario.controller.scheme {
-            SchemeSpec::Ibuvs(c) => c.clone(),
-            _ => {
-                return Err(anyhow!(
-                    "{}: field `controller.scheme`: the benchmarks need an IBUVS scheme",
+        let scheme = &l.scenario.controller.scheme;
+        let need = |key: &str| {
+            scheme.params.get(key).cloned().ok_or_else(|| {
+                anyhow!(
+                    "{}: field `controller.scheme.{key}`: the benchmarks need an IBUVS scheme",
                     l.path.display()
-                ));
-            }
+                )
+            })
         };
-        let joint_loop = JointLoopConfig {
-            k_v: ibuvs.k_s.clone(),
-            ddq_filter_tau: ibuvs.ddq_r_filter_tau.max(1e-3),
+        let (k_s, tau) = (need("k_s")?, need("ddq_r_filter_tau")?);
+        let tau = crate::study::number(&tau).unwrap_or(0.0).max(1e-3);
+        let mut joint_loop = toml::Table::new();
+        joint_loop.insert("k_v".into(), k_s);
+        joint_loop.insert("ddq_filter_tau".into(), tau.into());
+        let baseline = |kind: &str, gains: &[(&str, f64)]| {
+            let mut params: toml::Table =
+                gains.iter().map(|&(k, v)| (k.into(), v.into())).collect();
+            params.insert("joint_loop".into(), joint_loop.clone().into());
+            let kind = kind.into();
+            SchemeSpec { kind, params }
         };
+        let (lambda, sigma, mu) = (("lambda", 0.5), ("sigma_threshold", 5.0), ("mu_max", 20.0));
+        let mut ibuvs = scheme.clone();
         l.scenario.controller.scheme = match self {
-            Self::IbuvsF => SchemeSpec::Ibuvs(ibuvs),
-            Self::IbuvsA => SchemeSpec::Ibuvs(IbuvsConfig {
-                name: "IBUVS-A".into(),
-                alpha1: 1.0,
-                ..ibuvs
-            }),
-            Self::Calibrated => SchemeSpec::CalibratedIbvs(CalibratedIbvsConfig {
-                lambda: 0.5,
-                depth_estimate: 0.9,
-                sigma_threshold: 5.0,
-                mu_max: 20.0,
-                joint_loop,
-            }),
-            Self::Broyden => SchemeSpec::Broyden(BroydenConfig {
-                lambda: 0.5,
-                beta: 0.1,
-                min_motion: 1e-4,
-                sigma_threshold: 5.0,
-                mu_max: 20.0,
-                joint_loop,
-            }),
+            Self::IbuvsF => ibuvs,
+            Self::IbuvsA => {
+                ibuvs.params.insert("name".into(), "IBUVS-A".into());
+                ibuvs.params.insert("alpha1".into(), 1.0.into());
+                ibuvs
+            }
+            Self::Calibrated => baseline(
+                "calibrated_ibvs",
+                &[lambda, ("depth_estimate", 0.9), sigma, mu],
+            ),
+            Self::Broyden => baseline(
+                "broyden",
+                &[lambda, ("beta", 0.1), ("min_motion", 1e-4), sigma, mu],
+            ),
         };
         Ok(l)
     }
@@ -455,7 +457,12 @@ pub fn rendered_frame_timing(
 ) -> Result<vs_render::FrameTiming> {
     let world = World::build(loaded.clone())?;
     let rig = world.rig();
-    let config = loaded.scenario.sensor.rendered_config();
+    let config = world.rendered_sensor.clone().ok_or_else(|| {
+        anyhow!(
+            "{}: field `sensor.kind`: not \"rendered\"",
+            loaded.path.display()
+        )
+    })?;
     let mut sensor = vs_render::RenderedSensor::from_rig(&config, rig, loaded.scenario.seed)
         .map_err(|e| anyhow!("{e}"))?;
     let mut scenes = Vec::new();

@@ -4,6 +4,9 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod cli;
+pub mod compile;
+pub mod controllers;
 pub mod faults;
 pub mod meshes;
 pub mod observers;
@@ -20,6 +23,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
+pub use controllers::{ControllerChoice, ControllerRegistry};
 pub use run::{RunOptions, RunResult, Sample, Summary, run};
 pub use setup::World;
 pub use sim::{Models, SimOptions, SimState, Simulation, StepStatus};

@@ -4,19 +4,18 @@
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{DVector, Isometry3, Matrix3x4, Point3, Translation3, UnitQuaternion, Vector3};
 use serde_json::json;
-use vs_control::baselines::{BroydenIbvs, CalibratedIbvs, Calibration};
+use vs_control::Controller;
 use vs_control::regressor::{self, P1, P2};
-use vs_control::{Controller, Ibuvs, InitialEstimates};
 use vs_plant::{Plant, PlantConfig};
 use vs_robot::{CameraMounting, RobotModel};
-use vs_scenario::{
-    CirclePlane, LoadedScenario, MountingKind, Placement, Scenario, SchemeSpec, Transform3x4,
-};
+use vs_scenario::{CirclePlane, LoadedScenario, MountingKind, Placement, Scenario, Transform3x4};
 use vs_vision::{
     Board, BoxObstacle, Camera, CameraSensor, Mounting, OcclusionScene, Rig, SensorConfig,
     rotation_from_rows,
 };
 
+use crate::controllers::{ControllerChoice, ControllerRegistry, Scheme};
+pub use crate::controllers::{ControllerPrior, prior_image_jacobian};
 use crate::trajectory::CircleTrajectory;
 
 /// The plant-side truth an evaluator needs (Lyapunov function, depth plots); never given to the
@@ -53,6 +52,10 @@ pub struct World {
     pub continuous_camera: bool,
     /// The controller.
     pub controller: Box<dyn Controller>,
+    /// Its scheme, parsed once from `controller.scheme` by the controller registry.
+    pub scheme: Box<dyn Scheme>,
+    /// The rendered camera's settings (`sensor.kind = "rendered"`), parsed once.
+    pub rendered_sensor: Option<vs_render::RenderedSensorConfig>,
     /// Plant truth for evaluation.
     pub truth: Truth,
     /// Desired trajectory.
@@ -86,7 +89,7 @@ pub fn isometry(t: &Transform3x4, field: &str, notes: &mut Vec<String>) -> Resul
     ))
 }
 
-fn mounting_of(
+pub(crate) fn mounting_of(
     kind: MountingKind,
     p: &Placement,
     prefix: &str,
@@ -147,7 +150,7 @@ fn obstacles_of(sc: &Scenario, file: &str, notes: &mut Vec<String>) -> Result<Ve
 
 /// The rapier plant of `[plant]` at the initial state of `[robot]`.
 /// The controller library's name for the scenario's mounting kind.
-fn camera_mounting(kind: MountingKind) -> CameraMounting {
+pub(crate) fn camera_mounting(kind: MountingKind) -> CameraMounting {
     match kind {
         MountingKind::EyeToHand => CameraMounting::EyeToHand,
         MountingKind::EyeInHand => CameraMounting::EyeInHand,
@@ -267,183 +270,6 @@ fn desired_trajectory(
     ))
 }
 
-/// The controller's prior rig: believed intrinsics, transforms and feature positions.
-fn believed_rig(
-    sc: &Scenario,
-    model: &RobotModel,
-    (camera, board): (&Camera, &Board),
-    file: &str,
-    notes: &mut Vec<String>,
-) -> Result<Rig> {
-    let prior = &sc.controller.prior;
-    let prior_mounting = mounting_of(
-        sc.mounting.kind,
-        &prior.placement,
-        "controller.prior.placement",
-        notes,
-    )
-    .with_context(|| file.to_string())?;
-    let mut prior_camera = camera.clone();
-    [
-        prior_camera.fx,
-        prior_camera.fy,
-        prior_camera.u0,
-        prior_camera.v0,
-    ] = prior.intrinsics;
-    prior_camera.skew = 0.0;
-    prior_camera.distortion = None;
-    // The prior board keeps the true board's feature names, colours and body (for display and
-    // matching the tracker's output); its positions are the prior's own.
-    let mut prior_board = board.clone();
-    let Some(f) = &prior.features else {
-        bail!(
-            "{file}: field `controller.prior.features`: {}",
-            vs_scenario::PriorSpec::FEATURES_MISSING
-        );
-    };
-    if f.len() != board.features.len() {
-        bail!(
-            "{file}: field `controller.prior.features`: {} given, the board has {}",
-            f.len(),
-            board.features.len()
-        );
-    }
-    for (feat, p) in prior_board.features.iter_mut().zip(f) {
-        feat.position = Point3::from(*p);
-    }
-    Ok(Rig::new(
-        model.clone(),
-        prior_camera,
-        prior_board,
-        prior_mounting,
-    ))
-}
-
-/// The image Jacobian D̂/ẑ (22) of the controller's prior rig at `q`: 2 rows per feature (u, v),
-/// one column per joint, px/rad. The Broyden baseline's J0 (at q(0)), and what a controller
-/// written outside the testbed may start from ([`ControllerPrior`]): built from the prior's
-/// intrinsics, placement and features only, never from the true camera.
-pub fn prior_image_jacobian(
-    prior_rig: &Rig,
-    kind: CameraMounting,
-    q: &[f64],
-) -> Result<nalgebra::DMatrix<f64>> {
-    let model = prior_rig.robot();
-    let n = model.dof();
-    let (theta_k0, theta_z0) = rig_parameters(prior_rig);
-    let t = model.unified_transform(q, kind)?;
-    let proj = prior_rig.project_with(&t);
-    let mut j = nalgebra::DMatrix::zeros(2 * theta_k0.len(), n);
-    for (i, (tk, tz)) in theta_k0.iter().zip(&theta_z0).enumerate() {
-        let px = [proj[i].pixel.x, proj[i].pixel.y];
-        let (d, _) = regressor::jacobians(&t, px, tk);
-        let z = (regressor::depth_row(&t.r, &t.p) * tz)[0];
-        j.view_mut((2 * i, 0), (2, n)).copy_from(&(d / z));
-    }
-    Ok(j)
-}
-
-/// What a controller of a scenario may know besides its inputs, for controllers built outside
-/// the testbed (the Python package's): the robot's kinematic model, the camera mounting kind,
-/// the prior rig (believed intrinsics, placement, features: `controller.prior`) and the dynamics
-/// prior θ̂_d(0) = `controller.prior.dynamics_scale` × θ_d of the URDF, exactly what
-/// [`World::build`] gives the shipped controllers. Nothing of the true camera or board.
-#[derive(Clone, Debug)]
-pub struct ControllerPrior {
-    /// The kinematic model (URDF).
-    pub model: RobotModel,
-    /// Eye-to-hand or eye-in-hand.
-    pub mounting: CameraMounting,
-    /// The prior rig.
-    pub rig: Rig,
-    /// θ̂_d(0).
-    pub theta_d0: DVector<f64>,
-    /// Control rate (Hz).
-    pub rate_hz: f64,
-}
-
-impl ControllerPrior {
-    /// The prior of a loaded scenario; errors name the file and field.
-    pub fn of(loaded: &LoadedScenario) -> Result<Self> {
-        let file = loaded.path.display().to_string();
-        let sc = &loaded.scenario;
-        let model = RobotModel::from_urdf_file(loaded.asset(&sc.robot.urdf))
-            .with_context(|| format!("{file}: field `robot.urdf`"))?;
-        // The true files give only what the prior keeps of them: the image size, the number of
-        // features, their names and colours (see `believed_rig`).
-        let camera = Camera::from_toml_file(loaded.asset(&sc.camera.file))
-            .with_context(|| format!("{file}: field `camera.file`"))?;
-        let board = Board::from_toml_file(loaded.asset(&sc.board.file))
-            .with_context(|| format!("{file}: field `board.file`"))?;
-        let rig = believed_rig(sc, &model, (&camera, &board), &file, &mut Vec::new())?;
-        let mounting = camera_mounting(sc.mounting.kind);
-        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
-        Ok(Self {
-            model,
-            mounting,
-            rig,
-            theta_d0,
-            rate_hz: sc.controller.rate_hz,
-        })
-    }
-
-    /// [`prior_image_jacobian`] at `q`.
-    pub fn image_jacobian(&self, q: &[f64]) -> Result<nalgebra::DMatrix<f64>> {
-        prior_image_jacobian(&self.rig, self.mounting, q)
-    }
-
-    /// Gravity torques g(q) of the dynamics prior θ̂_d(0) (N·m).
-    pub fn gravity(&self, q: &[f64]) -> Result<DVector<f64>> {
-        Ok(self.model.gravity_torques(q, &self.theta_d0)?)
-    }
-}
-
-/// The controller of `scheme`, started from the prior (IBUVS, Broyden) or from the true
-/// calibration (the calibrated baseline).
-fn build_controller(
-    scheme: &SchemeSpec,
-    (sc, model, kind): (&Scenario, &RobotModel, CameraMounting),
-    prior_rig: &Rig,
-    (camera, mounting): (&Camera, &Mounting),
-    theta_d0: DVector<f64>,
-    file: &str,
-) -> Result<Box<dyn Controller>> {
-    let controller: Box<dyn Controller> = match scheme {
-        SchemeSpec::Ibuvs(cfg) => {
-            let (theta_k0, theta_z0) = rig_parameters(prior_rig);
-            let init = InitialEstimates {
-                theta_d: theta_d0,
-                theta_k: theta_k0,
-                theta_z: theta_z0,
-            };
-            Box::new(
-                Ibuvs::new(model.clone(), kind, cfg.clone(), init)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
-            )
-        }
-        SchemeSpec::CalibratedIbvs(cfg) => {
-            let calib = Calibration {
-                intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
-                mounting: kind,
-                camera_from_mount: mounting.fixed,
-            };
-            Box::new(
-                CalibratedIbvs::new(model.clone(), calib, cfg.clone(), theta_d0)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
-            )
-        }
-        SchemeSpec::Broyden(cfg) => {
-            // J0 = D̂/ẑ of the prior at q(0): the same belief IBUVS starts from.
-            let j0 = prior_image_jacobian(prior_rig, kind, &sc.robot.initial_q)?;
-            Box::new(
-                BroydenIbvs::new(model.clone(), cfg.clone(), j0, theta_d0)
-                    .with_context(|| format!("{file}: field `controller.scheme`"))?,
-            )
-        }
-    };
-    Ok(controller)
-}
-
 /// The camera's entry of the resolved scenario.
 fn camera_json(camera: &Camera) -> serde_json::Value {
     json!({
@@ -480,8 +306,22 @@ fn mounting_json(
 }
 
 impl World {
-    /// Builds the world of a loaded scenario.
+    /// Builds the world of a loaded scenario, with the shipped schemes and its own controller.
     pub fn build(loaded: LoadedScenario) -> Result<Self> {
+        Self::build_with(
+            loaded,
+            &ControllerRegistry::shipped(),
+            ControllerChoice::Scheme,
+        )
+    }
+
+    /// Builds the world of a loaded scenario, its scheme parsed by `registry`; its controller is
+    /// the scheme's or the one `choice` gives.
+    pub fn build_with(
+        loaded: LoadedScenario,
+        registry: &ControllerRegistry,
+        choice: ControllerChoice,
+    ) -> Result<Self> {
         let file = loaded.path.display().to_string();
         let sc = loaded.scenario.clone();
         let name = loaded
@@ -534,21 +374,20 @@ impl World {
             theta_z,
         };
 
-        let prior_rig = believed_rig(&sc, &model, (&camera, &board), &file, &mut notes)?;
-        let theta_d0 = model.inertial_parameters() * sc.controller.prior.dynamics_scale;
+        // The controller: its scheme parsed once by the registry and built from the prior
+        // (never the true camera: only the calibrated baseline gets the calibration); the
+        // rendered camera's settings parsed once.
         let kind = camera_mounting(sc.mounting.kind);
-        // The controller's units come from its own prior (or an explicit number), never from
-        // the true camera: the resolver sees only the controller spec.
-        let (scheme, unit_provenance) = vs_scenario::resolve_controller_units(&sc.controller)
-            .map_err(|e| anyhow!("{file}: {e}"))?;
-        let controller = build_controller(
-            &scheme,
-            (&sc, &model, kind),
-            &prior_rig,
-            (&camera, &mounting),
-            theta_d0,
-            &file,
+        let compiled = crate::controllers::compile(
+            registry,
+            choice,
+            &loaded,
+            &model,
+            (&camera, &board, &mounting),
+            &mut notes,
         )?;
+        let (controller, scheme) = (compiled.controller, compiled.scheme);
+        let rendered_sensor = crate::compile::rendered_sensor(&sc.sensor, &loaded.path)?;
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
 
         let resolved = json!({
@@ -568,12 +407,7 @@ impl World {
                 "physics_dt_s": sc.plant.dt, "substeps": sc.plant.substeps,
                 "control_rate_hz": sc.controller.rate_hz, "steps_per_control": steps_per_control,
             },
-            "controller": {
-                "scheme_as_run": serde_json::to_value(&scheme)?,
-                "units": unit_provenance,
-                "units_meaning": "where each number of the controller with a unit of the image comes from: the controller's prior or an explicit number in the scenario",
-                "parameters": parameter_provenance(&scheme),
-            },
+            "controller": crate::controllers::resolved_json(scheme.as_ref()),
             "seed": sc.seed,
             "duration_s": sc.duration,
             "notes": notes,
@@ -588,6 +422,8 @@ impl World {
             sensor,
             continuous_camera: continuous,
             controller,
+            scheme,
+            rendered_sensor,
             truth,
             trajectory,
             steps_per_control,
@@ -600,53 +436,4 @@ impl World {
     pub fn rig(&self) -> &Rig {
         self.scene.rig()
     }
-}
-
-/// Every other IBUVS parameter that has a physical unit, with its value, unit and source (all
-/// explicit numbers of the scenario: the controller's gains and bounds are chosen, never read
-/// from the plant), for the resolved-scenario JSON.
-fn parameter_provenance(scheme: &SchemeSpec) -> serde_json::Value {
-    let SchemeSpec::Ibuvs(c) = scheme else {
-        return json!([]);
-    };
-    let entry = |name: &str, value: serde_json::Value, unit: &str| {
-        json!({
-            "parameter": format!("controller.scheme.{name}"),
-            "value": value,
-            "unit": unit,
-            "source": "explicit number in the scenario",
-        })
-    };
-    let off = |v: f64| {
-        if v.is_finite() {
-            json!(v)
-        } else {
-            json!("off")
-        }
-    };
-    json!([
-        entry(
-            "k_y",
-            json!(c.k_y),
-            "gain of Q̂ᵀK_y sig(Δy)^α1 in (36), Δy in controller image units"
-        ),
-        entry("k_s", json!(c.k_s), "N·m per (rad/s)^α2, per joint"),
-        entry("psi_d_inv", json!(c.psi_d_inv), "adaptation gain of (44)"),
-        entry("psi_k_inv", json!(c.psi_k_inv), "adaptation gain of (45)"),
-        entry("psi_z_inv", json!(c.psi_z_inv), "adaptation gain of (46)"),
-        entry("depth_min", json!(c.depth_min), "m"),
-        entry("depth_max", off(c.depth_max), "m"),
-        entry(
-            "sigma_threshold",
-            json!(c.sigma_threshold),
-            "controller image units · m / rad"
-        ),
-        entry(
-            "mu_max",
-            json!(c.mu_max),
-            "controller image units · m / rad"
-        ),
-        entry("ddq_r_filter_tau", json!(c.ddq_r_filter_tau), "s"),
-        entry("max_pixel_age", off(c.max_pixel_age), "s"),
-    ])
 }

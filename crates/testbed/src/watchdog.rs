@@ -30,7 +30,7 @@ use nalgebra::DVector;
 use serde::Serialize;
 use vs_control::Controller;
 use vs_robot::RobotModel;
-use vs_scenario::{SchemeSpec, WatchdogSpec};
+use vs_scenario::WatchdogSpec;
 
 use crate::setup::World;
 
@@ -167,10 +167,7 @@ impl Watchdog {
     pub fn new(world: &World) -> Result<Self> {
         let sc = &world.loaded.scenario;
         let spec = sc.watchdog.clone();
-        let depth_range = match &sc.controller.scheme {
-            SchemeSpec::Ibuvs(c) => Some((c.depth_min, c.depth_max)),
-            _ => None,
-        };
+        let depth_range = world.scheme.depth_limits();
         let (d, k, z) = world.controller.estimates();
         let energy = if spec.enabled && spec.energy {
             let (kin, pot) = mechanical_energy(

@@ -5,7 +5,7 @@ use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
-use crate::config_file::{IbuvsConfigFile, ImageUnits, UnitSource};
+use crate::units::{ImageUnits, UnitSource};
 
 /// How λ of (31) is chosen.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -166,11 +166,10 @@ pub(super) fn project_ball<const P: usize>(
 
 /// Gains and numerical safeguards of the IBUVS family.
 ///
-/// In a scenario file `image_scale` and `gain.error_unit_px` may be `"prior"` and `depth_max`
-/// and `max_pixel_age` may be `"off"` (see [`crate::UnitSpec`]); the options after
-/// `max_pixel_age` default to the behaviour before they existed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(from = "IbuvsConfigFile", into = "IbuvsConfigFile")]
+/// The typed form: every number is the one the controller uses. A scenario writes it as its
+/// `[controller.scheme]` (the testbed parses that, `"prior"` units and `"off"` limits
+/// included); every rule is [`Self::check`].
+#[derive(Clone, Debug, PartialEq)]
 pub struct IbuvsConfig {
     /// Display name ("IBUVS-F", "IBUVS-A", "IBUVS-AAG").
     pub name: String,
@@ -294,25 +293,123 @@ impl IbuvsConfig {
         Ok(out)
     }
 
-    /// The checks of the options of issue 11 (law mode, law features, robust adaptation), with
-    /// field names relative to the scheme table; `n_features` when known.
-    pub fn validate_options(
-        &self,
-        dof: usize,
-        n_features: Option<usize>,
-    ) -> Result<(), ControlError> {
-        let bad = |field: String, reason: String| ControlError::BadConfig { field, reason };
+    /// Every rule of this configuration, in one place (the scenario parse and [`crate::Ibuvs::new`]
+    /// both apply it); fields are named relative to the scheme table (`gain.lambda`, `k_s[2]`).
+    /// What the rules need from outside the section comes in `limits`.
+    pub fn check(&self, limits: &IbuvsLimits) -> Result<(), ControlError> {
+        let r = Rules;
+        if self.units.image_scale == UnitSource::Prior && self.image_scale == 0.0 {
+            return Err(Rules::unresolved("image_scale"));
+        }
+        if let GainSchedule::Adaptive { error_unit_px, .. } = self.gain
+            && self.units.error_unit_px == UnitSource::Prior
+            && error_unit_px == 0.0
+        {
+            return Err(Rules::unresolved("gain.error_unit_px"));
+        }
+        r.finite("alpha1", self.alpha1)?;
+        if !(self.alpha1 > 0.0 && self.alpha1 <= 1.0) {
+            return Err(Rules::bad(
+                "alpha1",
+                format!("must be in (0, 1], got {}", self.alpha1),
+            ));
+        }
+        r.positive("k_y", self.k_y)?;
+        let dof = limits.dof;
+        if self.k_s.len() != dof {
+            return Err(Rules::bad(
+                "k_s",
+                format!(
+                    "needs {dof} entries (one per joint, as the robot has), got {}",
+                    self.k_s.len()
+                ),
+            ));
+        }
+        for (i, &k) in self.k_s.iter().enumerate() {
+            r.finite(&format!("k_s[{i}]"), k)?;
+        }
+        for (i, &k) in self.k_s.iter().enumerate() {
+            r.positive(&format!("k_s[{i}]"), k)?;
+        }
+        r.non_negative("psi_d_inv", self.psi_d_inv)?;
+        r.non_negative("psi_k_inv", self.psi_k_inv)?;
+        r.non_negative("psi_z_inv", self.psi_z_inv)?;
+        r.positive("image_scale", self.image_scale)?;
+        r.positive("depth_min", self.depth_min)?;
+        r.positive_or_off("depth_max", self.depth_max)?;
+        if self.depth_max <= self.depth_min {
+            return Err(Rules::bad(
+                "depth_max",
+                format!(
+                    "must exceed depth_min ({} m), got {}",
+                    self.depth_min, self.depth_max
+                ),
+            ));
+        }
+        r.positive("sigma_threshold", self.sigma_threshold)?;
+        r.non_negative("mu_max", self.mu_max)?;
+        r.non_negative("ddq_r_filter_tau", self.ddq_r_filter_tau)?;
+        r.positive("residual_warning", self.residual_warning)?;
+        r.positive_or_off("max_pixel_age", self.max_pixel_age)?;
+        // Every frame arrives latency + up to one period after capture: a limit below that
+        // would call every frame stale and switch the image feedback off for good.
+        if let Some(newest) = limits.newest_pixel_age_s
+            && self.max_pixel_age <= newest
+        {
+            return Err(Rules::bad(
+                "max_pixel_age",
+                format!(
+                    "must exceed the sensor's latency plus one frame period ({newest:.4} s), got {}",
+                    self.max_pixel_age
+                ),
+            ));
+        }
+        self.check_gain()?;
+        self.check_options(dof, limits.n_features)
+    }
+
+    /// λ of (31), constant or (66) with λ(0) ≥ λ(∞).
+    fn check_gain(&self) -> Result<(), ControlError> {
+        let r = Rules;
+        match &self.gain {
+            GainSchedule::Constant { lambda } => r.positive("gain.lambda", *lambda),
+            GainSchedule::Adaptive {
+                lambda_inf,
+                lambda_zero,
+                slope_zero,
+                error_unit_px,
+            } => {
+                r.positive("gain.lambda_inf", *lambda_inf)?;
+                r.positive("gain.lambda_zero", *lambda_zero)?;
+                r.non_negative("gain.slope_zero", *slope_zero)?;
+                r.positive("gain.error_unit_px", *error_unit_px)?;
+                if lambda_zero < lambda_inf {
+                    return Err(Rules::bad(
+                        "gain.lambda_zero",
+                        format!(
+                            "must not be below lambda_inf ({lambda_inf}) (66), got {lambda_zero}"
+                        ),
+                    ));
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// The options of issue 11: law mode, law features, robust adaptation.
+    fn check_options(&self, dof: usize, n_features: Option<usize>) -> Result<(), ControlError> {
+        let bad = Rules::bad;
         if self.law == LawMode::Square {
             if !dof.is_multiple_of(2) {
                 return Err(bad(
-                    "law".into(),
+                    "law",
                     format!("\"square\" needs an even number of joints (n/2 features), got {dof}"),
                 ));
             }
             let k = dof / 2;
             if !self.law_features.is_empty() && self.law_features.len() != k {
                 return Err(bad(
-                    "law_features".into(),
+                    "law_features",
                     format!(
                         "needs {k} features (n/2 for {dof} joints), got {}",
                         self.law_features.len()
@@ -323,7 +420,7 @@ impl IbuvsConfig {
                 && nf < k
             {
                 return Err(bad(
-                    "law".into(),
+                    "law",
                     format!("\"square\" needs at least {k} features, the board has {nf}"),
                 ));
             }
@@ -331,7 +428,7 @@ impl IbuvsConfig {
                 let max = n_features.unwrap_or(usize::MAX);
                 if f == 0 || f > max {
                     return Err(bad(
-                        format!("law_features[{i}]"),
+                        &format!("law_features[{i}]"),
                         match n_features {
                             Some(nf) => format!("features are numbered 1 to {nf}, got {f}"),
                             None => "features are numbered from 1, got 0".into(),
@@ -340,14 +437,14 @@ impl IbuvsConfig {
                 }
                 if self.law_features[..i].contains(&f) {
                     return Err(bad(
-                        format!("law_features[{i}]"),
+                        &format!("law_features[{i}]"),
                         format!("feature {f} is listed twice"),
                     ));
                 }
             }
         } else if !self.law_features.is_empty() {
             return Err(bad(
-                "law_features".into(),
+                "law_features",
                 "applies to law = \"square\" only".into(),
             ));
         }
@@ -360,7 +457,7 @@ impl IbuvsConfig {
                 && !(v.is_finite() && v > 0.0)
             {
                 return Err(bad(
-                    format!("robust.{name}"),
+                    &format!("robust.{name}"),
                     format!("must be a positive number (relative radius), got {v}"),
                 ));
             }
@@ -373,119 +470,81 @@ impl IbuvsConfig {
             ("e_mod_k", r.e_mod_k),
             ("e_mod_z", r.e_mod_z),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(
-                    format!("robust.{name}"),
-                    format!("must be a non-negative number, got {v}"),
-                ));
-            }
+            Rules.non_negative(&format!("robust.{name}"), v)?;
         }
         Ok(())
     }
+}
 
-    pub(super) fn validate(&self, dof: usize) -> Result<(), ControlError> {
-        let bad = |field: &str, reason: String| ControlError::BadConfig {
+/// What [`IbuvsConfig::check`] needs from outside the scheme's own section.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IbuvsLimits {
+    /// The robot's joints (one `k_s` entry each).
+    pub dof: usize,
+    /// The board's features, when known (`law_features` are numbered from 1 to it).
+    pub n_features: Option<usize>,
+    /// Age (s) of the newest pixels the sensor can deliver, (latency + 1 frame) / frame rate;
+    /// `None` for a camera that delivers at every update. `max_pixel_age` must exceed it.
+    pub newest_pixel_age_s: Option<f64>,
+}
+
+/// The number rules, each error naming the field.
+struct Rules;
+
+impl Rules {
+    fn bad(field: &str, reason: String) -> ControlError {
+        ControlError::BadConfig {
             field: field.to_string(),
             reason,
-        };
-        let positive = |field: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(bad(field, format!("must be a positive number, got {v}")))
-            }
-        };
-        let unresolved = |field: &str| {
-            bad(
+        }
+    }
+    fn unresolved(field: &str) -> ControlError {
+        Self::bad(
+            field,
+            "is \"prior\" and was not resolved: fill it from the prior's intrinsics first \
+             (IbuvsConfig::resolve_prior_units, or the testbed's scheme parse)"
+                .into(),
+        )
+    }
+    fn finite(&self, field: &str, v: f64) -> Result<(), ControlError> {
+        if v.is_finite() {
+            Ok(())
+        } else {
+            Err(Self::bad(
                 field,
-                "is \"prior\" and was not resolved: fill it from the prior's intrinsics first \
-                 (IbuvsConfig::resolve_prior_units, vs_scenario::resolve_controller_units)"
-                    .into(),
-            )
-        };
-        if self.units.image_scale == UnitSource::Prior && self.image_scale == 0.0 {
-            return Err(unresolved("image_scale"));
+                format!("must be a finite number, got {v}"),
+            ))
         }
-        if let GainSchedule::Adaptive { error_unit_px, .. } = self.gain
-            && self.units.error_unit_px == UnitSource::Prior
-            && error_unit_px == 0.0
-        {
-            return Err(unresolved("error_unit_px"));
+    }
+    fn positive(&self, field: &str, v: f64) -> Result<(), ControlError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(Self::bad(
+                field,
+                format!("must be a positive number, got {v}"),
+            ))
         }
-        let positive_or_off = |field: &str, v: f64| {
-            if v > 0.0 && !v.is_nan() {
-                Ok(())
-            } else {
-                Err(bad(
-                    field,
-                    format!("must be a positive number or \"off\", got {v}"),
-                ))
-            }
-        };
-        let non_negative = |field: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(bad(
-                    field,
-                    format!("must be a non-negative number, got {v}"),
-                ))
-            }
-        };
-        if !(self.alpha1.is_finite() && self.alpha1 > 0.0 && self.alpha1 <= 1.0) {
-            return Err(bad(
-                "alpha1",
-                format!("must be in (0, 1], got {}", self.alpha1),
-            ));
+    }
+    fn positive_or_off(&self, field: &str, v: f64) -> Result<(), ControlError> {
+        if v > 0.0 && !v.is_nan() {
+            Ok(())
+        } else {
+            Err(Self::bad(
+                field,
+                format!("must be a positive number or \"off\", got {v}"),
+            ))
         }
-        match &self.gain {
-            GainSchedule::Constant { lambda } => positive("lambda", *lambda)?,
-            GainSchedule::Adaptive {
-                lambda_inf,
-                lambda_zero,
-                slope_zero,
-                error_unit_px,
-            } => {
-                positive("lambda_inf", *lambda_inf)?;
-                positive("lambda_zero", *lambda_zero)?;
-                non_negative("slope_zero", *slope_zero)?;
-                positive("error_unit_px", *error_unit_px)?;
-                if lambda_zero < lambda_inf {
-                    return Err(bad(
-                        "lambda_zero",
-                        "must not be below lambda_inf (66)".into(),
-                    ));
-                }
-            }
+    }
+    fn non_negative(&self, field: &str, v: f64) -> Result<(), ControlError> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(())
+        } else {
+            Err(Self::bad(
+                field,
+                format!("must be a non-negative number, got {v}"),
+            ))
         }
-        positive("k_y", self.k_y)?;
-        if self.k_s.len() != dof {
-            return Err(bad(
-                "k_s",
-                format!(
-                    "needs {dof} entries (one per joint), got {}",
-                    self.k_s.len()
-                ),
-            ));
-        }
-        for &k in &self.k_s {
-            positive("k_s", k)?;
-        }
-        non_negative("psi_d_inv", self.psi_d_inv)?;
-        non_negative("psi_k_inv", self.psi_k_inv)?;
-        non_negative("psi_z_inv", self.psi_z_inv)?;
-        positive("image_scale", self.image_scale)?;
-        positive("depth_min", self.depth_min)?;
-        positive_or_off("depth_max", self.depth_max)?;
-        if self.depth_max <= self.depth_min {
-            return Err(bad("depth_max", "must exceed depth_min".into()));
-        }
-        positive("sigma_threshold", self.sigma_threshold)?;
-        non_negative("mu_max", self.mu_max)?;
-        non_negative("ddq_r_filter_tau", self.ddq_r_filter_tau)?;
-        positive("residual_warning", self.residual_warning)?;
-        positive_or_off("max_pixel_age", self.max_pixel_age)?;
-        self.validate_options(dof, None)
     }
 }
 

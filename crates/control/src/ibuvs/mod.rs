@@ -24,7 +24,8 @@ mod config;
 mod update;
 
 pub use config::{
-    AdaptOn, GainSchedule, IbuvsConfig, LawMode, RobustAdaptation, default_max_pixel_age,
+    AdaptOn, GainSchedule, IbuvsConfig, IbuvsLimits, LawMode, RobustAdaptation,
+    default_max_pixel_age,
 };
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -149,14 +150,18 @@ impl Ibuvs {
         init: InitialEstimates,
     ) -> Result<Self, ControlError> {
         let dof = model.dof();
-        cfg.validate(dof)?;
+        let n_features = init.theta_k.len();
+        cfg.check(&IbuvsLimits {
+            dof,
+            n_features: Some(n_features),
+            newest_pixel_age_s: None,
+        })?;
         if dof > MAX_DOF {
             return Err(ControlError::BadConfig {
                 field: "robot".into(),
                 reason: format!("IBUVS supports up to {MAX_DOF} joints, the robot has {dof}"),
             });
         }
-        let n_features = init.theta_k.len();
         if n_features == 0 || init.theta_z.len() != n_features {
             return Err(ControlError::BadConfig {
                 field: "initial estimates".into(),
@@ -186,7 +191,6 @@ impl Ibuvs {
                 reason: "contain a non-finite number".into(),
             });
         }
-        cfg.validate_options(dof, Some(n_features))?;
         let inv = 1.0 / cfg.image_scale;
         let theta_k: Vec<_> = init.theta_k.iter().map(|t| scale_theta_k(t, inv)).collect();
         let law_order = cfg

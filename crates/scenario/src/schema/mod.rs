@@ -2,8 +2,6 @@
 //! each value was chosen.
 
 use serde::{Deserialize, Serialize};
-use vs_control::IbuvsConfig;
-use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig};
 
 /// A 3 × 4 homogeneous transform given by its first three rows [R | t].
 pub type Transform3x4 = [[f64; 4]; 3];
@@ -278,13 +276,14 @@ pub struct SensorSpec {
     pub continuous: bool,
     /// `[sensor.render]`, with `kind = "rendered"` only: how the frame is drawn (square side,
     /// anti-aliasing, colours, blur, exposure gain, read and shot noise; every field optional,
-    /// documented in [`vs_render::RenderConfig`]).
+    /// documented in vs-render's `RenderConfig`). Data here: the testbed's compile step parses
+    /// it into the renderer's type.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub render: Option<vs_render::RenderConfig>,
+    pub render: Option<toml::Table>,
     /// `[sensor.tracker]`, with `kind = "rendered"` only: how the squares are segmented and
-    /// followed ([`vs_render::TrackerConfig`]).
+    /// followed (vs-render's `TrackerConfig`; data, like `render`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub tracker: Option<vs_render::TrackerConfig>,
+    pub tracker: Option<toml::Table>,
 }
 
 impl Default for SensorSpec {
@@ -299,17 +298,6 @@ impl Default for SensorSpec {
             continuous: false,
             render: None,
             tracker: None,
-        }
-    }
-}
-
-impl SensorSpec {
-    /// The rendered camera's settings: `[sensor.render]` and `[sensor.tracker]` with their
-    /// defaults filled in.
-    pub fn rendered_config(&self) -> vs_render::RenderedSensorConfig {
-        vs_render::RenderedSensorConfig {
-            render: self.render.clone().unwrap_or_default(),
-            tracker: self.tracker.clone().unwrap_or_default(),
         }
     }
 }
@@ -378,18 +366,16 @@ impl UpdateOn {
     }
 }
 
-/// A controller scheme.
+/// A controller scheme as data: its `kind` and every other key of `[controller.scheme]`. The
+/// testbed's controller registry maps the kind to the parser of its typed configuration, so a
+/// new scheme needs no change here.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-// One per run, parsed once: boxing IbuvsConfig would only change every `SchemeSpec::Ibuvs(c)`.
-#[allow(clippy::large_enum_variant)]
-pub enum SchemeSpec {
-    /// IBUVS-F / IBUVS-A / IBUVS-AAG.
-    Ibuvs(IbuvsConfig),
-    /// Classic calibrated IBVS (not from the paper).
-    CalibratedIbvs(CalibratedIbvsConfig),
-    /// Broyden uncalibrated IBVS (not from the paper).
-    Broyden(BroydenConfig),
+pub struct SchemeSpec {
+    /// Which scheme (`"ibuvs"`, `"calibrated_ibvs"`, `"broyden"`, or one registered elsewhere).
+    pub kind: String,
+    /// The scheme's own keys, parsed by its registered parser.
+    #[serde(flatten)]
+    pub params: toml::Table,
 }
 
 /// What the controller believes about the unknowns, used only for its initial estimates.

@@ -1,7 +1,6 @@
 //! Study files (`study = "table5"`): one base scenario, several controllers.
 
 use serde::{Deserialize, Serialize};
-use vs_control::IbuvsConfig;
 
 /// A study: the same base scenario run with several controllers (Table 5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -17,12 +16,12 @@ pub struct Table5Study {
     pub duration: f64,
     /// Convergence threshold on the average pixel error (px).
     pub threshold_px: f64,
-    /// IBUVS-A gains template (λ is set per group).
-    pub ibuvs_a: IbuvsConfig,
+    /// IBUVS-A gains template, the keys of an `ibuvs` scheme (λ is set per group).
+    pub ibuvs_a: toml::Table,
     /// IBUVS-AAG template (the adaptive gain is set per group).
-    pub ibuvs_aag: IbuvsConfig,
+    pub ibuvs_aag: toml::Table,
     /// IBUVS-F template (λ is set per group).
-    pub ibuvs_f: IbuvsConfig,
+    pub ibuvs_f: toml::Table,
     /// The seven groups of Table 5.
     pub groups: Vec<Table5Group>,
 }

@@ -2,9 +2,9 @@
 
 mod toml_error;
 
-pub(crate) use toml_error::parse_error;
+pub(crate) use toml_error::{find_in_table, parse_error};
 
-use crate::{LoadedScenario, ScenarioError, SchemeSpec, Transform3x4};
+use crate::{LoadedScenario, ScenarioError, Transform3x4};
 
 struct V<'a> {
     s: &'a LoadedScenario,
@@ -77,16 +77,6 @@ impl V<'_> {
             Ok(())
         } else {
             Err(self.err(field, format!("must be a positive number, got {v}")))
-        }
-    }
-    fn positive_or_off(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
-        if v > 0.0 && !v.is_nan() {
-            Ok(())
-        } else {
-            Err(self.err(
-                field,
-                format!("must be a positive number or \"off\", got {v}"),
-            ))
         }
     }
     fn non_negative(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
@@ -172,23 +162,14 @@ fn kind_name(kind: crate::MountingKind) -> &'static str {
     }
 }
 
-/// The required lists with one entry per joint, with their lengths.
+/// The required lists with one entry per joint, with their lengths (the scheme's own per-joint
+/// gains are checked by its parser, against the URDF's joint count).
 fn per_joint_lists(sc: &crate::Scenario) -> Vec<(&'static str, usize)> {
-    let mut lists = vec![
+    vec![
         ("robot.initial_q", sc.robot.initial_q.len()),
         ("plant.armature", sc.plant.armature.len()),
         ("trajectory.center_q", sc.trajectory.center_q.len()),
-    ];
-    match &sc.controller.scheme {
-        SchemeSpec::Ibuvs(g) => lists.push(("controller.scheme.k_s", g.k_s.len())),
-        SchemeSpec::CalibratedIbvs(g) => {
-            lists.push(("controller.scheme.joint_loop.k_v", g.joint_loop.k_v.len()))
-        }
-        SchemeSpec::Broyden(g) => {
-            lists.push(("controller.scheme.joint_loop.k_v", g.joint_loop.k_v.len()))
-        }
-    }
-    lists
+    ]
 }
 
 /// The number of joints the file means: the length most of its per-joint lists share (ties go to
@@ -228,20 +209,7 @@ pub fn scenario(s: &LoadedScenario) -> Result<(), ScenarioError> {
     sensor(&v, sc)?;
     trajectory(&v, sc, n)?;
     controller_rate(&v, sc)?;
-    let c = &sc.controller;
-    match &c.scheme {
-        SchemeSpec::Ibuvs(g) => ibuvs_scheme(&v, sc, g, n)?,
-        SchemeSpec::CalibratedIbvs(g) => {
-            v.positive("controller.scheme.lambda", g.lambda)?;
-            v.positive("controller.scheme.depth_estimate", g.depth_estimate)?;
-            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
-        }
-        SchemeSpec::Broyden(g) => {
-            v.positive("controller.scheme.lambda", g.lambda)?;
-            v.positive("controller.scheme.beta", g.beta)?;
-            v.len("controller.scheme.joint_loop.k_v", &g.joint_loop.k_v, n)?;
-        }
-    }
+    // `[controller.scheme]` is the registered scheme's: its parser checks it (testbed).
     prior(&v, sc)?;
     for (i, o) in sc.obstacles.iter().enumerate() {
         v.transform(&format!("obstacles[{i}].pose"), &o.pose)?;
@@ -361,15 +329,8 @@ fn sensor(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError> {
                     "the rendered camera draws the board and the arm's capsules but not the scenario's [[obstacles]] boxes: use sensor.kind = \"analytic\" with obstacles",
                 ));
             }
-            // vs-render names its fields `render.*` / `tracker.*`.
-            if let Err(e) = se.rendered_config().validate("scenario") {
-                return Err(match e {
-                    vs_render::RenderError::Invalid { field, reason, .. } => {
-                        v.err(&format!("sensor.{field}"), reason)
-                    }
-                    other => v.err("sensor", other.to_string()),
-                });
-            }
+            // `[sensor.render]` and `[sensor.tracker]` are the renderer's: parsed and checked
+            // by the testbed's compile step.
         }
     }
     Ok(())
@@ -434,100 +395,6 @@ fn controller_rate(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError>
                 1.0 / sc.plant.dt
             ),
         ));
-    }
-    Ok(())
-}
-
-/// `[controller.scheme]` of the IBUVS family: gains (36), adaptation (44)-(46), safeguards.
-fn ibuvs_scheme(
-    v: &V<'_>,
-    sc: &crate::Scenario,
-    g: &vs_control::IbuvsConfig,
-    n: usize,
-) -> Result<(), ScenarioError> {
-    v.finite("controller.scheme.alpha1", g.alpha1)?;
-    if !(g.alpha1 > 0.0 && g.alpha1 <= 1.0) {
-        return Err(v.err(
-            "controller.scheme.alpha1",
-            format!("must be in (0, 1], got {}", g.alpha1),
-        ));
-    }
-    v.positive("controller.scheme.k_y", g.k_y)?;
-    v.len("controller.scheme.k_s", &g.k_s, n)?;
-    for (i, k) in g.k_s.iter().enumerate() {
-        v.positive(&format!("controller.scheme.k_s[{i}]"), *k)?;
-    }
-    v.non_negative("controller.scheme.psi_d_inv", g.psi_d_inv)?;
-    v.non_negative("controller.scheme.psi_k_inv", g.psi_k_inv)?;
-    v.non_negative("controller.scheme.psi_z_inv", g.psi_z_inv)?;
-    if g.units.image_scale == vs_control::UnitSource::Explicit {
-        v.positive("controller.scheme.image_scale", g.image_scale)?;
-    }
-    v.positive("controller.scheme.depth_min", g.depth_min)?;
-    v.positive_or_off("controller.scheme.depth_max", g.depth_max)?;
-    if g.depth_max <= g.depth_min {
-        return Err(v.err(
-            "controller.scheme.depth_max",
-            format!(
-                "must exceed depth_min ({} m), got {}",
-                g.depth_min, g.depth_max
-            ),
-        ));
-    }
-    v.positive("controller.scheme.sigma_threshold", g.sigma_threshold)?;
-    v.non_negative("controller.scheme.mu_max", g.mu_max)?;
-    v.non_negative("controller.scheme.ddq_r_filter_tau", g.ddq_r_filter_tau)?;
-    v.positive_or_off("controller.scheme.max_pixel_age", g.max_pixel_age)?;
-    // Every frame arrives latency + up to one period after capture: a limit below that
-    // would call every frame stale and switch the image feedback off for good.
-    let newest_age = (sc.sensor.latency_frames as f64 + 1.0) / sc.sensor.frame_rate_hz;
-    if !sc.sensor.continuous && g.max_pixel_age <= newest_age {
-        return Err(v.err(
-            "controller.scheme.max_pixel_age",
-            format!(
-                "must exceed the sensor's latency plus one frame period ({newest_age:.4} s), got {}",
-                g.max_pixel_age
-            ),
-        ));
-    }
-    gain_schedule(v, g)?;
-    // Law mode, law features, robust adaptation (issue 11); the feature numbers are
-    // checked against the board when the controller is built.
-    g.validate_options(n, None).map_err(|e| match e {
-        vs_control::ControlError::BadConfig { field, reason } => {
-            v.err(&format!("controller.scheme.{field}"), reason)
-        }
-        other => v.err("controller.scheme", other.to_string()),
-    })?;
-    // "prior" units come from the prior's intrinsics (checked below); resolving here
-    // reports a unit that cannot be resolved at load time.
-    let [fx, fy, ..] = sc.controller.prior.intrinsics;
-    if fx.is_finite() && fx > 0.0 && fy.is_finite() && fy > 0.0 {
-        crate::resolve_ibuvs_units(g, &sc.controller.prior)
-            .map_err(|e| v.err(&e.field, e.reason))?;
-    }
-    Ok(())
-}
-
-/// `[controller.scheme.gain]`: λ of (31), constant or (66).
-fn gain_schedule(v: &V<'_>, g: &vs_control::IbuvsConfig) -> Result<(), ScenarioError> {
-    match &g.gain {
-        vs_control::GainSchedule::Constant { lambda } => {
-            v.positive("controller.scheme.gain.lambda", *lambda)?
-        }
-        vs_control::GainSchedule::Adaptive {
-            lambda_inf,
-            lambda_zero,
-            slope_zero,
-            error_unit_px,
-        } => {
-            v.positive("controller.scheme.gain.lambda_inf", *lambda_inf)?;
-            v.positive("controller.scheme.gain.lambda_zero", *lambda_zero)?;
-            v.non_negative("controller.scheme.gain.slope_zero", *slope_zero)?;
-            if g.units.error_unit_px == vs_control::UnitSource::Explicit {
-                v.positive("controller.scheme.gain.error_unit_px", *error_unit_px)?;
-            }
-        }
     }
     Ok(())
 }

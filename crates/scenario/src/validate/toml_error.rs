@@ -152,7 +152,7 @@ fn backticked<'m>(message: &'m str, prefix: &str) -> Option<&'m str> {
 
 /// Inside a table reported as a whole, the one key (dotted, relative) the serde message is about:
 /// the unknown field, or the one value of the unexpected type and value.
-fn find_in_table(table: &toml::Table, message: &str) -> Option<String> {
+pub(crate) fn find_in_table(table: &toml::Table, message: &str) -> Option<String> {
     let mut hits = Vec::new();
     if let Some(key) = backticked(message, "unknown field `") {
         walk(table, "", &mut |path, k, _| {

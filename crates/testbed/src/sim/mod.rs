@@ -150,6 +150,8 @@ impl Simulation {
             sensor,
             continuous_camera,
             controller,
+            scheme: _,
+            rendered_sensor,
             truth,
             trajectory,
             steps_per_control,
@@ -169,10 +171,9 @@ impl Simulation {
         };
         let desired = trajectory.sample(scene.rig(), 0.0);
         let mut resolved = resolved;
-        let rendered = match sc.sensor.kind {
-            vs_scenario::SensorKind::Analytic => None,
-            vs_scenario::SensorKind::Rendered => {
-                let config = sc.sensor.rendered_config();
+        let rendered = match rendered_sensor {
+            None => None,
+            Some(config) => {
                 let camera = RenderedCamera::new(&config, scene.rig(), sc.seed)
                     .with_context(|| format!("{}: field `sensor`", loaded.path.display()))?;
                 // The resolved scenario gains the rendered camera's every setting.

@@ -25,6 +25,7 @@ pub use report::{
     fit_through_origin, quartiles, sweep_csv, sweep_csv_header, sweep_csv_row, sweep_report,
     write_file,
 };
+pub(crate) use sweep::number;
 pub use sweep::{
     Aggregate, GridParam, MonteCarlo, ParamKey, Perturbation, SweepRun, SweepSpec,
     draw_perturbation, perturb_camera,

@@ -126,11 +126,13 @@ pub fn thread_count(requested: Option<usize>) -> usize {
 }
 
 /// Checks a modified scenario with the scenario crate's validator (the same field checks as a
-/// file gets), by writing it back to TOML and parsing it: errors name the field.
+/// file gets), by writing it back to TOML and parsing it, and its scheme with the shipped
+/// schemes' parsers: errors name the field.
 pub fn check(scenario: &LoadedScenario) -> Result<()> {
     let text = toml::to_string(&scenario.scenario)
         .map_err(|e| anyhow!("{}: cannot re-serialise: {e}", scenario.path.display()))?;
-    vs_scenario::parse(&text, &scenario.path, &scenario.root)?;
+    let loaded = vs_scenario::parse(&text, &scenario.path, &scenario.root)?;
+    crate::controllers::parse_scheme(&crate::ControllerRegistry::shipped(), &loaded)?;
     Ok(())
 }
 

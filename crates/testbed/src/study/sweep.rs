@@ -7,8 +7,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use vs_control::{GainSchedule, IbuvsConfig};
-use vs_scenario::{LoadedScenario, MountingKind, SchemeSpec, Transform3x4};
+use vs_scenario::{LoadedScenario, MountingKind, Transform3x4};
 
 use super::pool::{Job, Outcome, check};
 use super::report::{params_text, quartiles};
@@ -106,43 +105,43 @@ impl ParamKey {
         if self.integer() && !(v.is_finite() && v >= 0.0 && v.fract() == 0.0) {
             bail!("sweep parameter `{name}`: must be a non-negative integer, got {v}");
         }
+        let prior_f = crate::controllers::prior_focal_px(&s.controller.prior);
         let scheme = &mut s.controller.scheme;
-        fn ibuvs_of<'a>(
-            scheme: &'a mut SchemeSpec,
-            name: &str,
-            file: &str,
-        ) -> Result<&'a mut IbuvsConfig> {
-            let kind = match scheme {
-                SchemeSpec::Ibuvs(c) => return Ok(c),
-                SchemeSpec::CalibratedIbvs(_) => "calibrated_ibvs",
-                SchemeSpec::Broyden(_) => "broyden",
-            };
-            Err(anyhow!(
-                "sweep parameter `{name}`: {file}: field `controller.scheme.kind` is \"{kind}\", which has no {name} (IBUVS only)"
-            ))
-        }
+        // Data operations on the scheme's keys: a scheme that has no such key has no such
+        // parameter (the scheme's parser checks the result when the world is built).
+        let kind = scheme.kind.clone();
+        let params = &mut scheme.params;
+        let missing = |key: &str| {
+            anyhow!(
+                "sweep parameter `{name}`: {file}: field `controller.scheme.{key}`: the scheme kind \"{kind}\" has no such key (IBUVS only)"
+            )
+        };
         match self {
-            Self::Lambda => match scheme {
-                SchemeSpec::Ibuvs(c) => match &mut c.gain {
-                    GainSchedule::Constant { lambda } => *lambda = v,
-                    GainSchedule::Adaptive { .. } => bail!(
-                        "sweep parameter `lambda`: {file}: field `controller.scheme.gain` is adaptive (66); lambda sets a constant gain"
-                    ),
-                },
-                SchemeSpec::CalibratedIbvs(c) => c.lambda = v,
-                SchemeSpec::Broyden(c) => c.lambda = v,
-            },
-            Self::KY => ibuvs_of(scheme, name, file)?.k_y = v,
-            Self::KsScale => {
-                for k in &mut ibuvs_of(scheme, name, file)?.k_s {
-                    *k *= v;
+            Self::Lambda => {
+                if let Some(gain) = params.get_mut("gain").and_then(|g| g.as_table_mut()) {
+                    if gain.get("kind").and_then(|k| k.as_str()) != Some("constant") {
+                        bail!(
+                            "sweep parameter `lambda`: {file}: field `controller.scheme.gain` is adaptive (66); lambda sets a constant gain"
+                        );
+                    }
+                    set(gain, "lambda", v).map_err(|_| missing("gain.lambda"))?
+                } else {
+                    set(params, "lambda", v).map_err(|_| missing("lambda"))?
                 }
             }
-            Self::Alpha1 => ibuvs_of(scheme, name, file)?.alpha1 = v,
-            Self::PsiKInv => ibuvs_of(scheme, name, file)?.psi_k_inv = v,
-            Self::PsiZInv => ibuvs_of(scheme, name, file)?.psi_z_inv = v,
-            Self::PsiDInv => ibuvs_of(scheme, name, file)?.psi_d_inv = v,
-            Self::ImageScale => ibuvs_of(scheme, name, file)?.set_image_scale(v),
+            Self::KY | Self::Alpha1 | Self::PsiKInv | Self::PsiZInv | Self::PsiDInv => {
+                set(params, name, v).map_err(|_| missing(name))?
+            }
+            Self::ImageScale => set(params, "image_scale", v).map_err(|_| missing(name))?,
+            Self::KsScale => {
+                let ks = params
+                    .get_mut("k_s")
+                    .and_then(|k| k.as_array_mut())
+                    .ok_or_else(|| missing("k_s"))?;
+                for k in ks {
+                    *k = toml::Value::Float(number(k).ok_or_else(|| missing("k_s"))? * v);
+                }
+            }
             Self::NoisePx => s.sensor.noise_sigma_px = v,
             Self::LatencyFrames => s.sensor.latency_frames = v as usize,
             Self::DropProbability => s.sensor.drop_probability = v,
@@ -151,21 +150,45 @@ impl ParamKey {
                 if !(v.is_finite() && v > 0.0) {
                     bail!("sweep parameter `{name}`: must be a positive number of pixels, got {v}");
                 }
-                let prior_f = vs_scenario::prior_focal_px(&s.controller.prior);
-                let c = ibuvs_of(scheme, name, file)?;
-                let old = match c.units.image_scale {
-                    vs_control::UnitSource::Prior => prior_f,
-                    vs_control::UnitSource::Explicit => c.image_scale,
+                let old = match params.get("image_scale") {
+                    Some(toml::Value::String(p)) if p == "prior" => prior_f,
+                    Some(x) => number(x).ok_or_else(|| missing("image_scale"))?,
+                    None => return Err(missing("image_scale")),
                 };
                 let r = v / old;
-                c.set_image_scale(v);
-                c.k_y *= r * r;
-                c.sigma_threshold /= r;
-                c.mu_max /= r;
+                let get = |p: &toml::Table, key: &str| {
+                    p.get(key).and_then(number).ok_or_else(|| missing(key))
+                };
+                let (k_y, sigma, mu) = (
+                    get(&*params, "k_y")?,
+                    get(&*params, "sigma_threshold")?,
+                    get(&*params, "mu_max")?,
+                );
+                set(params, "image_scale", v).map_err(|_| missing("image_scale"))?;
+                set(params, "k_y", k_y * r * r).map_err(|_| missing("k_y"))?;
+                set(params, "sigma_threshold", sigma / r)
+                    .map_err(|_| missing("sigma_threshold"))?;
+                set(params, "mu_max", mu / r).map_err(|_| missing("mu_max"))?;
             }
             Self::Substeps => s.plant.substeps = v as usize,
         }
         Ok(())
+    }
+}
+
+/// A number of the scheme's data (TOML integer or float).
+pub(crate) fn number(v: &toml::Value) -> Option<f64> {
+    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
+}
+
+/// Sets an existing key of the scheme's data to a number; `Err` when it has no such key.
+pub(crate) fn set(params: &mut toml::Table, key: &str, v: f64) -> Result<(), ()> {
+    match params.get_mut(key) {
+        Some(x) => {
+            *x = toml::Value::Float(v);
+            Ok(())
+        }
+        None => Err(()),
     }
 }
 
@@ -569,18 +592,15 @@ mod tests {
             ..SweepSpec::default()
         };
         let (_, jobs) = spec.prepare(&base).unwrap();
-        let SchemeSpec::Ibuvs(b) = &base.scenario.controller.scheme else {
-            panic!("not IBUVS")
-        };
-        let SchemeSpec::Ibuvs(c) = &jobs[0].scenario.scenario.controller.scheme else {
-            panic!("not IBUVS")
-        };
+        let b = &base.scenario.controller.scheme.params;
+        let c = &jobs[0].scenario.scenario.controller.scheme.params;
+        let n = |t: &toml::Table, k: &str| number(&t[k]).unwrap();
         // The prior's 700 px → 70 px: r = 0.1.
-        assert_eq!(c.units.image_scale, vs_control::UnitSource::Explicit);
-        assert_eq!(c.image_scale, 70.0);
-        assert!((c.k_y - 0.5 * 0.01).abs() < 1e-12, "{}", c.k_y);
-        assert!((c.sigma_threshold - b.sigma_threshold * 10.0).abs() < 1e-12);
-        assert!((c.mu_max - b.mu_max * 10.0).abs() < 1e-12);
+        assert_eq!(b["image_scale"].as_str(), Some("prior"));
+        assert_eq!(c["image_scale"].as_float(), Some(70.0));
+        assert!((n(c, "k_y") - 0.5 * 0.01).abs() < 1e-12, "{}", c["k_y"]);
+        assert!((n(c, "sigma_threshold") - n(b, "sigma_threshold") * 10.0).abs() < 1e-12);
+        assert!((n(c, "mu_max") - n(b, "mu_max") * 10.0).abs() < 1e-12);
         let bad = SweepSpec {
             grid: vec![GridParam::parse("image_unit_px=0").unwrap()],
             ..SweepSpec::default()

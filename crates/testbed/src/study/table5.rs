@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow};
-use vs_control::{GainSchedule, IbuvsConfig};
 use vs_scenario::{LoadedScenario, SchemeSpec, Table5Group, Table5Study};
 
 use super::pool::{Job, check};
@@ -48,40 +47,49 @@ pub struct Table5 {
     pub notes: Vec<String>,
 }
 
-/// A controller field as the study file would write it.
-type Shown = dyn Fn(&IbuvsConfig) -> String;
+/// The fields compared by [`template_drift`], in the order of the scheme table.
+const DRIFT_FIELDS: [&str; 14] = [
+    "k_y",
+    "k_s",
+    "psi_d_inv",
+    "psi_k_inv",
+    "psi_z_inv",
+    "image_scale",
+    "depth_min",
+    "depth_max",
+    "sigma_threshold",
+    "mu_max",
+    "ddq_r_filter_tau",
+    "predict_pixels",
+    "residual_warning",
+    "max_pixel_age",
+];
 
-/// Notes for every field other than name, α1 and λ where `template` differs from `base`.
+/// A value of the scheme's data as the study file writes it (`(default)` when absent).
+fn shown(v: Option<&toml::Value>) -> String {
+    match v {
+        None => "(default)".into(),
+        Some(toml::Value::String(s)) => format!("{s:?}"),
+        Some(toml::Value::Array(a)) => {
+            let xs: Vec<f64> = a.iter().filter_map(super::sweep::number).collect();
+            format!("{xs:?}")
+        }
+        Some(x) => super::sweep::number(x).map_or_else(|| x.to_string(), |f| format!("{f}")),
+    }
+}
+
+/// Notes for every field other than name, α1 and λ where `template` differs from `base` (both
+/// the keys of an `ibuvs` scheme).
 fn template_drift(
     field: &str,
-    template: &IbuvsConfig,
-    base: &IbuvsConfig,
+    template: &toml::Table,
+    base: &toml::Table,
     base_name: &str,
 ) -> Vec<String> {
-    let scale = |c: &IbuvsConfig| match c.units.image_scale {
-        vs_control::UnitSource::Prior => "\"prior\"".to_string(),
-        vs_control::UnitSource::Explicit => format!("{}", c.image_scale),
-    };
-    let fields: [(&str, &Shown); 14] = [
-        ("k_y", &|c| format!("{}", c.k_y)),
-        ("k_s", &|c| format!("{:?}", c.k_s)),
-        ("psi_d_inv", &|c| format!("{}", c.psi_d_inv)),
-        ("psi_k_inv", &|c| format!("{}", c.psi_k_inv)),
-        ("psi_z_inv", &|c| format!("{}", c.psi_z_inv)),
-        ("image_scale", &scale),
-        ("depth_min", &|c| format!("{}", c.depth_min)),
-        ("depth_max", &|c| format!("{}", c.depth_max)),
-        ("sigma_threshold", &|c| format!("{}", c.sigma_threshold)),
-        ("mu_max", &|c| format!("{}", c.mu_max)),
-        ("ddq_r_filter_tau", &|c| format!("{}", c.ddq_r_filter_tau)),
-        ("predict_pixels", &|c| format!("{}", c.predict_pixels)),
-        ("residual_warning", &|c| format!("{}", c.residual_warning)),
-        ("max_pixel_age", &|c| format!("{}", c.max_pixel_age)),
-    ];
-    fields
+    DRIFT_FIELDS
         .iter()
-        .filter_map(|(name, value)| {
-            let (a, b) = (value(template), value(base));
+        .filter_map(|name| {
+            let (a, b) = (shown(template.get(*name)), shown(base.get(*name)));
             (a != b).then(|| {
                 format!(
                     "{field}.{name} = {a} differs from {base_name}'s controller.scheme.{name} = {b}"
@@ -89,6 +97,19 @@ fn template_drift(
             })
         })
         .collect()
+}
+
+/// The `gain` table of a template, if it has one.
+fn gain_of(t: &toml::Table) -> Option<&toml::Table> {
+    t.get("gain").and_then(|g| g.as_table())
+}
+
+/// Whether a template's gain is the adaptive one (66).
+fn is_adaptive(t: &toml::Table) -> bool {
+    gain_of(t)
+        .and_then(|g| g.get("kind"))
+        .and_then(|k| k.as_str())
+        == Some("adaptive")
 }
 
 /// Parses a study file's text; a file that is not a study at all gets a hint.
@@ -147,7 +168,7 @@ fn check_study(study: &Table5Study, file: &str) -> Result<()> {
             positive(&f(&format!("paper_s[{k}]")), *t)?;
         }
     }
-    if !matches!(study.ibuvs_aag.gain, GainSchedule::Adaptive { .. }) {
+    if !is_adaptive(&study.ibuvs_aag) {
         return Err(bad(
             "ibuvs_aag.gain",
             "must be kind = \"adaptive\" (it supplies error_unit_px; the three gains are set per group)".into(),
@@ -160,7 +181,9 @@ fn check_study(study: &Table5Study, file: &str) -> Result<()> {
 /// with another scheme).
 fn drift_notes(study: &Table5Study, base: &LoadedScenario) -> Vec<String> {
     let mut notes = Vec::new();
-    if let SchemeSpec::Ibuvs(b) = &base.scenario.controller.scheme {
+    let scheme = &base.scenario.controller.scheme;
+    if scheme.kind == "ibuvs" {
+        let b = &scheme.params;
         for (field, tpl) in [
             ("ibuvs_a", &study.ibuvs_a),
             ("ibuvs_aag", &study.ibuvs_aag),
@@ -227,44 +250,42 @@ impl Table5 {
         Ok(())
     }
 
-    /// The controller of group `g` (0-based) for `scheme`.
-    pub fn config(&self, g: usize, scheme: Table5Scheme) -> IbuvsConfig {
+    /// The controller of group `g` (0-based) for `scheme`: the template with its gain set (as
+    /// data: the scheme's parser checks it when the world is built).
+    pub fn config(&self, g: usize, scheme: Table5Scheme) -> SchemeSpec {
         let grp: &Table5Group = &self.study.groups[g];
-        match scheme {
-            Table5Scheme::A => IbuvsConfig {
-                gain: GainSchedule::Constant {
-                    lambda: grp.a_lambda,
-                },
-                ..self.study.ibuvs_a.clone()
-            },
-            Table5Scheme::F => IbuvsConfig {
-                gain: GainSchedule::Constant {
-                    lambda: grp.f_lambda,
-                },
-                ..self.study.ibuvs_f.clone()
-            },
+        let constant = |template: &toml::Table, lambda: f64| {
+            let mut t = template.clone();
+            let mut gain = toml::Table::new();
+            gain.insert("kind".into(), "constant".into());
+            gain.insert("lambda".into(), lambda.into());
+            t.insert("gain".into(), gain.into());
+            t
+        };
+        let params = match scheme {
+            Table5Scheme::A => constant(&self.study.ibuvs_a, grp.a_lambda),
+            Table5Scheme::F => constant(&self.study.ibuvs_f, grp.f_lambda),
             Table5Scheme::Aag => {
-                let unit = match self.study.ibuvs_aag.gain {
-                    GainSchedule::Adaptive { error_unit_px, .. } => error_unit_px,
-                    GainSchedule::Constant { .. } => 1.0, // refused by `load`
-                };
-                IbuvsConfig {
-                    gain: GainSchedule::Adaptive {
-                        lambda_inf: grp.aag[0],
-                        lambda_zero: grp.aag[1],
-                        slope_zero: grp.aag[2],
-                        error_unit_px: unit,
-                    },
-                    ..self.study.ibuvs_aag.clone()
-                }
+                let mut t = self.study.ibuvs_aag.clone();
+                // Adaptive (refused otherwise by `load`): its error_unit_px is kept.
+                let mut gain = gain_of(&t).cloned().unwrap_or_default();
+                gain.insert("lambda_inf".into(), grp.aag[0].into());
+                gain.insert("lambda_zero".into(), grp.aag[1].into());
+                gain.insert("slope_zero".into(), grp.aag[2].into());
+                t.insert("gain".into(), gain.into());
+                t
             }
+        };
+        SchemeSpec {
+            kind: "ibuvs".into(),
+            params,
         }
     }
 
     /// The base scenario with group `g`'s `scheme` and the study's duration.
     pub fn scenario(&self, g: usize, scheme: Table5Scheme) -> LoadedScenario {
         let mut s = self.base.clone();
-        s.scenario.controller.scheme = SchemeSpec::Ibuvs(self.config(g, scheme));
+        s.scenario.controller.scheme = self.config(g, scheme);
         s.scenario.duration = self.study.duration;
         s
     }
@@ -303,15 +324,18 @@ mod tests {
         let base = &t.study.ibuvs_a;
         assert!(template_drift("ibuvs_a", base, base, "b").is_empty());
         let mut other = base.clone();
-        other.k_y += 1.0;
-        other.max_pixel_age *= 2.0;
+        let k_y = crate::study::number(&base["k_y"]).unwrap();
+        let age = base.get("max_pixel_age").and_then(crate::study::number);
+        other.insert("k_y".into(), (k_y + 1.0).into());
+        other.insert("max_pixel_age".into(), (2.0 * age.unwrap_or(0.1)).into());
         let notes = template_drift("ibuvs_a", &other, base, "b");
         assert_eq!(notes.len(), 2, "{notes:?}");
         assert_eq!(
             notes[0],
             format!(
                 "ibuvs_a.k_y = {} differs from b's controller.scheme.k_y = {}",
-                other.k_y, base.k_y
+                k_y + 1.0,
+                k_y
             )
         );
         assert!(
@@ -356,19 +380,14 @@ mod tests {
             assert_eq!(s.trajectory.phase, exp2.trajectory.phase);
             // No controller unit from the true camera: both from the prior.
             for cfg in [&t.study.ibuvs_a, &t.study.ibuvs_aag, &t.study.ibuvs_f] {
-                assert_eq!(cfg.units.image_scale, vs_control::UnitSource::Prior);
+                assert_eq!(cfg["image_scale"].as_str(), Some("prior"));
             }
         }
         // (66)'s error unit from the prior too, in both studies.
         for t in [&paper, &fast] {
-            assert!(matches!(
-                t.study.ibuvs_aag.gain,
-                GainSchedule::Adaptive { .. }
-            ));
-            assert_eq!(
-                t.study.ibuvs_aag.units.error_unit_px,
-                vs_control::UnitSource::Prior
-            );
+            assert!(is_adaptive(&t.study.ibuvs_aag));
+            let gain = gain_of(&t.study.ibuvs_aag).unwrap();
+            assert_eq!(gain["error_unit_px"].as_str(), Some("prior"));
         }
         assert_eq!(
             fast.base.scenario.controller.update_on,

@@ -3,7 +3,6 @@
 
 use std::fmt::Write as _;
 
-use vs_control::{GainSchedule, UnitSource};
 use vs_scenario::{Table5Group, Table5Study};
 
 use super::pool::Outcome;
@@ -106,16 +105,14 @@ impl Table5Report {
                 })
             })
             .collect();
-        let error_unit_px = match t.study.ibuvs_aag.gain {
-            GainSchedule::Adaptive { error_unit_px, .. } => {
-                Some(match t.study.ibuvs_aag.units.error_unit_px {
-                    UnitSource::Prior => {
-                        vs_scenario::prior_focal_px(&t.base.scenario.controller.prior)
-                    }
-                    UnitSource::Explicit => error_unit_px,
-                })
-            }
-            GainSchedule::Constant { .. } => None,
+        // (66)'s error unit as the study writes it: "prior" is the prior's focal length.
+        let gain = t.study.ibuvs_aag.get("gain").and_then(|g| g.as_table());
+        let error_unit_px = match gain.and_then(|g| g.get("error_unit_px")) {
+            Some(toml::Value::String(p)) if p == "prior" => Some(
+                crate::controllers::prior_focal_px(&t.base.scenario.controller.prior),
+            ),
+            Some(v) => super::sweep::number(v),
+            None => None,
         };
         Self {
             study: t.study.clone(),
@@ -436,11 +433,16 @@ impl Table5Report {
         cell: &Table5Cell,
     ) {
         let [lam, linf, lzero, slope, unit] = self.gain_columns(g, scheme);
-        let alpha1 = match scheme {
-            Table5Scheme::A => self.study.ibuvs_a.alpha1,
-            Table5Scheme::Aag => self.study.ibuvs_aag.alpha1,
-            Table5Scheme::F => self.study.ibuvs_f.alpha1,
+        let template = match scheme {
+            Table5Scheme::A => &self.study.ibuvs_a,
+            Table5Scheme::Aag => &self.study.ibuvs_aag,
+            Table5Scheme::F => &self.study.ibuvs_f,
         };
+        // Checked when the study was loaded: every template has a numeric α1.
+        let alpha1 = template
+            .get("alpha1")
+            .and_then(super::sweep::number)
+            .unwrap_or(f64::NAN);
         let r = cell.outcome.result.as_ref().ok();
         let sm = r.map(|r| &r.summary);
         let _ = writeln!(
@@ -515,7 +517,6 @@ mod tests {
     use super::*;
     use crate::run::Summary;
     use crate::study::RunStats;
-    use vs_scenario::SchemeSpec;
 
     fn outcome(t: Option<f64>, e0: f64) -> Outcome {
         Outcome {
@@ -540,13 +541,11 @@ mod tests {
         assert_eq!(t.study.groups.len(), 7);
         let jobs = t.jobs();
         assert_eq!(jobs.len(), 21);
-        match &jobs[1].scenario.scenario.controller.scheme {
-            SchemeSpec::Ibuvs(c) => assert!(matches!(
-                c.gain,
-                GainSchedule::Adaptive { lambda_inf, .. } if lambda_inf == 0.6
-            )),
-            _ => panic!("not IBUVS"),
-        }
+        let scheme = &jobs[1].scenario.scenario.controller.scheme;
+        assert_eq!(scheme.kind, "ibuvs");
+        let gain = scheme.params["gain"].as_table().unwrap();
+        assert_eq!(gain["kind"].as_str(), Some("adaptive"));
+        assert_eq!(gain["lambda_inf"].as_float(), Some(0.6));
         // Synthetic outcomes: F fastest except in group 2 where it never converges.
         let mut outs = Vec::new();
         for (g, grp) in t.study.groups.iter().enumerate() {

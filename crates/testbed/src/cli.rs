@@ -1,0 +1,496 @@
+//! The `testbed` command line as a library function ([`main_with`]): run a scenario, list them,
+//! reproduce Table 5, sweep, benchmark. The binary calls it with the shipped schemes; a test or
+//! a downstream crate calls it with its own [`ControllerRegistry`].
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::controllers::{ControllerChoice, ControllerRegistry};
+use crate::run::{CliRun, RerunMode};
+use crate::{World, repo_root, run};
+use anyhow::{Result, bail};
+use clap::{Parser, Subcommand, ValueEnum};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "testbed",
+    version,
+    about = "Physics testbed for image-based uncalibrated visual servoing (IBUVS-F/A/AAG) of a Kinova MICO"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Scenario name (scenarios/NAME.toml) or path to a scenario file.
+    #[arg(long, short)]
+    scenario: Option<String>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(clap::Args, Debug, Clone)]
+struct RunArgs {
+    /// Write a CSV trace (and FILE.json with the resolved scenario beside it).
+    #[arg(long, value_name = "FILE.csv")]
+    trace: Option<PathBuf>,
+    /// One trace row every N physics steps.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    trace_every: usize,
+    /// Write the summary as JSON.
+    #[arg(long, value_name = "FILE")]
+    summary_json: Option<PathBuf>,
+    /// Where Rerun data goes.
+    #[arg(long, value_enum, default_value_t = Viewer::Spawn)]
+    rerun: Viewer,
+    /// Viewer URL for `--rerun connect`.
+    #[arg(long, default_value = "rerun+http://127.0.0.1:9876/proxy")]
+    connect_url: String,
+    /// `.rrd` path for `--rerun save` (and the fallback when no viewer is available).
+    #[arg(long, value_name = "FILE.rrd")]
+    rrd: Option<PathBuf>,
+    /// Override the scenario's duration (s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Folder the URDF's `package://` visual meshes are looked for in (repeatable; a kinova-ros
+    /// checkout for the MICO): the viewer draws them beside the capsules. Default: the
+    /// ROS_PACKAGE_PATH folders.
+    #[arg(long, value_name = "DIR")]
+    mesh_path: Vec<PathBuf>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq)]
+enum Viewer {
+    /// Spawn a viewer (falls back to saving an .rrd when none can be started).
+    Spawn,
+    /// Connect to a running viewer.
+    Connect,
+    /// Save an .rrd file.
+    Save,
+    /// No Rerun output.
+    None,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List the scenarios, one line each.
+    List,
+    /// Reproduce Table 5: IBUVS-A vs IBUVS-AAG vs IBUVS-F over the study's gain groups, in parallel.
+    Table5(Table5Args),
+    /// Grid and/or Monte Carlo sweep over one scenario's parameters, in parallel.
+    Sweep(SweepArgs),
+    /// Time the loop's parts (plant, camera, controllers, trace) and the closed loop.
+    Bench(BenchArgs),
+}
+
+// The flags every study takes (after its own). `--duration` and `--csv` mean a different thing
+// per study, so each study sets their help text with `mut_arg` (a help text has no final period:
+// clap's derive drops the one of a doc comment).
+#[derive(clap::Args, Debug)]
+struct StudyArgs {
+    /// Worker threads (default: the available cores).
+    #[arg(long, short, value_name = "N")]
+    jobs: Option<usize>,
+    /// Override the duration of each run (s).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// CSV output.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Wall-clock limit per run (s); 0 for none (default: 60 s + 10 × the duration).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    run_timeout: Option<f64>,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("duration", |a| a.help("Override the study's duration of each run (s)")),
+    mut_arg("csv", |a| a.help(
+        "CSV output (default: out/STUDY.csv under the repository root; with several studies, FILE's name gets _STUDY before its extension)"
+    )),
+)]
+struct Table5Args {
+    /// Study file: scenarios/NAME.toml or a path; repeat for several (default: both protocols,
+    /// table5 = the paper's 30 Hz loop with the torque held between frames, then table5_1khz =
+    /// the 1 kHz loop on extrapolated pixels).
+    #[arg(long = "study", value_name = "NAME")]
+    studies: Vec<String>,
+    #[command(flatten)]
+    common: StudyArgs,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("duration", |a| a.help("Override the scenario's duration (s)")),
+    mut_arg("csv", |a| a.help(
+        "CSV output (default: out/sweep_NAME.csv under the repository root)"
+    )),
+)]
+struct SweepArgs {
+    /// Scenario name (scenarios/NAME.toml) or path.
+    #[arg(long, short)]
+    scenario: String,
+    /// A grid parameter, KEY=V1,V2,... (repeat for a Cartesian product). Keys: lambda, k_y,
+    /// k_s_scale, alpha1, noise_px, latency_frames, drop_probability, psi_k_inv, psi_z_inv,
+    /// psi_d_inv, image_scale, dynamics_scale, substeps, image_unit_px (the image unit with K_y
+    /// and the Q̂⁺ damping converted so that IBUVS-A is unchanged; applied last).
+    #[arg(long = "param", value_name = "KEY=V1,V2,...")]
+    params: Vec<String>,
+    /// Monte Carlo runs per grid point: the TRUE camera pose is perturbed, run k seeded with the
+    /// scenario seed + k (the same draws at every grid point).
+    #[arg(long, value_name = "N")]
+    monte_carlo: Option<usize>,
+    /// σ of each camera position component (m), in the base frame (eye-to-hand) or tool frame
+    /// (eye-in-hand).
+    #[arg(
+        long,
+        value_name = "S",
+        requires = "monte_carlo",
+        allow_negative_numbers = true
+    )]
+    camera_sigma_m: Option<f64>,
+    /// σ of each component of a rotation vector about the camera's own axes (rad).
+    #[arg(
+        long,
+        value_name = "R",
+        requires = "monte_carlo",
+        allow_negative_numbers = true
+    )]
+    camera_sigma_rad: Option<f64>,
+    /// Pixel noise σ (px) for every run (sensor.noise_sigma_px).
+    #[arg(long, value_name = "P", allow_negative_numbers = true)]
+    noise_px: Option<f64>,
+    /// θ̂_d(0) = F × θ_d of the URDF for every run (controller.prior.dynamics_scale).
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    prior_scale: Option<f64>,
+    #[command(flatten)]
+    common: StudyArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// Wall-clock seconds per measurement.
+    #[arg(
+        long,
+        default_value_t = 1.0,
+        value_name = "S",
+        allow_negative_numbers = true
+    )]
+    seconds: f64,
+    /// Run only the measurements whose name contains this text (e.g. "IBUVS-F", "plant").
+    #[arg(long, value_name = "TEXT")]
+    only: Option<String>,
+}
+
+/// Exit status of a run stopped by the user (Ctrl-C / SIGINT), after its trace and summary are
+/// written: 128 + SIGINT, as a shell reports a command killed by it, so that scripts stop too.
+const EXIT_INTERRUPTED: i32 = 130;
+/// Exit status of a run stopped early by the watchdog or a controller or plant failure (its
+/// trace and summary are written; the summary says why).
+const EXIT_STOPPED_EARLY: i32 = 3;
+
+/// Runs the command line `args` (the program name first, as `std::env::args_os`) with the
+/// schemes of `registry` for `--scenario` runs; returns the exit status (clap's for `--help`
+/// and usage errors, which it prints).
+pub fn main_with<I, T>(registry: &ControllerRegistry, args: I) -> Result<i32>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            e.print()?;
+            return Ok(e.exit_code());
+        }
+    };
+    let root = repo_root();
+    match cli.command {
+        Some(Command::List) => {
+            for (name, desc) in vs_scenario::list(&root) {
+                match desc {
+                    Ok(d) => println!("{name:<12} {d}"),
+                    Err(e) => println!("{name:<12} (unreadable: {e})"),
+                }
+            }
+            Ok(0)
+        }
+        Some(Command::Table5(args)) => table5(&args, &root).map(|()| 0),
+        Some(Command::Sweep(args)) => sweep(&args, &root).map(|()| 0),
+        Some(Command::Bench(args)) => {
+            print!(
+                "{}",
+                crate::bench::run_bench(&root, args.seconds, args.only.as_deref())?
+            );
+            Ok(0)
+        }
+        None => {
+            let Some(name) = cli.scenario else {
+                bail!("give --scenario NAME (see `testbed list`) or a subcommand (see --help)");
+            };
+            run_one(registry, &name, &cli.run, &root)
+        }
+    }
+}
+
+/// Exit status 0 for a complete run, [`EXIT_INTERRUPTED`] after Ctrl-C, [`EXIT_STOPPED_EARLY`]
+/// for another early stop; the trace is finished and the summary printed and written in all
+/// three cases.
+fn run_one(
+    registry: &ControllerRegistry,
+    name: &str,
+    args: &RunArgs,
+    root: &std::path::Path,
+) -> Result<i32> {
+    check_output_paths(args)?;
+    let path = vs_scenario::resolve(name, root)?;
+    let loaded = vs_scenario::load(&path, root)?;
+    let world = World::build_with(loaded, registry, ControllerChoice::Scheme)?;
+    let mode = match args.rerun {
+        Viewer::Spawn => RerunMode::Spawn,
+        Viewer::Connect => RerunMode::Connect,
+        Viewer::Save => RerunMode::Save,
+        Viewer::None => RerunMode::None,
+    };
+    let cli_run = CliRun {
+        rerun: mode,
+        connect_url: args.connect_url.clone(),
+        rrd: args.rrd.clone(),
+        trace: args.trace.clone(),
+        trace_every: args.trace_every,
+        duration: args.duration,
+        mesh_path: crate::meshes::mesh_path(
+            &args.mesh_path,
+            std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
+        ),
+    };
+    let options = cli_run.options(&world.name, root, stop_flag())?;
+    let result = run(world, &options)?;
+    let summary = &result.summary;
+    print!("{}", summary.render());
+    if let Some(p) = &args.summary_json {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        std::fs::write(p, serde_json::to_string_pretty(summary)?)?;
+    }
+    Ok(if summary.complete {
+        0
+    } else if summary.interrupted {
+        EXIT_INTERRUPTED
+    } else {
+        EXIT_STOPPED_EARLY
+    })
+}
+
+/// Refuses a `--summary-json` that is the trace itself or the resolved-scenario JSON the trace
+/// writes beside it (one would silently overwrite the other).
+fn check_output_paths(args: &RunArgs) -> Result<()> {
+    let (Some(trace), Some(summary)) = (&args.trace, &args.summary_json) else {
+        return Ok(());
+    };
+    let absolute = |p: &std::path::Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let s = absolute(summary);
+    if s == absolute(trace) || s == absolute(&trace.with_extension("json")) {
+        bail!(
+            "--summary-json {}: the trace {} writes its resolved scenario to {}; choose another file for the summary",
+            summary.display(),
+            trace.display(),
+            trace.with_extension("json").display()
+        );
+    }
+    Ok(())
+}
+
+/// The flag Ctrl-C sets: the loop stops at the end of its step and keeps its data. A second
+/// Ctrl-C exits at once (status 130; a trace then stays `FILE.partial`).
+fn stop_flag() -> Arc<AtomicBool> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s = stop.clone();
+    let _ = ctrlc::set_handler(move || {
+        if s.swap(true, Ordering::SeqCst) {
+            eprintln!("interrupted again: exiting now");
+            std::process::exit(EXIT_INTERRUPTED);
+        }
+        eprintln!("interrupted: stopping at the end of this step (Ctrl-C again to exit now)");
+    });
+    stop
+}
+
+impl StudyArgs {
+    /// Refuses `--jobs 0` and a `--duration` that is not a positive number of seconds.
+    fn check(&self) -> Result<()> {
+        if self.jobs == Some(0) {
+            bail!("--jobs: must be at least 1");
+        }
+        if let Some(d) = self.duration
+            && !(d.is_finite() && d > 0.0)
+        {
+            bail!("--duration: must be a positive number of seconds, got {d}");
+        }
+        Ok(())
+    }
+
+    /// The per-run wall-clock limit: `--run-timeout` (0 = none), else 60 s + 10 × the simulated
+    /// `duration`.
+    fn run_timeout(&self, duration: f64) -> Result<Option<std::time::Duration>> {
+        match self.run_timeout {
+            Some(t) if !(t.is_finite() && t >= 0.0) => {
+                bail!("--run-timeout: must be a non-negative number of seconds, got {t}")
+            }
+            Some(0.0) => Ok(None),
+            Some(t) => Ok(Some(std::time::Duration::from_secs_f64(t))),
+            None => Ok(Some(std::time::Duration::from_secs_f64(
+                60.0 + 10.0 * duration,
+            ))),
+        }
+    }
+
+    /// The CSV path: `--csv`, else `default`.
+    fn csv_or(&self, default: impl FnOnce() -> PathBuf) -> PathBuf {
+        self.csv.clone().unwrap_or_else(default)
+    }
+}
+
+/// The studies `testbed table5` runs without `--study`: the paper's protocol, then the 1 kHz one.
+const DEFAULT_TABLE5_STUDIES: [&str; 2] = ["table5", "table5_1khz"];
+
+/// The CSV of study `stem` (`index` of `count`): `--csv FILE` for one study, FILE with
+/// `_STEM` before its extension for several, else `out/STEM.csv`.
+fn table5_csv_path(
+    csv: Option<&std::path::Path>,
+    root: &std::path::Path,
+    stem: &str,
+    count: usize,
+) -> PathBuf {
+    match csv {
+        Some(p) if count == 1 => p.to_path_buf(),
+        Some(p) => {
+            let base = p
+                .file_stem()
+                .map_or("table5".into(), |s| s.to_string_lossy());
+            let name = match p.extension() {
+                Some(e) => format!("{base}_{stem}.{}", e.to_string_lossy()),
+                None => format!("{base}_{stem}"),
+            };
+            p.with_file_name(name)
+        }
+        None => root.join("out").join(format!("{stem}.csv")),
+    }
+}
+
+fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
+    use crate::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
+    let common = &args.common;
+    common.check()?;
+    let names: Vec<String> = if args.studies.is_empty() {
+        DEFAULT_TABLE5_STUDIES
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    } else {
+        args.studies.clone()
+    };
+    // Load every study first: a bad file fails before any run.
+    let studies = names
+        .iter()
+        .map(|n| Table5::load(n, root))
+        .collect::<Result<Vec<_>>>()?;
+    let stop = stop_flag();
+    let mut reports = Vec::new();
+    for t in &studies {
+        let duration = common.duration.unwrap_or(t.study.duration);
+        let stem = t
+            .path
+            .file_stem()
+            .map_or("table5".into(), |s| s.to_string_lossy().into_owned());
+        for n in &t.notes {
+            eprintln!("note ({stem}): {n}");
+        }
+        let jobs = t.jobs();
+        let opts = ParallelOptions {
+            threads: common.jobs,
+            duration: Some(duration),
+            threshold_px: t.study.threshold_px,
+            progress: true,
+            stop: stop.clone(),
+            run_timeout: common.run_timeout(duration)?,
+        };
+        eprintln!(
+            "table5 {stem}: {} runs of {duration} s on {} threads ({} from {})",
+            jobs.len(),
+            crate::study::thread_count(common.jobs),
+            t.study.base,
+            t.path.display()
+        );
+        let batch = run_parallel(jobs, &opts)?;
+        let (wall, threads, rate) = (batch.wall_s, batch.threads, batch.runs_per_second());
+        let report = Table5Report::new(t, duration, batch.outcomes);
+        println!("== {stem}: {}", t.study.description);
+        print!("{}", report.render_table());
+        println!();
+        print!("{}", report.render_claims());
+        let csv = table5_csv_path(common.csv.as_deref(), root, &stem, studies.len());
+        write_file(&csv, &report.csv())?;
+        println!(
+            "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
+            report.rows.len() * 3,
+            csv.display()
+        );
+        println!();
+        reports.push((stem, report));
+    }
+    if reports.len() > 1 {
+        let named: Vec<(&str, &Table5Report)> =
+            reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
+        print!("{}", Table5Report::render_side_by_side(&named));
+    }
+    Ok(())
+}
+
+fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
+    use crate::study::{
+        ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report, write_file,
+    };
+    let common = &args.common;
+    common.check()?;
+    let path = vs_scenario::resolve(&args.scenario, root)?;
+    let base = vs_scenario::load(&path, root)?;
+    let spec = SweepSpec::from_args(
+        &args.params,
+        args.monte_carlo,
+        args.camera_sigma_m,
+        args.camera_sigma_rad,
+        args.noise_px,
+        args.prior_scale,
+    )?;
+    let (runs, jobs) = spec.prepare(&base)?;
+    let opts = ParallelOptions {
+        threads: common.jobs,
+        duration: common.duration,
+        threshold_px: crate::run::CONVERGENCE_PX,
+        progress: true,
+        stop: stop_flag(),
+        run_timeout: common.run_timeout(common.duration.unwrap_or(base.scenario.duration))?,
+    };
+    let name = path
+        .file_stem()
+        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    eprintln!(
+        "sweep {name}: {} runs of {} s on {} threads",
+        jobs.len(),
+        common.duration.unwrap_or(base.scenario.duration),
+        crate::study::thread_count(common.jobs)
+    );
+    let batch = run_parallel(jobs, &opts)?;
+    let csv = common.csv_or(|| root.join("out").join(format!("sweep_{name}.csv")));
+    write_file(&csv, &sweep_csv(&spec, &runs, &batch.outcomes))?;
+    println!(
+        "sweep of {name} ({} runs; success = converged, ran to the end, final average error < {} px):",
+        runs.len(),
+        crate::run::CONVERGENCE_PX
+    );
+    print!("{}", sweep_report(&runs, &batch.outcomes, &batch));
+    println!("  CSV: {}", csv.display());
+    Ok(())
+}
