@@ -62,7 +62,7 @@ fn the_plant_is_the_arm_as_built_and_the_controller_still_reads_the_urdf() {
 
     // The multibody obeys the as-built model: held at q(0) by the as-built gravity torque it
     // stays, held by the URDF's it sags.
-    let q0 = built.prior.initial_q.clone();
+    let q0 = built.initial_q.clone();
     let g_built = expected
         .gravity_torques(&q0, &expected.inertial_parameters())
         .unwrap();

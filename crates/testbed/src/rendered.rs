@@ -73,6 +73,8 @@ impl RenderedFrame {
 #[derive(Clone)]
 pub struct RenderedCamera {
     sensor: RenderedSensor,
+    /// Its settings, as parsed from the scenario.
+    config: vs_render::RenderedSensorConfig,
     square_side: f64,
     last: Option<RenderedFrame>,
     frames: u64,
@@ -86,6 +88,7 @@ impl RenderedCamera {
             .map_err(|e| anyhow!("{e}"))?;
         Ok(Self {
             sensor,
+            config: config.clone(),
             square_side: config.render.square_side_m,
             last: None,
             frames: 0,
@@ -135,6 +138,11 @@ impl RenderedCamera {
     /// Frames rendered so far.
     pub fn frames(&self) -> u64 {
         self.frames
+    }
+
+    /// Its settings (`[sensor.render]`, `[sensor.tracker]` with their defaults).
+    pub fn config(&self) -> &vs_render::RenderedSensorConfig {
+        &self.config
     }
 
     /// The renderer and tracker.

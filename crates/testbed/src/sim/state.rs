@@ -3,15 +3,18 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::Result;
+use vs_control::baselines::Calibration;
 use vs_control::{Controller, DesiredSample};
 use vs_plant::Plant;
 use vs_robot::RobotModel;
-use vs_scenario::{FaultSpec, RecordingSpec, SchemeSpec, WatchdogSpec};
+use vs_scenario::{FaultSpec, RecordingSpec, WatchdogSpec};
 use vs_vision::{BoxObstacle, CameraSensor, OcclusionScene, Rig, Visibility};
 
 pub use super::hold::Rates;
+use crate::controllers::{BuildContext, Scheme};
 use crate::faults::{EnergyLedger, FaultLog, FaultedCamera, FaultedPlant};
 use crate::rendered::RenderedCamera;
 use crate::setup::{ControllerPrior, Truth};
@@ -50,8 +53,12 @@ pub struct Models {
     pub rendered: Option<RenderedCamera>,
     /// What the controller knows: its kinematic model, mounting, prior rig and θ̂_d(0).
     pub prior: ControllerPrior,
-    /// The controller's scheme and gains as run (units resolved from the prior).
-    pub scheme: SchemeSpec,
+    /// q(0) (rad): the controller's first encoder reading, where a scheme may evaluate its
+    /// prior image Jacobian.
+    pub initial_q: Vec<f64>,
+    /// The controller's scheme, parsed once by the controller registry (units resolved from
+    /// the prior).
+    pub scheme: Arc<dyn Scheme>,
     /// Plant truth for evaluation (θ_k, θ_z; θ_d before any payload): never the controller's.
     pub truth: Truth,
     /// Desired trajectory.
@@ -86,9 +93,20 @@ impl Models {
         self.rates.step_at(t)
     }
 
-    /// The scenario's controller, from the controller factory.
+    /// The scenario's controller, built by its scheme from the prior
+    /// ([`crate::controllers::BuildContext`]).
     pub fn controller(&self) -> Result<Box<dyn Controller>> {
-        crate::setup::build_controller(self)
+        let camera = self.rig().camera();
+        self.scheme.build(&BuildContext {
+            prior: &self.prior,
+            initial_q: &self.initial_q,
+            true_calibration: Calibration {
+                intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
+                mounting: self.prior.mounting,
+                camera_from_mount: self.rig().mounting().fixed,
+            },
+            file: &self.scenario_file,
+        })
     }
 }
 
@@ -229,10 +247,7 @@ impl SimState {
         } else {
             None
         };
-        let depth_range = match &models.scheme {
-            SchemeSpec::Ibuvs(c) => Some((c.depth_min, c.depth_max)),
-            _ => None,
-        };
+        let depth_range = models.scheme.depth_limits();
         let watchdog = Watchdog::new(
             &models.watchdog,
             depth_range,
