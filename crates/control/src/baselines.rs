@@ -39,6 +39,15 @@ struct JointLoop {
 }
 
 impl JointLoop {
+    fn new(cfg: &JointLoopConfig, theta_nominal: DVector<f64>, dof: usize) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            theta: theta_nominal,
+            prev: None,
+            ddq: DVector::zeros(dof),
+        }
+    }
+
     fn torque(
         &mut self,
         model: &RobotModel,
@@ -120,6 +129,8 @@ pub struct CalibratedIbvs {
 }
 
 impl CalibratedIbvs {
+    const NAME: &str = "IBVS-calibrated";
+
     /// A controller with the given calibration and nominal dynamic parameters.
     pub fn new(
         model: RobotModel,
@@ -140,14 +151,8 @@ impl CalibratedIbvs {
                         .into(),
             });
         }
-        let n = model.dof();
         Ok(Self {
-            joint: JointLoop {
-                cfg: cfg.joint_loop.clone(),
-                theta: theta_nominal,
-                prev: None,
-                ddq: DVector::zeros(n),
-            },
+            joint: JointLoop::new(&cfg.joint_loop, theta_nominal, model.dof()),
             model,
             calib,
             cfg,
@@ -208,20 +213,20 @@ fn validate_loop(l: &JointLoopConfig, dof: usize) -> Result<(), ControlError> {
     Ok(())
 }
 
-/// (J, ẏ_d − λe, e) of the visible features.
-type Stacked = (DMatrix<f64>, DVector<f64>, Vec<f64>);
+/// (J, ẏ_d − λe, e) of the visible features and the warnings of stacking them.
+type Stacked = (DMatrix<f64>, DVector<f64>, Vec<f64>, Vec<Warning>);
 
 /// The pixels and joint angles of the last frame.
 type FrameRecord = (Vec<Option<[f64; 2]>>, Vec<f64>);
 
-/// Stacks the visible features' rows, returns (J, ẏ_d − λe, e) and warnings.
+/// Stacks the visible features' rows: (J, ẏ_d − λe, e) and the warnings.
 fn stack(
     input: &ControlInput<'_>,
     lambda: f64,
     rows_of: &mut dyn FnMut(usize, [f64; 2]) -> Result<DMatrix<f64>, String>,
     n: usize,
-    warnings: &mut Vec<Warning>,
 ) -> Result<Stacked, String> {
+    let mut warnings = Vec::new();
     let nf = input.pixels.len();
     let mut j_rows = Vec::new();
     let mut rhs = Vec::new();
@@ -244,7 +249,7 @@ fn stack(
     for (k, r) in j_rows.iter().enumerate() {
         j.view_mut((2 * k, 0), (2, n)).copy_from(r);
     }
-    Ok((j, DVector::from_vec(rhs), err))
+    Ok((j, DVector::from_vec(rhs), err, warnings))
 }
 
 fn reference_velocity(
@@ -277,9 +282,60 @@ fn reference_velocity(
     }
 }
 
+/// The error of a bad input to controller `name`.
+fn bad_input(name: &str) -> impl Fn(String) -> ControlError {
+    move |reason| ControlError::BadInput {
+        controller: name.to_string(),
+        reason,
+    }
+}
+
+/// The end of both baselines' update, `law` = (name, λ, `sigma_threshold`, `mu_max`):
+/// q̇_ref = J⁺(ẏ_d − λe) by the pseudo-inverse damped below `sigma_threshold` (μ up to
+/// `mu_max`), the joint loop's τ, and the update's telemetry (without depth estimates: the
+/// caller adds its own).
+fn finish_update(
+    model: &RobotModel,
+    joint: &mut JointLoop,
+    input: &ControlInput<'_>,
+    (j, rhs, err, mut warnings): Stacked,
+    (name, lambda, sigma_threshold, mu_max): (&str, f64, f64, f64),
+) -> Result<(ControlOutput, Telemetry), ControlError> {
+    let (dq_ref, cond) = reference_velocity(
+        &j,
+        &rhs,
+        model.dof(),
+        sigma_threshold,
+        mu_max,
+        &mut warnings,
+    );
+    let tau = joint
+        .torque(model, input, &dq_ref)
+        .map_err(bad_input(name))?;
+    check_finite(name, input.t, &tau)?;
+    let telemetry = Telemetry {
+        image_error: err,
+        s_q: input
+            .dq
+            .iter()
+            .zip(dq_ref.iter())
+            .map(|(a, b)| a - b)
+            .collect(),
+        dq_r: dq_ref.iter().copied().collect(),
+        jacobian_inverse_condition: cond,
+        lambda,
+        ..Telemetry::default()
+    };
+    let out = ControlOutput {
+        tau: tau.iter().copied().collect(),
+        warnings,
+    };
+    Ok((out, telemetry))
+}
+
 impl Controller for CalibratedIbvs {
     fn name(&self) -> &str {
-        "IBVS-calibrated"
+        Self::NAME
     }
 
     fn telemetry(&self) -> Telemetry {
@@ -288,48 +344,24 @@ impl Controller for CalibratedIbvs {
 
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
         let n = self.model.dof();
-        let mut warnings = Vec::new();
         let z = self.cfg.depth_estimate;
-        let bad = |reason: String| ControlError::BadInput {
-            controller: "IBVS-calibrated".into(),
-            reason,
-        };
         let q = input.q.to_vec();
-        let (j, rhs, err) = {
+        let stacked = {
             let mut rows = |_: usize, p: [f64; 2]| self.jacobian_rows(&q, p, z);
-            stack(input, self.cfg.lambda, &mut rows, n, &mut warnings).map_err(bad)?
+            stack(input, self.cfg.lambda, &mut rows, n).map_err(bad_input(Self::NAME))?
         };
-        let (dq_ref, cond) = reference_velocity(
-            &j,
-            &rhs,
-            n,
+        let law = (
+            Self::NAME,
+            self.cfg.lambda,
             self.cfg.sigma_threshold,
             self.cfg.mu_max,
-            &mut warnings,
         );
-        let tau = self
-            .joint
-            .torque(&self.model, input, &dq_ref)
-            .map_err(bad)?;
-        check_finite("IBVS-calibrated", input.t, &tau)?;
+        let (out, telemetry) = finish_update(&self.model, &mut self.joint, input, stacked, law)?;
         self.telemetry = Telemetry {
             depth_estimates: vec![z; input.pixels.len()],
-            image_error: err,
-            s_q: input
-                .dq
-                .iter()
-                .zip(dq_ref.iter())
-                .map(|(a, b)| a - b)
-                .collect(),
-            dq_r: dq_ref.iter().copied().collect(),
-            jacobian_inverse_condition: cond,
-            lambda: self.cfg.lambda,
-            ..Telemetry::default()
+            ..telemetry
         };
-        Ok(ControlOutput {
-            tau: tau.iter().copied().collect(),
-            warnings,
-        })
+        Ok(out)
     }
 }
 
@@ -363,6 +395,8 @@ pub struct BroydenIbvs {
 }
 
 impl BroydenIbvs {
+    const NAME: &str = "IBVS-Broyden";
+
     /// A controller starting from the image Jacobian `initial_jacobian` (2N × n, px/rad).
     pub fn new(
         model: RobotModel,
@@ -386,14 +420,8 @@ impl BroydenIbvs {
                 reason: "lambda > 0, 0 < beta ≤ 1, min_motion > 0".into(),
             });
         }
-        let n = model.dof();
         Ok(Self {
-            joint: JointLoop {
-                cfg: cfg.joint_loop.clone(),
-                theta: theta_nominal,
-                prev: None,
-                ddq: DVector::zeros(n),
-            },
+            joint: JointLoop::new(&cfg.joint_loop, theta_nominal, model.dof()),
             model,
             cfg,
             jacobian: initial_jacobian,
@@ -425,7 +453,7 @@ impl BroydenIbvs {
 
 impl Controller for BroydenIbvs {
     fn name(&self) -> &str {
-        "IBVS-Broyden"
+        Self::NAME
     }
 
     fn telemetry(&self) -> Telemetry {
@@ -435,57 +463,26 @@ impl Controller for BroydenIbvs {
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
         let n = self.model.dof();
         if self.jacobian.nrows() != 2 * input.pixels.len() {
-            return Err(ControlError::BadInput {
-                controller: "IBVS-Broyden".into(),
-                reason: "initial Jacobian rows do not match the number of features".into(),
-            });
+            return Err(bad_input(Self::NAME)(
+                "initial Jacobian rows do not match the number of features".into(),
+            ));
         }
         if input.new_frame {
             self.broyden_update(input.pixels, input.q);
         }
-        let mut warnings = Vec::new();
         let jac = self.jacobian.clone();
-        let (j, rhs, err) = {
+        let stacked = {
             let mut rows = |i: usize, _: [f64; 2]| Ok(jac.rows(2 * i, 2).into_owned());
-            stack(input, self.cfg.lambda, &mut rows, n, &mut warnings).map_err(|reason| {
-                ControlError::BadInput {
-                    controller: "IBVS-Broyden".into(),
-                    reason,
-                }
-            })?
+            stack(input, self.cfg.lambda, &mut rows, n).map_err(bad_input(Self::NAME))?
         };
-        let (dq_ref, cond) = reference_velocity(
-            &j,
-            &rhs,
-            n,
+        let law = (
+            Self::NAME,
+            self.cfg.lambda,
             self.cfg.sigma_threshold,
             self.cfg.mu_max,
-            &mut warnings,
         );
-        let tau = self
-            .joint
-            .torque(&self.model, input, &dq_ref)
-            .map_err(|reason| ControlError::BadInput {
-                controller: "IBVS-Broyden".into(),
-                reason,
-            })?;
-        check_finite("IBVS-Broyden", input.t, &tau)?;
-        self.telemetry = Telemetry {
-            image_error: err,
-            s_q: input
-                .dq
-                .iter()
-                .zip(dq_ref.iter())
-                .map(|(a, b)| a - b)
-                .collect(),
-            dq_r: dq_ref.iter().copied().collect(),
-            jacobian_inverse_condition: cond,
-            lambda: self.cfg.lambda,
-            ..Telemetry::default()
-        };
-        Ok(ControlOutput {
-            tau: tau.iter().copied().collect(),
-            warnings,
-        })
+        let (out, telemetry) = finish_update(&self.model, &mut self.joint, input, stacked, law)?;
+        self.telemetry = telemetry;
+        Ok(out)
     }
 }
