@@ -1,6 +1,7 @@
 //! The damped least-squares pseudo-inverse used for the tall stacked Q̂ (NOTES §2).
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::allocator::Allocator;
+use nalgebra::{DMatrix, DVector, DefaultAllocator, Dim, OMatrix, OVector};
 
 /// A pseudo-inverse with its diagnostics.
 #[derive(Clone, Debug)]
@@ -35,11 +36,7 @@ pub fn damped_pseudo_inverse(
         return None;
     }
     let smin = sv.iter().copied().fold(f64::INFINITY, f64::min);
-    let damping = if smin >= sigma_threshold {
-        0.0
-    } else {
-        (1.0 - (smin / sigma_threshold).powi(2)) * mu_max * mu_max
-    };
+    let damping = damping_for(smin, sigma_threshold, mu_max);
     let k = sv.len();
     let mut inverse = DMatrix::zeros(a.ncols(), a.nrows());
     for i in 0..k {
@@ -93,43 +90,94 @@ pub fn damped_least_squares(
     }
     let tall = a.nrows() >= a.ncols();
     if tall && a.ncols() == 6 {
+        // The 6-joint arm's Gram matrix on the stack: the same algorithm, fixed-size.
         let (gram, rhs) = gram_6(a, b);
-        return undamped_6(&gram, &rhs, sigma_threshold)
-            .or_else(|| eigen_solve_6(&gram, &rhs, sigma_threshold, mu_max, None));
+        if let Some(x) = undamped(&gram, &rhs, sigma_threshold) {
+            return Some(DampedSolve::undamped(dvector(&x)));
+        }
+        let eig = nalgebra::SymmetricEigen::try_new(gram, f64::EPSILON, 500)?;
+        let (x, smin, damping) = solve_in_eigenbasis(&eig, &rhs, sigma_threshold, mu_max)?;
+        return Some(DampedSolve::damped(dvector(&x), damping, smin));
     }
     let gram = if tall { a.tr_mul(a) } else { a * a.transpose() };
     let rhs = if tall { a.tr_mul(b) } else { b.clone() };
     let back = |y: DVector<f64>| if tall { y } else { a.tr_mul(&y) };
-    let k = gram.nrows();
-    let mut shifted = gram.clone();
-    for i in 0..k {
-        shifted[(i, i)] -= sigma_threshold * sigma_threshold;
-    }
-    if shifted.cholesky().is_some()
-        && let Some(ch) = gram.clone().cholesky()
+    if let Some(x) = undamped(&gram, &rhs, sigma_threshold).map(back)
+        && x.iter().all(|v| v.is_finite())
     {
-        let x = back(ch.solve(&rhs));
-        if x.iter().all(|v| v.is_finite()) {
-            return Some(DampedSolve {
-                x,
-                damping: 0.0,
-                sigma_min: None,
-            });
-        }
+        return Some(DampedSolve::undamped(x));
     }
     let eig = symmetric_eigen(gram)?;
-    let mut c = eig.eigenvectors.tr_mul(&rhs);
+    let (x, smin, damping) = solve_in_eigenbasis(&eig, &rhs, sigma_threshold, mu_max)?;
+    Some(DampedSolve::damped(back(x), damping, smin))
+}
+
+/// The undamped solve G⁻¹ rhs when σ_min ≥ threshold, i.e. when G − threshold²·I is positive
+/// definite (two Cholesky factorisations); `None` otherwise or when the solution is not finite.
+fn undamped<D: Dim>(
+    gram: &OMatrix<f64, D, D>,
+    rhs: &OVector<f64, D>,
+    sigma_threshold: f64,
+) -> Option<OVector<f64, D>>
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D>,
+{
+    let mut shifted = gram.clone();
+    for i in 0..gram.nrows() {
+        shifted[(i, i)] -= sigma_threshold * sigma_threshold;
+    }
+    shifted.cholesky()?;
+    let x = gram.clone().cholesky()?.solve(rhs);
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// The damped solve in the eigenbasis G = V diag(λ) Vᵀ: x = V diag(1/(λ + μ²)) Vᵀ rhs with μ² of
+/// the schedule ([`damp_in_eigenbasis`]); returns (x, σ_min, μ²).
+fn solve_in_eigenbasis<D: Dim>(
+    eig: &nalgebra::SymmetricEigen<f64, D>,
+    rhs: &OVector<f64, D>,
+    sigma_threshold: f64,
+    mu_max: f64,
+) -> Option<(OVector<f64, D>, f64, f64)>
+where
+    DefaultAllocator: Allocator<D, D> + Allocator<D>,
+{
+    let mut c = eig.eigenvectors.tr_mul(rhs);
     let (smin, damping) = damp_in_eigenbasis(
         eig.eigenvalues.as_slice(),
         c.as_mut_slice(),
         sigma_threshold,
         mu_max,
     )?;
-    Some(DampedSolve {
-        x: back(&eig.eigenvectors * c),
-        damping,
-        sigma_min: Some(smin),
-    })
+    Some((&eig.eigenvectors * c, smin, damping))
+}
+
+/// A fixed-size vector as a `DVector`.
+fn dvector<D: Dim>(x: &OVector<f64, D>) -> DVector<f64>
+where
+    DefaultAllocator: Allocator<D>,
+{
+    DVector::from_column_slice(x.as_slice())
+}
+
+impl DampedSolve {
+    /// An undamped solution (σ_min ≥ threshold, not computed).
+    fn undamped(x: DVector<f64>) -> Self {
+        Self {
+            x,
+            damping: 0.0,
+            sigma_min: None,
+        }
+    }
+
+    /// A solution damped by μ² = `damping` at σ_min = `sigma_min`.
+    fn damped(x: DVector<f64>, damping: f64, sigma_min: f64) -> Self {
+        Self {
+            x,
+            damping,
+            sigma_min: Some(sigma_min),
+        }
+    }
 }
 
 /// The eigen-path weights shared by the solvers: σ_min from the eigenvalues λ of G, μ² of the
@@ -238,8 +286,8 @@ impl DampedSolver {
             return damped_least_squares(a, b, sigma_threshold, mu_max);
         }
         let (gram, rhs) = gram_6(a, b);
-        if let Some(sol) = undamped_6(&gram, &rhs, sigma_threshold) {
-            return Some(sol);
+        if let Some(x) = undamped(&gram, &rhs, sigma_threshold) {
+            return Some(DampedSolve::undamped(dvector(&x)));
         }
         if self.since_full < FULL_EVERY
             && let Some(v0) = self.min_vec
@@ -264,16 +312,16 @@ impl DampedSolver {
                 {
                     self.min_vec = Some(v);
                     self.since_full += 1;
-                    return Some(DampedSolve {
-                        x: DVector::from_column_slice(x.as_slice()),
-                        damping,
-                        sigma_min: Some(smin),
-                    });
+                    return Some(DampedSolve::damped(dvector(&x), damping, smin));
                 }
             }
         }
         let basis = self.basis.get_or_insert_with(Matrix6::identity);
-        let sol = eigen_solve_6(&gram, &rhs, sigma_threshold, mu_max, Some(basis))?;
+        let eig = nalgebra::SymmetricEigen {
+            eigenvalues: jacobi_eigen_6(&gram, basis)?,
+            eigenvectors: *basis,
+        };
+        let (x, smin, damping) = solve_in_eigenbasis(&eig, &rhs, sigma_threshold, mu_max)?;
         // Re-seed the inverse iteration with the eigenvector of the smallest eigenvalue.
         let values = basis.transpose() * gram * *basis;
         let k = (0..6)
@@ -281,7 +329,7 @@ impl DampedSolver {
             .unwrap_or(0);
         self.min_vec = Some(basis.column(k).into_owned());
         self.since_full = 0;
-        Some(sol)
+        Some(DampedSolve::damped(dvector(&x), damping, smin))
     }
 }
 
@@ -356,55 +404,6 @@ fn gram_6(a: &DMatrix<f64>, b: &DVector<f64>) -> (nalgebra::Matrix6<f64>, nalgeb
         nalgebra::Matrix6::from_fn(|i, j| a.column(i).dot(&a.column(j))),
         nalgebra::Vector6::from_fn(|i, _| a.column(i).dot(b)),
     )
-}
-
-/// The undamped solve G⁻¹ rhs when σ_min ≥ threshold (G − threshold²·I positive definite).
-fn undamped_6(
-    gram: &nalgebra::Matrix6<f64>,
-    rhs: &nalgebra::Vector6<f64>,
-    sigma_threshold: f64,
-) -> Option<DampedSolve> {
-    let shifted = gram - nalgebra::Matrix6::identity() * (sigma_threshold * sigma_threshold);
-    shifted.cholesky()?;
-    let x = gram.cholesky()?.solve(rhs);
-    x.iter().all(|v| v.is_finite()).then(|| DampedSolve {
-        x: DVector::from_column_slice(x.as_slice()),
-        damping: 0.0,
-        sigma_min: None,
-    })
-}
-
-/// The eigen path for G = AᵀA of a 6-column A: nalgebra's decomposition, or with a `basis` to
-/// carry the warm-started Jacobi one.
-fn eigen_solve_6(
-    gram: &nalgebra::Matrix6<f64>,
-    rhs: &nalgebra::Vector6<f64>,
-    sigma_threshold: f64,
-    mu_max: f64,
-    warm: Option<&mut nalgebra::Matrix6<f64>>,
-) -> Option<DampedSolve> {
-    let eig = match warm {
-        Some(basis) => {
-            let values = jacobi_eigen_6(gram, basis)?;
-            nalgebra::SymmetricEigen {
-                eigenvectors: *basis,
-                eigenvalues: values,
-            }
-        }
-        None => nalgebra::SymmetricEigen::try_new(*gram, f64::EPSILON, 500)?,
-    };
-    let mut c = eig.eigenvectors.tr_mul(rhs);
-    let (smin, damping) = damp_in_eigenbasis(
-        eig.eigenvalues.as_slice(),
-        c.as_mut_slice(),
-        sigma_threshold,
-        mu_max,
-    )?;
-    Some(DampedSolve {
-        x: DVector::from_column_slice((eig.eigenvectors * c).as_slice()),
-        damping,
-        sigma_min: Some(smin),
-    })
 }
 
 /// How far apart two image Jacobians point (e.g. a controller's estimate
