@@ -310,8 +310,13 @@ impl Kinematics {
         Self { prior }
     }
 
-    /// `q` as one angle per joint, or a `ValueError`.
-    fn joint_angles(&self, q: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    /// `f` of the prior at `q`: the convert-and-call of every method taking joint angles. `q`
+    /// must be one angle per joint (else a `ValueError`); an error of `f` raises `IbuvsError`.
+    fn at<T, E: Into<anyhow::Error>>(
+        &self,
+        q: &Bound<'_, PyAny>,
+        f: impl FnOnce(&ControllerPrior, &[f64]) -> Result<T, E>,
+    ) -> PyResult<T> {
         let q = vec_of(q)?;
         let n = self.prior.model.dof();
         if q.len() != n {
@@ -320,9 +325,12 @@ impl Kinematics {
                 q.len()
             )));
         }
-        Ok(q)
+        f(&self.prior, &q).map_err(|e| to_py_err(e.into()))
     }
 }
+
+/// A 2-D float64 array returned to Python.
+type Array2<'py> = PyResult<Bound<'py, PyArray2<f64>>>;
 
 /// A 4×4 homogeneous matrix.
 fn homogeneous<'py>(
@@ -403,63 +411,26 @@ impl Kinematics {
     }
 
     /// Pose of the tool frame in the base frame, T_e^b(q), 4 × 4.
-    fn tool_pose<'py>(
-        &self,
-        py: Python<'py>,
-        q: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = self.joint_angles(q)?;
-        let t = self
-            .prior
-            .model
-            .tool_pose(&q)
-            .map_err(|e| to_py_err(e.into()))?;
-        homogeneous(
-            py,
-            t.rotation.to_rotation_matrix().matrix(),
-            &t.translation.vector,
-        )
+    fn tool_pose<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> Array2<'py> {
+        let t = self.at(q, |p, q| p.model.tool_pose(q))?;
+        let r = t.rotation.to_rotation_matrix();
+        homogeneous(py, r.matrix(), &t.translation.vector)
     }
 
     /// T(q) of the unified model (20), Table 1: T_e^b eye-to-hand, its inverse eye-in-hand, 4 × 4.
-    fn unified_transform<'py>(
-        &self,
-        py: Python<'py>,
-        q: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = self.joint_angles(q)?;
-        let t = self
-            .prior
-            .model
-            .unified_transform(&q, self.prior.mounting)
-            .map_err(|e| to_py_err(e.into()))?;
+    fn unified_transform<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> Array2<'py> {
+        let t = self.at(q, |p, q| p.model.unified_transform(q, p.mounting))?;
         homogeneous(py, &t.r, &t.p)
     }
 
     /// Geometric Jacobian of the tool frame in the base frame (6 × n: linear, then angular).
-    fn geometric_jacobian<'py>(
-        &self,
-        py: Python<'py>,
-        q: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = self.joint_angles(q)?;
-        let j = self
-            .prior
-            .model
-            .geometric_jacobian(&q)
-            .map_err(|e| to_py_err(e.into()))?;
-        matrix_array(py, &j)
+    fn geometric_jacobian<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> Array2<'py> {
+        matrix_array(py, &self.at(q, |p, q| p.model.geometric_jacobian(q))?)
     }
 
     /// The prior rig's image Jacobian D̂/ẑ at q (2 nf × n, px/rad; rows u1, v1, u2, …).
-    fn prior_image_jacobian<'py>(
-        &self,
-        py: Python<'py>,
-        q: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let q = self.joint_angles(q)?;
-        let j = self.prior.image_jacobian(&q).map_err(to_py_err)?;
-        matrix_array(py, &j)
+    fn prior_image_jacobian<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>) -> Array2<'py> {
+        matrix_array(py, &self.at(q, |p, q| p.image_jacobian(q))?)
     }
 
     /// Gravity torques of the dynamics prior θ̂_d(0) at q (N·m).
@@ -468,9 +439,7 @@ impl Kinematics {
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let q = self.joint_angles(q)?;
-        let g = self.prior.gravity(&q).map_err(to_py_err)?;
-        Ok(array1(py, g.as_slice()))
+        Ok(array1(py, self.at(q, |p, q| p.gravity(q))?.as_slice()))
     }
 
     fn __repr__(&self) -> String {
