@@ -1,89 +1,28 @@
-//! `testbed sweep`'s specification from Python: parsed by [`SweepSpec::from_args`], prepared by
-//! [`SweepSpec::prepare`], each run run by [`testbed::study::run_one`] (the worker pool's own
-//! per-run code) and written as its CSV line by [`testbed::study::sweep_csv_row`]. A plan is
-//! picklable (it pickles its arguments and prepares again where it is unpickled), so a Ray task
-//! can carry it; the rows are those of `testbed sweep` by construction.
-
-use std::time::Duration;
+//! `testbed sweep` from Python: the flags set up by [`SweepRequest::prepare`], the CLI's own
+//! set-up; each run run by [`testbed::study::run_one`] (the worker pool's per-run code) and
+//! written as its CSV line by [`testbed::study::sweep_csv_row`]. A plan is picklable (it pickles
+//! its arguments and prepares again where it is unpickled), so a Ray task can carry it; the rows
+//! are those of `testbed sweep` by construction.
 
 use pyo3::prelude::*;
-use testbed::study::{Job, ParallelOptions, ParamKey, SweepRun, SweepSpec};
+use testbed::study::{ParamKey, PreparedSweep, SweepRequest};
 
 use crate::{IbuvsError, to_py_err};
-
-/// The arguments of a plan, as given (what pickling keeps).
-#[derive(Clone, Debug)]
-struct Args {
-    scenario: String,
-    params: Vec<String>,
-    monte_carlo: Option<usize>,
-    camera_sigma_m: Option<f64>,
-    camera_sigma_rad: Option<f64>,
-    noise_px: Option<f64>,
-    prior_scale: Option<f64>,
-    duration: Option<f64>,
-    run_timeout: Option<f64>,
-}
 
 /// A prepared sweep: its runs, their jobs, the options every run gets.
 #[pyclass(frozen, module = "ibuvs._ibuvs")]
 pub struct SweepPlan {
-    args: Args,
-    name: String,
-    spec: SweepSpec,
-    runs: Vec<SweepRun>,
-    jobs: Vec<Job>,
-    options: ParallelOptions,
+    /// The arguments as given (what pickling keeps).
+    args: SweepRequest,
+    plan: PreparedSweep,
 }
 
 impl SweepPlan {
-    fn prepare(args: Args) -> anyhow::Result<Self> {
-        let root = testbed::repo_root();
-        let path = vs_scenario::resolve(&args.scenario, &root)?;
-        let base = vs_scenario::load(&path, &root)?;
-        let spec = SweepSpec::from_args(
-            &args.params,
-            args.monte_carlo,
-            args.camera_sigma_m,
-            args.camera_sigma_rad,
-            args.noise_px,
-            args.prior_scale,
-        )?;
-        if let Some(d) = args.duration
-            && !(d.is_finite() && d > 0.0)
-        {
-            anyhow::bail!("duration: must be a positive number of seconds, got {d}");
-        }
-        let (runs, jobs) = spec.prepare(&base)?;
-        // testbed sweep's --run-timeout: 0 for none, default 60 s + 10 × the duration.
-        let duration = args.duration.unwrap_or(base.scenario.duration);
-        let run_timeout = match args.run_timeout {
-            Some(t) if !(t.is_finite() && t >= 0.0) => {
-                anyhow::bail!("run_timeout: must be a non-negative number of seconds, got {t}")
-            }
-            Some(0.0) => None,
-            Some(t) => Some(Duration::from_secs_f64(t)),
-            None => Some(Duration::from_secs_f64(60.0 + 10.0 * duration)),
-        };
-        let options = ParallelOptions {
-            threads: Some(1),
-            duration: args.duration,
-            threshold_px: testbed::run::CONVERGENCE_PX,
-            progress: false,
-            run_timeout,
-            ..ParallelOptions::default()
-        };
-        let name = path
-            .file_stem()
-            .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
-        Ok(Self {
-            args,
-            name,
-            spec,
-            runs,
-            jobs,
-            options,
-        })
+    fn prepare(args: SweepRequest) -> anyhow::Result<Self> {
+        let mut plan = args.prepare(&testbed::repo_root())?;
+        // One run per call: the caller (a Ray task, a loop) is the parallelism.
+        plan.options.threads = Some(1);
+        Ok(Self { args, plan })
     }
 }
 
@@ -106,7 +45,7 @@ impl SweepPlan {
         duration: Option<f64>,
         run_timeout: Option<f64>,
     ) -> PyResult<Self> {
-        Self::prepare(Args {
+        Self::prepare(SweepRequest {
             scenario,
             params,
             monte_carlo,
@@ -151,47 +90,51 @@ impl SweepPlan {
 
     /// Number of runs.
     fn __len__(&self) -> usize {
-        self.runs.len()
+        self.plan.runs.len()
     }
 
     /// The scenario's name (file stem): the CSV's default name is `out/sweep_NAME.csv`.
     #[getter]
     fn name(&self) -> String {
-        self.name.clone()
+        self.plan.name.clone()
     }
 
     /// The CSV's header line (with its newline).
     #[getter]
     fn header(&self) -> String {
-        testbed::study::sweep_csv_header(&self.spec)
+        testbed::study::sweep_csv_header(&self.plan.spec)
     }
 
     /// Each run's label ("run 3 (k_y=14)").
     #[getter]
     fn labels(&self) -> Vec<String> {
-        self.jobs.iter().map(|j| j.label.clone()).collect()
+        self.plan.jobs.iter().map(|j| j.label.clone()).collect()
     }
 
     /// Each run's scenario seed.
     #[getter]
     fn seeds(&self) -> Vec<u64> {
-        self.runs.iter().map(|r| r.seed).collect()
+        self.plan.runs.iter().map(|r| r.seed).collect()
     }
 
     /// Runs run `index` on this thread as `testbed sweep`'s pool runs each (Rerun off, the
     /// finiteness guard, the run timeout) and returns its CSV line (with its newline). The GIL
     /// is released while it runs.
     fn run(&self, py: Python<'_>, index: usize) -> PyResult<String> {
-        let (Some(job), Some(run)) = (self.jobs.get(index), self.runs.get(index)) else {
+        let (Some(job), Some(run)) = (self.plan.jobs.get(index), self.plan.runs.get(index)) else {
             return Err(IbuvsError::new_err(format!(
                 "run {index}: the sweep has {} runs",
-                self.runs.len()
+                self.plan.runs.len()
             )));
         };
         let job = job.clone();
-        let options = self.options.clone();
+        let options = self.plan.options.clone();
         let outcome = py.detach(move || testbed::study::run_one(job, &options));
-        Ok(testbed::study::sweep_csv_row(&self.spec, run, &outcome))
+        Ok(testbed::study::sweep_csv_row(
+            &self.plan.spec,
+            run,
+            &outcome,
+        ))
     }
 }
 

@@ -320,16 +320,7 @@ impl StudyArgs {
     /// The per-run wall-clock limit: `--run-timeout` (0 = none), else 60 s + 10 × the simulated
     /// `duration`.
     fn run_timeout(&self, duration: f64) -> Result<Option<std::time::Duration>> {
-        match self.run_timeout {
-            Some(t) if !(t.is_finite() && t >= 0.0) => {
-                bail!("--run-timeout: must be a non-negative number of seconds, got {t}")
-            }
-            Some(0.0) => Ok(None),
-            Some(t) => Ok(Some(std::time::Duration::from_secs_f64(t))),
-            None => Ok(Some(std::time::Duration::from_secs_f64(
-                60.0 + 10.0 * duration,
-            ))),
-        }
+        testbed::study::run_timeout(self.run_timeout, duration)
     }
 
     /// The CSV path: `--csv`, else `default`.
@@ -435,48 +426,43 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
 }
 
 fn sweep(args: &SweepArgs, root: &std::path::Path) -> Result<()> {
-    use testbed::study::{
-        ParallelOptions, SweepSpec, run_parallel, sweep_csv, sweep_report, write_file,
-    };
+    use testbed::study::{ParallelOptions, SweepRequest, run_parallel, sweep_csv, sweep_report};
     let common = &args.common;
     common.check()?;
-    let path = vs_scenario::resolve(&args.scenario, root)?;
-    let base = vs_scenario::load(&path, root)?;
-    let spec = SweepSpec::from_args(
-        &args.params,
-        args.monte_carlo,
-        args.camera_sigma_m,
-        args.camera_sigma_rad,
-        args.noise_px,
-        args.prior_scale,
-    )?;
-    let (runs, jobs) = spec.prepare(&base)?;
+    let plan = SweepRequest {
+        scenario: args.scenario.clone(),
+        params: args.params.clone(),
+        monte_carlo: args.monte_carlo,
+        camera_sigma_m: args.camera_sigma_m,
+        camera_sigma_rad: args.camera_sigma_rad,
+        noise_px: args.noise_px,
+        prior_scale: args.prior_scale,
+        duration: common.duration,
+        run_timeout: common.run_timeout,
+    }
+    .prepare(root)?;
     let opts = ParallelOptions {
         threads: common.jobs,
-        duration: common.duration,
-        threshold_px: testbed::run::CONVERGENCE_PX,
         progress: true,
         stop: stop_flag(),
-        run_timeout: common.run_timeout(common.duration.unwrap_or(base.scenario.duration))?,
+        ..plan.options.clone()
     };
-    let name = path
-        .file_stem()
-        .map_or("scenario".into(), |s| s.to_string_lossy().into_owned());
+    let (name, spec, runs, jobs) = (&plan.name, &plan.spec, &plan.runs, plan.jobs);
     eprintln!(
         "sweep {name}: {} runs of {} s on {} threads",
         jobs.len(),
-        common.duration.unwrap_or(base.scenario.duration),
+        plan.duration,
         testbed::study::thread_count(common.jobs)
     );
     let batch = run_parallel(jobs, &opts)?;
     let csv = common.csv_or(|| root.join("out").join(format!("sweep_{name}.csv")));
-    write_file(&csv, &sweep_csv(&spec, &runs, &batch.outcomes))?;
+    testbed::study::write_file(&csv, &sweep_csv(spec, runs, &batch.outcomes))?;
     println!(
         "sweep of {name} ({} runs; success = converged, ran to the end, final average error < {} px):",
         runs.len(),
         testbed::run::CONVERGENCE_PX
     );
-    print!("{}", sweep_report(&runs, &batch.outcomes, &batch));
+    print!("{}", sweep_report(runs, &batch.outcomes, &batch));
     println!("  CSV: {}", csv.display());
     Ok(())
 }

@@ -50,13 +50,13 @@ def plan(
     return SweepPlan(
         scenario,
         list(params),
-        monte_carlo,
-        camera_sigma_m,
-        camera_sigma_rad,
-        noise_px,
-        prior_scale,
-        duration,
-        run_timeout,
+        monte_carlo=monte_carlo,
+        camera_sigma_m=camera_sigma_m,
+        camera_sigma_rad=camera_sigma_rad,
+        noise_px=noise_px,
+        prior_scale=prior_scale,
+        duration=duration,
+        run_timeout=run_timeout,
     )
 
 

@@ -8,15 +8,18 @@
 //!
 //! The parts: `pool` (the jobs, the worker pool, the per-run timeout and finiteness guard),
 //! `table5` (the study file and its jobs), `table5_report` (the table, the paper's claims, the
-//! CSV), `sweep` (grid × Monte Carlo, aggregates) and `report` (formatting and CSV helpers,
+//! CSV), `sweep` (grid × Monte Carlo, aggregates), `plan` (a sweep set up from its flags, for the CLI
+//! and Python) and `report` (formatting and CSV helpers,
 //! statistics, the sweep's CSV and report). Everything public is re-exported here.
 
+mod plan;
 mod pool;
 mod report;
 mod sweep;
 mod table5;
 mod table5_report;
 
+pub use plan::{PreparedSweep, SweepRequest, run_timeout};
 pub use pool::{
     Batch, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check, convergence,
     run_one, run_parallel, thread_count,
