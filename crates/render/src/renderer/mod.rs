@@ -89,6 +89,7 @@ mod draw;
 mod frame;
 mod noise;
 mod post;
+mod tiles;
 
 pub use noise::BackgroundFill;
 
@@ -118,7 +119,7 @@ pub struct Renderer {
     bg_f32: Arc<[f32]>,
     bg_u8: [u8; 3],
     /// The camera's tiles and the rays they hold (fixed).
-    tile_grid: Arc<draw::TileGrid>,
+    tile_grid: Arc<tiles::TileGrid>,
     /// The read and shot noise's tables (`None` without noise), shared with the frames'
     /// [`BackgroundFill`]s.
     noise: Option<Arc<noise::NoiseTables>>,
@@ -235,7 +236,7 @@ impl Renderer {
                     bg,
                 ))
             });
-        let tile_grid = Arc::new(draw::TileGrid::new(&grid, w, h));
+        let tile_grid = Arc::new(tiles::TileGrid::new(&grid, w, h));
         let blur_kernel = post::gaussian_kernel(config.blur_sigma_px).into();
         Ok(Self {
             camera: camera.clone(),

@@ -15,7 +15,7 @@ use image::RgbImage;
 use rand::RngCore;
 
 use super::PixelRect;
-use super::draw::EagerTiles;
+use super::tiles::EagerTiles;
 
 use rand_chacha::ChaCha8Rng;
 

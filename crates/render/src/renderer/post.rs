@@ -2,8 +2,9 @@
 
 use image::RgbImage;
 
-use super::draw::{Frame, TILE, tile_mask};
+use super::draw::Frame;
 use super::noise::{fill_uniforms16, uniform_bytes, uniform16};
+use super::tiles::{TILE, tile_mask};
 use super::{PixelRect, Renderer, quantise};
 
 /// The blur's and the noise's working buffers (kept between frames).
