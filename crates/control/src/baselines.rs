@@ -16,8 +16,8 @@ use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
 use crate::{
-    ControlError, ControlInput, ControlOutput, Controller, Telemetry, Warning, WarningKind,
-    damped_pseudo_inverse,
+    ControlError, ControlInput, ControlOutput, Controller, PinvDamping, Telemetry, Warning,
+    WarningKind, damped_pseudo_inverse,
 };
 
 /// The joint loop shared by the baselines: τ = Y_d(q, q̇, q̇_ref, q̈_ref)θ_nom − K_v(q̇ − q̇_ref).
@@ -252,6 +252,7 @@ fn stack(
     Ok((j, DVector::from_vec(rhs), err, warnings))
 }
 
+/// q̇_ref = J⁺ rhs by the damped pseudo-inverse; returns (q̇_ref, σ_min/σ_max, μ²).
 fn reference_velocity(
     j: &DMatrix<f64>,
     rhs: &DVector<f64>,
@@ -259,10 +260,10 @@ fn reference_velocity(
     sigma: f64,
     mu: f64,
     warnings: &mut Vec<Warning>,
-) -> (DVector<f64>, f64) {
+) -> (DVector<f64>, f64, f64) {
     if j.nrows() == 0 {
         warnings.push(Warning::new(WarningKind::NoFeatures, None));
-        return (DVector::zeros(n), 0.0);
+        return (DVector::zeros(n), 0.0, 0.0);
     }
     match damped_pseudo_inverse(j, sigma, mu) {
         Some(p) => {
@@ -276,9 +277,10 @@ fn reference_velocity(
             }
             let smax = p.singular_values.first().copied().unwrap_or(0.0);
             let smin = p.singular_values.last().copied().unwrap_or(0.0);
-            (&p.inverse * rhs, if smax > 0.0 { smin / smax } else { 0.0 })
+            let cond = if smax > 0.0 { smin / smax } else { 0.0 };
+            (&p.inverse * rhs, cond, p.damping)
         }
-        None => (DVector::zeros(n), 0.0),
+        None => (DVector::zeros(n), 0.0, 0.0),
     }
 }
 
@@ -301,7 +303,7 @@ fn finish_update(
     (j, rhs, err, mut warnings): Stacked,
     (name, lambda, sigma_threshold, mu_max): (&str, f64, f64, f64),
 ) -> Result<(ControlOutput, Telemetry), ControlError> {
-    let (dq_ref, cond) = reference_velocity(
+    let (dq_ref, cond, mu2) = reference_velocity(
         &j,
         &rhs,
         model.dof(),
@@ -324,6 +326,11 @@ fn finish_update(
         dq_r: dq_ref.iter().copied().collect(),
         jacobian_inverse_condition: cond,
         lambda,
+        pinv: Some(PinvDamping {
+            mu2,
+            sigma_threshold,
+            mu_max,
+        }),
         ..Telemetry::default()
     };
     let out = ControlOutput {

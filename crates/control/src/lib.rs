@@ -44,5 +44,5 @@ pub use linalg::{
 pub use sig::{sig, sig_scalar};
 pub use types::{
     ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, OwnedControlInput,
-    Telemetry, Warning, WarningKind,
+    PinvDamping, Telemetry, Warning, WarningKind,
 };

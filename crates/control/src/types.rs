@@ -87,9 +87,15 @@ impl OwnedControlInput {
 }
 
 /// What went wrong but left the run alive.
+///
+/// Two sorts ([`WarningKind::changes_figures`]): the loop departed from the law its scenario
+/// configures (a feature left out, stale pixels, a projected depth estimate): the run's figures
+/// are not those of that law, and a summary warns; or the law's own numerical safeguards acted
+/// as configured (the damping of (34), the least-squares residual of the tall Q̂): telemetry,
+/// counted and plotted, not warned about.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum WarningKind {
-    /// Q̂ is near singular: the damped pseudo-inverse is damping.
+    /// σ_min(Q̂) < `sigma_threshold`: the pseudo-inverse (34) is damped (μ ≤ `mu_max`).
     NearSingularJacobian,
     /// A feature is not visible: its rows are left out of the law.
     FeatureLost,
@@ -118,6 +124,81 @@ pub struct Warning {
     pub values: [f64; 3],
 }
 
+impl WarningKind {
+    /// Every kind.
+    pub const ALL: [Self; 6] = [
+        Self::NearSingularJacobian,
+        Self::FeatureLost,
+        Self::DepthAtBound,
+        Self::LargeResidual,
+        Self::NoFeatures,
+        Self::StalePixels,
+    ];
+
+    /// The kind's name (its `Debug` form, the key of a summary's warning counts).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NearSingularJacobian => "NearSingularJacobian",
+            Self::FeatureLost => "FeatureLost",
+            Self::DepthAtBound => "DepthAtBound",
+            Self::LargeResidual => "LargeResidual",
+            Self::NoFeatures => "NoFeatures",
+            Self::StalePixels => "StalePixels",
+        }
+    }
+
+    /// The kind of a [`Self::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Whether the kind means the run's figures are not those of the law its scenario
+    /// configures (a summary warns about it); `false`: the law's configured numerical
+    /// safeguard acted, which is telemetry (the damping of (34) below `sigma_threshold`, the
+    /// least-squares residual of the stacked Q̂ (NOTES §2)).
+    pub fn changes_figures(self) -> bool {
+        !matches!(self, Self::NearSingularJacobian | Self::LargeResidual)
+    }
+
+    /// One sentence: what happened, why it matters and what to change.
+    pub fn advice(self) -> &'static str {
+        match self {
+            Self::NearSingularJacobian => {
+                "σ_min(Q̂) fell below controller.scheme.sigma_threshold, so the pseudo-inverse (34) \
+                 was damped (μ² = (1 − (σ_min/sigma_threshold)²)·mu_max²), which slows the image \
+                 error only along Q̂'s weakest direction; lower sigma_threshold or mu_max for less \
+                 damping, or move the camera or the board so that the features span more of the \
+                 image"
+            }
+            Self::FeatureLost => {
+                "a feature was out of view or occluded and left out of the law, so the image \
+                 error was not driven to zero there; move the desired trajectory, the camera or \
+                 the obstacles so that every feature stays visible"
+            }
+            Self::DepthAtBound => {
+                "an estimated depth ẑ hit controller.scheme.depth_min or depth_max and θ̂_z was \
+                 projected, so the depth law (46) did not run as written; lower psi_z_inv or \
+                 widen the depth bounds"
+            }
+            Self::LargeResidual => {
+                "Q̂q̇_r missed Ẑẏ_r by more than controller.scheme.residual_warning of its norm \
+                 (four features give Q̂ more rows than joints, so (33) holds only in the \
+                 least-squares sense, NOTES §2); raise residual_warning to count fewer, or use \
+                 law = \"square\" for an exact inverse"
+            }
+            Self::NoFeatures => {
+                "no feature was visible, so the torque held the arm with the dynamics term only \
+                 and the image error was not controlled; keep the board in the camera's view"
+            }
+            Self::StalePixels => {
+                "the last frame was older than controller.scheme.max_pixel_age, so image \
+                 feedback and adaptation paused; lower the sensor latency or drops, or raise \
+                 max_pixel_age if older pixels are acceptable"
+            }
+        }
+    }
+}
+
 impl Warning {
     /// A warning without numbers.
     pub fn new(kind: WarningKind, feature: Option<usize>) -> Self {
@@ -139,7 +220,9 @@ impl Warning {
         let f = self.feature.map_or("?".to_string(), |i| i.to_string());
         match self.kind {
             WarningKind::NearSingularJacobian => {
-                format!("σ_min = {a:.3e} < {b:.3e}: damped pseudo-inverse, μ² = {c:.3e}")
+                format!(
+                    "σ_min(Q̂) = {a:.3e} < sigma_threshold = {b:.3e}: pseudo-inverse (34) damped, μ² = {c:.3e} (μ ≤ mu_max)"
+                )
             }
             WarningKind::FeatureLost => format!("feature {f} not visible: left out of the law"),
             WarningKind::DepthAtBound => format!("ẑ{f} projected onto {a} m"),
@@ -210,6 +293,21 @@ pub struct Telemetry {
     pub law_features: Vec<usize>,
     /// Image gain λ in use (after (66) for IBUVS-AAG).
     pub lambda: f64,
+    /// The damping of the pseudo-inverse (34) at this update, for a scheme that damps one.
+    pub pinv: Option<PinvDamping>,
+}
+
+/// The damped least-squares pseudo-inverse of one update (Q̂⁺ of (34), J⁺ of a baseline):
+/// μ² = (1 − (σ_min/sigma_threshold)²)·mu_max² while σ_min < sigma_threshold, else 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PinvDamping {
+    /// μ² used (0: σ_min ≥ `sigma_threshold`, undamped).
+    pub mu2: f64,
+    /// The controller's threshold on σ_min (its image unit · m/rad for IBUVS, px/rad for the
+    /// baselines).
+    pub sigma_threshold: f64,
+    /// The largest damping factor μ (same unit).
+    pub mu_max: f64,
 }
 
 /// A visual servoing controller: one update per control period.

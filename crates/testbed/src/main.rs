@@ -253,12 +253,16 @@ fn run_one(name: &str, args: &RunArgs, root: &std::path::Path) -> Result<i32> {
     let options = cli_run.options(&world.name, root, stop_flag())?;
     let result = run(world, &options)?;
     let summary = &result.summary;
-    print!("{}", summary.render());
+    print!("{}", summary.render_with(Some(&result.telemetry)));
     if let Some(p) = &args.summary_json {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        std::fs::write(p, serde_json::to_string_pretty(summary)?)?;
+        let report = testbed::run::SummaryReport {
+            summary,
+            telemetry: &result.telemetry,
+        };
+        std::fs::write(p, serde_json::to_string_pretty(&report)?)?;
     }
     Ok(if summary.complete {
         0

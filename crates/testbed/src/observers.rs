@@ -281,6 +281,12 @@ impl RerunObserver {
                     tel.jacobian_inverse_condition,
                 ),
                 ("pinv_residual".into(), tel.residual),
+                // μ of the pseudo-inverse's damping (0: undamped), telemetry rather than a
+                // summary warning.
+                (
+                    crate::summary::PINV_SERIES.into(),
+                    tel.pinv.map_or(f64::NAN, |p| p.mu2.sqrt()),
+                ),
                 ("rho_power".into(), tel.residual_power),
                 ("image_dissipation".into(), tel.image_dissipation),
                 (

@@ -17,7 +17,10 @@ pub use crate::observers::{RecordedInput, Sample, trace_columns};
 use crate::setup::World;
 pub use crate::sim::{CONVERGENCE_PX, PLANT_STAGE, STAGES, StageTimes};
 use crate::sim::{SimOptions, Simulation};
-pub use crate::summary::{JointLimitSummary, LimitSummary, Summary};
+pub use crate::summary::{
+    JointLimitSummary, LimitSummary, PinvSettings, RunTelemetry, Summary, SummaryReport,
+    TelemetryCount,
+};
 
 /// What to record and when to stop.
 #[derive(Clone, Debug)]
@@ -173,6 +176,8 @@ impl CliRun {
 pub struct RunResult {
     /// Summary.
     pub summary: Summary,
+    /// What the controller's numerical safeguards did (telemetry, not warnings).
+    pub telemetry: RunTelemetry,
     /// One sample per control update (when [`RunOptions::keep_samples`]).
     pub samples: Vec<Sample>,
     /// Time per stage, when [`RunOptions::profile`] is set.
@@ -213,8 +218,15 @@ pub fn run(world: World, options: &RunOptions) -> Result<RunResult> {
     let mut sim = simulation(world, options)?;
     sim.run_to_end()?;
     let summary = sim.finish()?;
+    let state = sim.state();
+    let telemetry = RunTelemetry::of(
+        &summary,
+        state.metrics.updates,
+        state.controller.telemetry().pinv,
+    );
     Ok(RunResult {
         summary,
+        telemetry,
         samples: sim
             .take_observer::<SampleObserver>()
             .map_or_else(Vec::new, |o| o.samples),

@@ -82,6 +82,123 @@ pub struct Summary {
     pub notes: Vec<String>,
 }
 
+impl Summary {
+    /// The controller's warnings: one line each for what changes the run's figures (kind,
+    /// updates, one sentence of why and what to do), then the telemetry kinds, marked as such
+    /// ([`vs_control::WarningKind::changes_figures`]).
+    fn render_warnings(&self, telemetry: Option<&RunTelemetry>) -> String {
+        let mut s = String::new();
+        let kind = |name: &str| vs_control::WarningKind::from_name(name);
+        for (name, n) in &self.warnings {
+            if kind(name).is_none_or(|k| k.changes_figures()) {
+                let advice = kind(name).map_or("", |k| k.advice());
+                s += &format!("  warning: {name} on {n} control updates: {advice}\n");
+            }
+        }
+        for (name, n) in &self.warnings {
+            let Some(k) = kind(name).filter(|k| !k.changes_figures()) else {
+                continue;
+            };
+            let share = telemetry.map_or(String::new(), |t| {
+                format!(
+                    " of {} ({:.1} %)",
+                    t.control_updates,
+                    100.0 * *n as f64 / t.control_updates.max(1) as f64
+                )
+            });
+            let settings = match (k, telemetry.and_then(|t| t.pinv)) {
+                (vs_control::WarningKind::NearSingularJacobian, Some(p)) => format!(
+                    " (sigma_threshold = {:.3e}, mu_max = {:.3e}; viewer: series/extra/{PINV_SERIES})",
+                    p.sigma_threshold, p.mu_max
+                ),
+                _ => String::new(),
+            };
+            s += &format!(
+                "  telemetry, not a warning: {name} on {n}{share} control updates{settings}: {}\n",
+                k.advice()
+            );
+        }
+        s
+    }
+}
+
+/// The viewer's series of the pseudo-inverse's damping μ (`series/extra/NAME`).
+pub const PINV_SERIES: &str = "pinv_damping_mu";
+
+/// What the controller's numerical safeguards did over a run: telemetry, not warnings
+/// ([`vs_control::WarningKind::changes_figures`]); `--summary-json` writes it as `telemetry`
+/// ([`SummaryReport`]), the viewer plots the damping as `series/extra/pinv_damping_mu`.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct RunTelemetry {
+    /// Control updates in the run.
+    pub control_updates: u64,
+    /// Per telemetry kind of [`Summary::warnings`] (NearSingularJacobian, LargeResidual): the
+    /// updates that raised it and their fraction of `control_updates`.
+    pub counts: BTreeMap<String, TelemetryCount>,
+    /// The damping settings of the controller's pseudo-inverse, for a scheme that damps one.
+    pub pinv: Option<PinvSettings>,
+}
+
+/// Updates with one telemetry kind.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct TelemetryCount {
+    /// Control updates that raised it.
+    pub updates: u64,
+    /// Their fraction of the run's control updates.
+    pub fraction: f64,
+}
+
+/// The damping schedule of a pseudo-inverse: μ² = (1 − (σ_min/sigma_threshold)²)·mu_max² while
+/// σ_min < sigma_threshold (the controller's unit: image unit · m/rad for IBUVS).
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct PinvSettings {
+    /// The threshold on σ_min.
+    pub sigma_threshold: f64,
+    /// The largest damping factor μ.
+    pub mu_max: f64,
+}
+
+impl RunTelemetry {
+    /// The telemetry of a run of `control_updates` updates with `summary`, the controller's
+    /// last `pinv` telemetry giving its damping settings.
+    pub fn of(
+        summary: &Summary,
+        control_updates: u64,
+        pinv: Option<vs_control::PinvDamping>,
+    ) -> Self {
+        let counts = summary
+            .warnings
+            .iter()
+            .filter(|(name, _)| {
+                vs_control::WarningKind::from_name(name).is_some_and(|k| !k.changes_figures())
+            })
+            .map(|(name, &updates)| {
+                let fraction = updates as f64 / control_updates.max(1) as f64;
+                (name.clone(), TelemetryCount { updates, fraction })
+            })
+            .collect();
+        Self {
+            control_updates,
+            counts,
+            pinv: pinv.map(|p| PinvSettings {
+                sigma_threshold: p.sigma_threshold,
+                mu_max: p.mu_max,
+            }),
+        }
+    }
+}
+
+/// The summary and the run's telemetry in one JSON object, as `--summary-json` writes it: the
+/// summary's fields, then `telemetry`.
+#[derive(Serialize)]
+pub struct SummaryReport<'a> {
+    /// The summary.
+    #[serde(flatten)]
+    pub summary: &'a Summary,
+    /// The telemetry.
+    pub telemetry: &'a RunTelemetry,
+}
+
 /// The plant's [`vs_plant::LimitReport`] in the summary.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct LimitSummary {
@@ -190,6 +307,12 @@ impl From<&vs_plant::LimitReport> for LimitSummary {
 impl Summary {
     /// A human-readable block for stdout.
     pub fn render(&self) -> String {
+        self.render_with(None)
+    }
+
+    /// [`Self::render`] with the run's telemetry: its lines then give each count's fraction of
+    /// the updates and the damping's settings.
+    pub fn render_with(&self, telemetry: Option<&RunTelemetry>) -> String {
         let f = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
         let mut s = String::new();
         s += &format!(
@@ -229,9 +352,7 @@ impl Summary {
                 self.frames_frozen, self.frames_withheld
             );
         }
-        if !self.warnings.is_empty() {
-            s += &format!("  controller warnings (updates): {:?}\n", self.warnings);
-        }
+        s += &self.render_warnings(telemetry);
         s += &self.limits.render();
         for f in &self.faults {
             s += &format!("  fault {}: {}\n", f.index, f.render());
@@ -279,5 +400,72 @@ impl Summary {
             s += &format!("  note: {n}\n");
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_what_changes_the_figures_is_a_warning() {
+        let mut summary = Summary::default();
+        summary
+            .warnings
+            .insert("NearSingularJacobian".into(), 28_683);
+        summary.warnings.insert("FeatureLost".into(), 3);
+        let pinv = vs_control::PinvDamping {
+            mu2: 0.0,
+            sigma_threshold: 0.0014,
+            mu_max: 0.007,
+        };
+        let telemetry = RunTelemetry::of(&summary, 49_500, Some(pinv));
+        assert_eq!(telemetry.counts.len(), 1);
+        assert!((telemetry.counts["NearSingularJacobian"].fraction - 0.579_454).abs() < 1e-6);
+        let text = summary.render_with(Some(&telemetry));
+        let lines: Vec<&str> = text.lines().collect();
+        let warnings: Vec<&&str> = lines
+            .iter()
+            .filter(|l| l.starts_with("  warning:"))
+            .collect();
+        assert_eq!(warnings.len(), 1, "{text}");
+        assert!(warnings[0].contains("FeatureLost on 3 control updates: a feature"));
+        let damping = lines
+            .iter()
+            .find(|l| l.contains("NearSingularJacobian"))
+            .unwrap();
+        assert!(
+            damping.starts_with("  telemetry, not a warning:"),
+            "{damping}"
+        );
+        for part in [
+            "28683 of 49500 (57.9 %)",
+            "sigma_threshold = 1.400e-3",
+            "mu_max = 7.000e-3",
+            "lower sigma_threshold or mu_max",
+        ] {
+            assert!(damping.contains(part), "{part} missing: {damping}");
+        }
+        // The JSON keeps the summary's fields and adds the structured telemetry.
+        let json = serde_json::to_value(SummaryReport {
+            summary: &summary,
+            telemetry: &telemetry,
+        })
+        .unwrap();
+        assert_eq!(json["warnings"]["NearSingularJacobian"], 28_683);
+        assert_eq!(json["telemetry"]["control_updates"], 49_500);
+        assert_eq!(json["telemetry"]["pinv"]["sigma_threshold"], 0.0014);
+    }
+
+    #[test]
+    fn every_kind_has_a_name_and_advice() {
+        for k in vs_control::WarningKind::ALL {
+            assert_eq!(k.name(), format!("{k:?}"));
+            assert_eq!(vs_control::WarningKind::from_name(k.name()), Some(k));
+            assert!(
+                k.advice().contains("; "),
+                "{k:?}: what to do after the reason"
+            );
+        }
     }
 }

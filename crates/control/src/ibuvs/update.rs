@@ -7,7 +7,9 @@ use vs_robot::PoseDerivatives;
 use super::config::project_ball;
 use super::{AdaptOn, Ibuvs, LawMode, MAX_DOF, Row, inverse_condition};
 use crate::regressor::{self, P2};
-use crate::{ControlError, ControlInput, ControlOutput, Warning, WarningKind, sig, sig_scalar};
+use crate::{
+    ControlError, ControlInput, ControlOutput, PinvDamping, Warning, WarningKind, sig, sig_scalar,
+};
 
 /// T(q) of the update and what the laws derive from it once: A = Σ ∂R/∂q_j q̇_j,
 /// b = Σ ∂p/∂q_j q̇_j and the depth row Y_z(q) of (28).
@@ -291,6 +293,7 @@ impl Ibuvs {
         warnings: &mut Vec<Warning>,
     ) -> Result<(DVector<f64>, DVector<f64>), ControlError> {
         let (m, n) = q_stack.shape();
+        let mut mu2 = 0.0;
         let (dq_r, rho) = if m == 0 {
             warnings.push(Warning::new(WarningKind::NoFeatures, None));
             (DVector::zeros(n), DVector::zeros(0))
@@ -306,6 +309,7 @@ impl Ibuvs {
                     )
                 })?;
             let mut dq_r = sol.x;
+            mu2 = sol.damping;
             if sol.damping > 0.0 {
                 warnings.push(Warning::with_values(
                     WarningKind::NearSingularJacobian,
@@ -337,6 +341,11 @@ impl Ibuvs {
             }
             (dq_r, rho)
         };
+        self.telemetry.pinv = Some(PinvDamping {
+            mu2,
+            sigma_threshold: self.cfg.sigma_threshold,
+            mu_max: self.cfg.mu_max,
+        });
         if dq_r.iter().any(|v| !v.is_finite()) {
             return Err(self.fail(
                 t,
