@@ -45,6 +45,6 @@ pub use linalg::{
 pub use sig::{sig, sig_scalar};
 pub use types::{
     ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, OwnedControlInput,
-    Telemetry, Warning, WarningKind,
+    PinvDamping, Telemetry, Warning, WarningKind,
 };
 pub use units::{ImageUnits, UnitSource};
