@@ -146,7 +146,7 @@ fn robot_model_does_not_depend_on_physics() {
 }
 
 /// The scenario crate is data: the controller's and the renderer's types are made from it by
-/// the testbed's compile step, so it depends on neither (issue 19).
+/// the loop's compile step (vs-sim), so it depends on neither (issue 19).
 #[test]
 fn scenario_is_data_free_of_control_and_render() {
     let g = graph();
@@ -161,6 +161,26 @@ fn scenario_is_data_free_of_control_and_render() {
             "vs-robot",
         ],
     );
+}
+
+/// The loop is a crate of its own below the tools that drive it (issue 19): it records,
+/// prints and parses no command line; the recorder, Rerun and the CLI sit above it.
+#[test]
+fn the_loop_is_below_the_recorder_and_the_cli() {
+    let g = graph();
+    assert_free_of(
+        &g,
+        "vs-sim",
+        &[
+            "vs-recorder",
+            "testbed",
+            "rerun",
+            "clap",
+            "indicatif",
+            "rayon",
+        ],
+    );
+    assert!(g.workspace_closure("testbed").contains("vs-sim"));
 }
 
 /// The check itself works: the plant does depend on rapier.

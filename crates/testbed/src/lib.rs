@@ -1,23 +1,20 @@
-//! The testbed: wires the robot model, plant, camera, controller and recorder of the paper's
-//! Fig. 2 into runs, studies (Table 5, sweeps) and benchmarks. The `testbed` binary is a thin
-//! command line over this library.
+//! The testbed's tools over the simulation loop (the `vs-sim` crate, re-exported here): runs
+//! with their recorders (CSV trace, Rerun), the studies (Table 5, sweeps, Monte Carlo) and the
+//! `testbed` command line, a thin binary over [`cli::main_with`].
 #![warn(missing_docs)]
 
+// Fixtures of `testbed bench` and the criterion benches: not part of the library's API.
+#[doc(hidden)]
 pub mod bench;
 pub mod cli;
-pub mod compile;
-pub mod controllers;
-pub mod faults;
 pub mod meshes;
 pub mod observers;
-pub mod rendered;
 pub mod run;
-pub mod setup;
-pub mod sim;
 pub mod study;
-pub mod summary;
-pub mod trajectory;
-pub mod watchdog;
+
+pub use vs_sim::{
+    compile, controllers, faults, rendered, setup, sim, summary, trajectory, watchdog,
+};
 
 use std::path::{Path, PathBuf};
 

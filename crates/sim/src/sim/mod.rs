@@ -2,7 +2,7 @@
 //! [`Simulation::step`] watched by [`Observer`]s. The CLI, the studies, the bench and the tests
 //! all drive this one loop.
 //!
-//! One physics step, in order ([`stages::step`]; each stage a function of the parts of the
+//! One physics step, in order (`stages::step`; each stage a function of the parts of the
 //! state it reads and writes, with its own timer, [`STAGES`]):
 //! 1. **sense** the encoders: q, q̇ of the [`crate::faults::FaultedPlant`] at t;
 //! 2. **check**: the watchdog on q, q̇ and the energy balance (before any geometry sees q);
@@ -27,7 +27,7 @@
 //! plant do.
 //!
 //! ```
-//! use testbed::sim::Simulation;
+//! use vs_sim::{Models, Simulation};
 //! use vs_control::{ControlError, ControlInput, ControlOutput, Controller, Telemetry};
 //!
 //! /// A user's proportional image-space law: gravity from the dynamics prior, joint damping,
@@ -48,7 +48,9 @@
 //!     fn telemetry(&self) -> Telemetry { Telemetry::default() }
 //! }
 //!
-//! let models = testbed::Models::load("eth_cam2", &testbed::repo_root()).unwrap();
+//! // The repository root: the scenarios and assets this crate's tests read.
+//! let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+//! let models = Models::load("eth_cam2", &root).unwrap();
 //! // The user's prior: the URDF the controller reads, its masses scaled, never the truth.
 //! let model = models.prior.model.clone();
 //! let theta = model.inertial_parameters() * 0.8;

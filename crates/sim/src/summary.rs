@@ -58,7 +58,7 @@ pub struct Summary {
     /// Whether the run reached its duration: false when it was stopped early (by the watchdog, a
     /// controller or plant failure, or the user).
     pub complete: bool,
-    /// Whether the user stopped it ([`crate::run::RunOptions::stop`], Ctrl-C in the CLI).
+    /// Whether the user stopped it ([`crate::SimOptions::stop`], Ctrl-C in the CLI).
     pub interrupted: bool,
     /// The watchdog's diagnosis, when it stopped the run.
     pub watchdog: Option<WatchdogTrip>,

@@ -65,8 +65,8 @@ impl FaultedCamera {
 
     /// The camera at t: a frame taken when one is due (`on_clock`: `Some(due)` for a camera
     /// that observes on the control clock, `None` for its own frame clock) of the true `scene`
-    /// at the plant's `q` ([`Self::capture`]), and the frame delivered at t, if any
-    /// ([`Self::deliver`]).
+    /// at the plant's `q`, and the frame delivered at t, if any (withheld during a drop, the
+    /// last live image during a freeze).
     pub fn sense(
         &mut self,
         t: f64,
