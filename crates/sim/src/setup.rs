@@ -335,13 +335,7 @@ impl Models {
         // The controller: its scheme parsed once by the registry, its prior from
         // `controller.prior` and the URDF alone (the true board gives only its feature count,
         // names and colours).
-        let ctx = SchemeContext {
-            file: &loaded.path,
-            dof: n,
-            n_features: Some(board.features.len()),
-            prior: &sc.controller.prior,
-            sensor: &sc.sensor,
-        };
+        let ctx = SchemeContext::of(loaded, n, Some(board.features.len()));
         let scheme: Arc<dyn Scheme> = registry.parse(&sc.controller.scheme, &ctx)?.into();
         let prior = ControllerPrior::from_files(loaded, &model, (&camera, &board), &mut notes)?;
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;

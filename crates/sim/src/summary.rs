@@ -80,13 +80,17 @@ pub struct Summary {
     pub rrd: Option<String>,
     /// Notes from setting up (re-orthonormalised rotations, viewer fallback).
     pub notes: Vec<String>,
+    /// What the controller's numerical safeguards did: the telemetry kinds of `warnings` with
+    /// their fractions of the updates, and the damping settings.
+    pub telemetry: RunTelemetry,
 }
 
 impl Summary {
     /// The controller's warnings: one line each for what changes the run's figures (kind,
     /// updates, one sentence of why and what to do), then the telemetry kinds, marked as such
     /// ([`vs_control::WarningKind::changes_figures`]).
-    fn render_warnings(&self, telemetry: Option<&RunTelemetry>) -> String {
+    fn render_warnings(&self) -> String {
+        let telemetry = Some(&self.telemetry).filter(|t| t.control_updates > 0);
         let mut s = String::new();
         let kind = |name: &str| vs_control::WarningKind::from_name(name);
         for (name, n) in &self.warnings {
@@ -127,7 +131,7 @@ pub const PINV_SERIES: &str = "pinv_damping_mu";
 
 /// What the controller's numerical safeguards did over a run: telemetry, not warnings
 /// ([`vs_control::WarningKind::changes_figures`]); `--summary-json` writes it as `telemetry`
-/// ([`SummaryReport`]), the viewer plots the damping as `series/extra/pinv_damping_mu`.
+/// ([`Summary::telemetry`]), the viewer plots the damping as `series/extra/pinv_damping_mu`.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct RunTelemetry {
     /// Control updates in the run.
@@ -159,15 +163,14 @@ pub struct PinvSettings {
 }
 
 impl RunTelemetry {
-    /// The telemetry of a run of `control_updates` updates with `summary`, the controller's
-    /// last `pinv` telemetry giving its damping settings.
+    /// The telemetry of a run of `control_updates` updates whose updates raised `warnings`
+    /// (updates per kind), the controller's last `pinv` telemetry giving its damping settings.
     pub fn of(
-        summary: &Summary,
+        warnings: &BTreeMap<String, u64>,
         control_updates: u64,
         pinv: Option<vs_control::PinvDamping>,
     ) -> Self {
-        let counts = summary
-            .warnings
+        let counts = warnings
             .iter()
             .filter(|(name, _)| {
                 vs_control::WarningKind::from_name(name).is_some_and(|k| !k.changes_figures())
@@ -186,17 +189,6 @@ impl RunTelemetry {
             }),
         }
     }
-}
-
-/// The summary and the run's telemetry in one JSON object, as `--summary-json` writes it: the
-/// summary's fields, then `telemetry`.
-#[derive(Serialize)]
-pub struct SummaryReport<'a> {
-    /// The summary.
-    #[serde(flatten)]
-    pub summary: &'a Summary,
-    /// The telemetry.
-    pub telemetry: &'a RunTelemetry,
 }
 
 /// The plant's [`vs_plant::LimitReport`] in the summary.
@@ -307,12 +299,6 @@ impl From<&vs_plant::LimitReport> for LimitSummary {
 impl Summary {
     /// A human-readable block for stdout.
     pub fn render(&self) -> String {
-        self.render_with(None)
-    }
-
-    /// [`Self::render`] with the run's telemetry: its lines then give each count's fraction of
-    /// the updates and the damping's settings.
-    pub fn render_with(&self, telemetry: Option<&RunTelemetry>) -> String {
         let f = |v: Option<f64>| v.map_or("never".to_string(), |v| format!("{v:.3} s"));
         let mut s = String::new();
         s += &format!(
@@ -352,7 +338,7 @@ impl Summary {
                 self.frames_frozen, self.frames_withheld
             );
         }
-        s += &self.render_warnings(telemetry);
+        s += &self.render_warnings();
         s += &self.limits.render();
         for f in &self.faults {
             s += &format!("  fault {}: {}\n", f.index, f.render());
@@ -419,10 +405,11 @@ mod tests {
             sigma_threshold: 0.0014,
             mu_max: 0.007,
         };
-        let telemetry = RunTelemetry::of(&summary, 49_500, Some(pinv));
+        summary.telemetry = RunTelemetry::of(&summary.warnings, 49_500, Some(pinv));
+        let telemetry = &summary.telemetry;
         assert_eq!(telemetry.counts.len(), 1);
         assert!((telemetry.counts["NearSingularJacobian"].fraction - 0.579_454).abs() < 1e-6);
-        let text = summary.render_with(Some(&telemetry));
+        let text = summary.render();
         let lines: Vec<&str> = text.lines().collect();
         let warnings: Vec<&&str> = lines
             .iter()
@@ -447,11 +434,7 @@ mod tests {
             assert!(damping.contains(part), "{part} missing: {damping}");
         }
         // The JSON keeps the summary's fields and adds the structured telemetry.
-        let json = serde_json::to_value(SummaryReport {
-            summary: &summary,
-            telemetry: &telemetry,
-        })
-        .unwrap();
+        let json = serde_json::to_value(&summary).unwrap();
         assert_eq!(json["warnings"]["NearSingularJacobian"], 28_683);
         assert_eq!(json["telemetry"]["control_updates"], 49_500);
         assert_eq!(json["telemetry"]["pinv"]["sigma_threshold"], 0.0014);

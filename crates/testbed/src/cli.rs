@@ -267,16 +267,12 @@ fn run_one(
     let options = cli_run.options(&world.name, root, stop_flag())?;
     let result = run(world, &options)?;
     let summary = &result.summary;
-    print!("{}", summary.render_with(Some(&result.telemetry)));
+    print!("{}", summary.render());
     if let Some(p) = &args.summary_json {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
         }
-        let report = crate::run::SummaryReport {
-            summary,
-            telemetry: &result.telemetry,
-        };
-        std::fs::write(p, serde_json::to_string_pretty(&report)?)?;
+        std::fs::write(p, serde_json::to_string_pretty(summary)?)?;
     }
     Ok(if summary.complete {
         0

@@ -18,8 +18,7 @@ pub use crate::observers::{RecordedInput, Sample, trace_columns};
 pub use crate::sim::{CONVERGENCE_PX, PLANT_STAGE, STAGES, StageTimes};
 use crate::sim::{Models, SimOptions, Simulation};
 pub use crate::summary::{
-    JointLimitSummary, LimitSummary, PinvSettings, RunTelemetry, Summary, SummaryReport,
-    TelemetryCount,
+    JointLimitSummary, LimitSummary, PinvSettings, RunTelemetry, Summary, TelemetryCount,
 };
 
 /// What to record and when to stop.
@@ -176,8 +175,6 @@ impl CliRun {
 pub struct RunResult {
     /// Summary.
     pub summary: Summary,
-    /// What the controller's numerical safeguards did (telemetry, not warnings).
-    pub telemetry: RunTelemetry,
     /// One sample per control update (when [`RunOptions::keep_samples`]).
     pub samples: Vec<Sample>,
     /// Time per stage, when [`RunOptions::profile`] is set.
@@ -240,15 +237,8 @@ pub fn run_with_controller(
     let mut sim = simulation_with_controller(models, controller, options)?;
     sim.run_to_end()?;
     let summary = sim.finish()?;
-    let state = sim.state();
-    let telemetry = RunTelemetry::of(
-        &summary,
-        state.metrics.updates,
-        state.controller.telemetry().pinv,
-    );
     Ok(RunResult {
         summary,
-        telemetry,
         samples: sim
             .take_observer::<SampleObserver>()
             .map_or_else(Vec::new, |o| o.samples),

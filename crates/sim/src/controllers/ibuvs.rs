@@ -254,13 +254,7 @@ impl IbuvsScheme {
     /// from `robot.initial_q`, features unknown); an error for another kind.
     pub fn of(loaded: &LoadedScenario) -> Result<Self, ScenarioError> {
         let sc = &loaded.scenario;
-        let ctx = SchemeContext {
-            file: &loaded.path,
-            dof: sc.robot.initial_q.len(),
-            n_features: None,
-            prior: &sc.controller.prior,
-            sensor: &sc.sensor,
-        };
+        let ctx = SchemeContext::of(loaded, sc.robot.initial_q.len(), None);
         if sc.controller.scheme.kind != "ibuvs" {
             return Err(ctx.err(
                 "kind",

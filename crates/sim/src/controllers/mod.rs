@@ -39,7 +39,19 @@ pub struct SchemeContext<'a> {
     pub sensor: &'a SensorSpec,
 }
 
-impl SchemeContext<'_> {
+impl<'a> SchemeContext<'a> {
+    /// The context of `loaded`'s scheme for a robot of `dof` joints and a board of `n_features`
+    /// features (`None`: not known yet).
+    pub fn of(loaded: &'a LoadedScenario, dof: usize, n_features: Option<usize>) -> Self {
+        Self {
+            file: &loaded.path,
+            dof,
+            n_features,
+            prior: &loaded.scenario.controller.prior,
+            sensor: &loaded.scenario.sensor,
+        }
+    }
+
     /// An error about `controller.scheme.FIELD`.
     pub fn err(&self, field: &str, reason: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
@@ -193,13 +205,7 @@ pub fn parse_scheme(
     loaded: &LoadedScenario,
 ) -> Result<Box<dyn Scheme>, ScenarioError> {
     let sc = &loaded.scenario;
-    let ctx = SchemeContext {
-        file: &loaded.path,
-        dof: sc.robot.initial_q.len(),
-        n_features: None,
-        prior: &sc.controller.prior,
-        sensor: &sc.sensor,
-    };
+    let ctx = SchemeContext::of(loaded, sc.robot.initial_q.len(), None);
     registry.parse(&sc.controller.scheme, &ctx)
 }
 

@@ -78,7 +78,7 @@ pub use observe::{Observer, StepEvent};
 pub use profile::{PLANT_STAGE, STAGES, Stage, StageTimes};
 pub use state::{LyapunovTrack, Metrics, Models, Rates, Signals, SimState};
 
-use crate::summary::{LimitSummary, Summary};
+use crate::summary::{LimitSummary, RunTelemetry, Summary};
 use profile::StageClock;
 use vs_control::Controller;
 
@@ -389,6 +389,7 @@ impl Simulation {
             trace: None,
             rrd: None,
             notes: self.notes.clone(),
+            telemetry: RunTelemetry::of(&m.warnings, m.updates, st.controller.telemetry().pinv),
         }
     }
 
