@@ -22,6 +22,9 @@ pub struct Sensed {
 #[derive(Clone)]
 pub struct FaultedCamera {
     sensor: CameraSensor,
+    /// A camera that observes on the control clock (`sensor.continuous`): a frame every this
+    /// many physics steps; `None`: the sensor's own frame clock.
+    clock_steps: Option<u64>,
     rendered: Option<RenderedCamera>,
     specs: Vec<FaultSpec>,
     /// Pixels of the last frame delivered while not frozen (what a freeze repeats).
@@ -32,14 +35,16 @@ pub struct FaultedCamera {
 }
 
 impl FaultedCamera {
-    /// The camera of a run with these (checked) faults.
+    /// The camera of a run with these (checked) faults; `clock_steps`: see [`Self::sense`].
     pub fn new(
         sensor: CameraSensor,
+        clock_steps: Option<u64>,
         rendered: Option<RenderedCamera>,
         specs: &[FaultSpec],
     ) -> Self {
         Self {
             sensor,
+            clock_steps,
             rendered,
             specs: specs.to_vec(),
             last_live: None,
@@ -63,19 +68,22 @@ impl FaultedCamera {
         (self.frozen_frames, self.withheld_frames)
     }
 
-    /// The camera at t: a frame taken when one is due (`on_clock`: `Some(due)` for a camera
-    /// that observes on the control clock, `None` for its own frame clock) of the true `scene`
+    /// The camera at physics step `step` (time t): a frame taken when one is due (on the
+    /// control clock, every `clock_steps` steps, for a continuous camera; else on the sensor's
+    /// own frame clock) of the true `scene`
     /// at the plant's `q`, and the frame delivered at t, if any (withheld during a drop, the
     /// last live image during a freeze).
     pub fn sense(
         &mut self,
-        t: f64,
-        on_clock: Option<bool>,
+        (step, t): (u64, f64),
         scene: &OcclusionScene,
         q: &[f64],
         visibility: &mut Vec<Visibility>,
     ) -> Result<Sensed> {
-        let captured = on_clock.unwrap_or_else(|| self.sensor.due(t));
+        let captured = match self.clock_steps {
+            Some(k) => step.is_multiple_of(k),
+            None => self.sensor.due(t),
+        };
         let lost = if captured {
             self.capture(t, scene, q, visibility)?
         } else {

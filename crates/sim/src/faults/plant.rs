@@ -70,8 +70,6 @@ pub struct FaultedPlant {
     specs: Vec<FaultSpec>,
     /// Per fault: a payload already fixed to the plant (done once).
     fixed: Vec<bool>,
-    /// Encoder readings handed to the controller.
-    measured_q: Vec<f64>,
     /// Disturbance torque of the current step, per joint.
     disturbance: Vec<f64>,
     /// Whether a disturbance was set on the plant last step (to clear it once).
@@ -104,7 +102,6 @@ impl FaultedPlant {
             plant,
             specs: specs.to_vec(),
             fixed: vec![false; specs.len()],
-            measured_q: vec![0.0; dof],
             disturbance: vec![0.0; dof],
             disturbing: false,
             loaded_model: None,
@@ -128,19 +125,20 @@ impl FaultedPlant {
         &self.fixed
     }
 
-    /// The joint positions the controller reads at t: the true `q` plus any encoder bias.
-    pub fn controller_encoders(&mut self, t: f64, q: &[f64]) -> &[f64] {
-        self.measured_q.copy_from_slice(q);
+    /// The encoders at t: the plant's true q and q̇, and the joint positions they report to
+    /// the controller (`reported_q`: the true q plus any encoder bias).
+    pub fn sense(&self, t: f64, q: &mut Vec<f64>, dq: &mut Vec<f64>, reported_q: &mut Vec<f64>) {
+        self.plant.read_encoders(q, dq);
+        reported_q.clone_from(q);
         for f in &self.specs {
             if let FaultSpec::EncoderBias {
                 joint, bias_rad, ..
             } = *f
                 && f.active(t)
             {
-                self.measured_q[joint - 1] += bias_rad;
+                reported_q[joint - 1] += bias_rad;
             }
         }
-        &self.measured_q
     }
 
     /// Actuation for the step from t at (q, q̇): the controller's new torque `tau` if there is

@@ -17,13 +17,6 @@ pub struct Rates {
 }
 
 impl Rates {
-    /// For a camera that observes on the control clock (`sensor.continuous`): whether the
-    /// clock ticks at `step`; `None` for a camera on its own frame clock.
-    pub fn camera_clock(&self, step: u64) -> Option<bool> {
-        self.continuous_camera
-            .then(|| step.is_multiple_of(self.steps_per_control))
-    }
-
     /// Whether the controller updates at `step` (on a delivered frame, and at t = 0, with
     /// `update_on = "frame"`; else on the clock) and, when it does, the hold of that update
     /// at t into `signals`: the controller's `dt` (on the clock, the period; on frames, the

@@ -82,7 +82,7 @@ pub(super) fn step(
         truth(m, &mut st.signals, t)?;
         clock.lap(Stage::Truth, true);
     }
-    let out = control_due.then(|| control(&mut st.controller, &mut st.plant, &mut st.signals, t));
+    let out = control_due.then(|| control(&mut st.controller, &mut st.signals, t));
     clock.lap(Stage::Control, control_due);
     let command = check(m, st, delivered, out, t)?;
     clock.lap(Stage::Check, true);
@@ -118,10 +118,10 @@ pub(super) fn step(
     Ok(())
 }
 
-/// Sense: the plant's q and q̇ at t.
-fn sense_encoders(plant: &FaultedPlant, signals: &mut Signals, t: f64) {
-    signals.t = t;
-    plant.read_encoders(&mut signals.q, &mut signals.dq);
+/// Sense: the plant's q and q̇ at t, and what its encoders report to the controller.
+fn sense_encoders(plant: &FaultedPlant, s: &mut Signals, t: f64) {
+    s.t = t;
+    plant.sense(t, &mut s.q, &mut s.dq, &mut s.reported_q);
 }
 
 /// Sense: the camera ([`FaultedCamera::sense`]) at the plant's q: a frame when one is due (the
@@ -135,8 +135,7 @@ fn sense_camera(
     step: u64,
     t: f64,
 ) -> Result<(bool, bool)> {
-    let on_clock = m.rates.camera_clock(step);
-    let sensed = camera.sense(t, on_clock, &m.scene, &signals.q, &mut signals.visibility)?;
+    let sensed = camera.sense((step, t), &m.scene, &signals.q, &mut signals.visibility)?;
     metrics.features_lost += sensed.lost;
     let captured = sensed.captured;
     let delivered = sensed.frame.map(|frame| {
@@ -160,17 +159,14 @@ fn truth(m: &Models, sig: &mut Signals, t: f64) -> Result<()> {
     Ok(())
 }
 
-/// Control: the controller's update on what a real controller sees: the encoders (through the
-/// plant's encoder faults), the held pixels, their age and y_d.
+/// Control: the controller's update on what a real controller sees: the encoders (as they
+/// report, encoder faults included), the held pixels, their age and y_d.
 fn control(
     controller: &mut Box<dyn Controller>,
-    plant: &mut FaultedPlant,
     sig: &mut Signals,
     t: f64,
 ) -> Result<ControlOutput, ControlError> {
-    let q_read = plant.controller_encoders(t, &sig.q);
-    sig.control_q.clear();
-    sig.control_q.extend_from_slice(q_read);
+    sig.control_q.clone_from(&sig.reported_q);
     let input = ControlInput {
         t,
         dt: sig.control_dt,

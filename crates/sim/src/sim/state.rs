@@ -119,6 +119,9 @@ pub struct Signals {
     pub q: Vec<f64>,
     /// Plant q̇ at t.
     pub dq: Vec<f64>,
+    /// The joint positions the encoders report to the controller at t (q plus any
+    /// `encoder_bias`).
+    pub reported_q: Vec<f64>,
     /// Last delivered pixel per feature (`None`: not visible).
     pub pixels: Vec<Option<[f64; 2]>>,
     /// Capture time of those pixels.
@@ -265,6 +268,7 @@ impl SimState {
             ),
             camera: FaultedCamera::new(
                 models.sensor.clone(),
+                (models.rates.continuous_camera).then_some(models.rates.steps_per_control),
                 models.rendered.clone(),
                 &models.faults,
             ),
