@@ -56,8 +56,8 @@ fn the_plant_is_the_arm_as_built_and_the_controller_still_reads_the_urdf() {
 
     // The controller's estimates, θ̂_d(0) included, are identical bit for bit.
     assert_eq!(
-        urdf.controller().unwrap().estimates(),
-        built.controller().unwrap().estimates()
+        urdf.controller().estimates(),
+        built.controller().estimates()
     );
 
     // The multibody obeys the as-built model: held at q(0) by the as-built gravity torque it

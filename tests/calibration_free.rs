@@ -149,10 +149,7 @@ fn changing_the_true_camera_leaves_the_controller_unchanged_bit_for_bit() {
             serde_json::to_string(cb).unwrap(),
             "{stem}: the resolved controller depends on the true camera"
         );
-        let (ea, eb) = (
-            a.controller().unwrap().estimates(),
-            b.controller().unwrap().estimates(),
-        );
+        let (ea, eb) = (a.controller().estimates(), b.controller().estimates());
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
         assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");
@@ -313,10 +310,7 @@ fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_
             serde_json::to_string(&b.resolved["controller"]).unwrap(),
             "{stem}: the resolved controller depends on the true board or dynamics"
         );
-        let (ea, eb) = (
-            a.controller().unwrap().estimates(),
-            b.controller().unwrap().estimates(),
-        );
+        let (ea, eb) = (a.controller().estimates(), b.controller().estimates());
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
         assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");

@@ -37,11 +37,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use vs_robot::{CollisionShape, JointKind, RobotModel};
 
-/// The scenario compiled and its controller built: what a run needs before its first step.
+/// The scenario compiled (its controller built with it): what a run needs before its first
+/// step.
 fn runnable(l: &vs_scenario::LoadedScenario) -> anyhow::Result<testbed::Models> {
-    let m = testbed::Models::build(l)?;
-    m.controller()?;
-    Ok(m)
+    testbed::Models::build(l)
 }
 
 fn repo() -> PathBuf {

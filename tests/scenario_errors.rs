@@ -59,8 +59,7 @@ enum Outcome {
 fn try_scenario(path: &Path, root: &Path) -> Outcome {
     match vs_scenario::load(path, root) {
         Err(e) => Outcome::Load(e),
-        Ok(loaded) => match testbed::Models::build(&loaded).and_then(|m| m.controller().map(|_| m))
-        {
+        Ok(loaded) => match testbed::Models::build(&loaded) {
             Err(e) => Outcome::Build(format!("{e:#}")),
             Ok(_) => Outcome::Accepted,
         },

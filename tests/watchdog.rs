@@ -84,7 +84,7 @@ fn sabotaged(what: Sabotage) -> (Models, Box<dyn Controller>) {
         }
         w => w,
     };
-    let inner = world.controller().unwrap();
+    let inner = world.controller();
     let saboteur = Box::new(Saboteur {
         inner,
         what,

@@ -474,7 +474,7 @@ impl RustController {
         let root = testbed::repo_root();
         let loaded = crate::overrides::load(scenario, &root, &ov).map_err(to_py_err)?;
         let controller = testbed::Models::build(&loaded)
-            .and_then(|m| m.controller())
+            .map(|m| m.controller())
             .map_err(to_py_err)?;
         Ok(Self {
             initial: controller.clone(),

@@ -71,7 +71,7 @@ impl Simulation {
     ) -> PyResult<(testbed::Simulation, Option<Py<PyAny>>)> {
         let mut obj = None;
         let controller: Box<dyn Controller> = match drive {
-            Drive::Scenario => models.controller().map_err(to_py_err)?,
+            Drive::Scenario => models.controller(),
             Drive::External(tau) => Box::new(HeldTorque { tau: tau.clone() }),
             Drive::Python(c) => {
                 let c = c.bind(py);

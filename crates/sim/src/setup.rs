@@ -15,11 +15,12 @@ use vs_vision::{
     rotation_from_rows,
 };
 
+use crate::controllers::{BuildContext, ControllerRegistry, Scheme, SchemeContext};
 pub use crate::controllers::{ControllerPrior, prior_image_jacobian};
-use crate::controllers::{ControllerRegistry, Scheme, SchemeContext};
 use crate::rendered::RenderedCamera;
 use crate::sim::{Models, Rates};
 use crate::trajectory::CircleTrajectory;
+use vs_control::baselines::Calibration;
 
 /// The plant-side truth an evaluator needs (Lyapunov function, depth plots); never given to the
 /// controller.
@@ -332,12 +333,24 @@ impl Models {
             theta_z,
         };
 
-        // The controller: its scheme parsed once by the registry, its prior from
-        // `controller.prior` and the URDF alone (the true board gives only its feature count,
-        // names and colours).
-        let ctx = SchemeContext::of(loaded, n, Some(board.features.len()));
-        let scheme: Arc<dyn Scheme> = registry.parse(&sc.controller.scheme, &ctx)?.into();
+        // The controller's prior from `controller.prior` and the URDF alone (the true board
+        // gives only its feature count, names and colours); then its scheme, parsed once by
+        // the registry, builds the controller from it (the calibrated baseline alone is given
+        // the true calibration).
         let prior = ControllerPrior::from_files(loaded, &model, (&camera, &board), &mut notes)?;
+        let ctx = SchemeContext::of(loaded, n, Some(board.features.len()));
+        let build = BuildContext {
+            prior: &prior,
+            initial_q: &sc.robot.initial_q,
+            true_calibration: Calibration {
+                intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
+                mounting: prior.mounting,
+                camera_from_mount: mounting.fixed,
+            },
+            file: &loaded.path,
+        };
+        let (scheme, controller) = registry.compile(&sc.controller.scheme, &ctx, &build)?;
+        let scheme: Arc<dyn Scheme> = scheme.into();
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
         let rates = Rates {
             dt: sc.plant.dt,
@@ -371,6 +384,7 @@ impl Models {
             prior,
             initial_q: sc.robot.initial_q.clone(),
             scheme,
+            initial_controller: controller,
             truth,
             trajectory,
             rates,

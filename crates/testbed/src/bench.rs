@@ -282,7 +282,7 @@ impl ControllerBench {
             return Err(anyhow!("no recorded inputs to replay"));
         }
         let loaded = kind.scenario(base)?;
-        let controller = Models::build(&loaded)?.controller()?;
+        let controller = Models::build(&loaded)?.controller();
         Ok(Self {
             loaded,
             controller,
@@ -298,7 +298,7 @@ impl ControllerBench {
 
     /// A fresh controller at the start of the recording (not part of the timed work).
     pub fn restart(&mut self) -> Result<()> {
-        self.controller = Models::build(&self.loaded)?.controller()?;
+        self.controller = Models::build(&self.loaded)?.controller();
         self.i = 0;
         Ok(())
     }

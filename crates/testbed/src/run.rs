@@ -186,7 +186,7 @@ pub struct RunResult {
 /// A simulation of `models` with the scenario's controller and the observers `options` asks
 /// for attached.
 pub fn simulation(models: Models, options: &RunOptions) -> Result<Simulation> {
-    let controller = models.controller()?;
+    let controller = models.controller();
     simulation_with_controller(models, controller, options)
 }
 
@@ -224,7 +224,7 @@ pub fn simulation_with_controller(
 /// Runs `models` with the scenario's controller to the end (or until `options.stop` is set),
 /// recording as asked.
 pub fn run(models: Models, options: &RunOptions) -> Result<RunResult> {
-    let controller = models.controller()?;
+    let controller = models.controller();
     run_with_controller(models, controller, options)
 }
 

@@ -176,7 +176,20 @@ impl ControllerRegistry {
         self.parsers.iter().map(|(k, _)| k.as_str()).collect()
     }
 
-    /// The factory: the typed scheme of `spec`, by its kind's parser.
+    /// The factory: the typed scheme of `spec` by its kind's parser, and its controller built
+    /// from the prior ([`Scheme::build`]), in one call.
+    pub fn compile(
+        &self,
+        spec: &SchemeSpec,
+        ctx: &SchemeContext<'_>,
+        build: &BuildContext<'_>,
+    ) -> Result<(Box<dyn Scheme>, Box<dyn Controller>)> {
+        let scheme = self.parse(spec, ctx)?;
+        let controller = scheme.build(build)?;
+        Ok((scheme, controller))
+    }
+
+    /// The typed scheme of `spec`, by its kind's parser.
     pub fn parse(
         &self,
         spec: &SchemeSpec,

@@ -145,7 +145,7 @@ impl Simulation {
     /// the controller factory, [`Models::controller`]).
     pub fn new(models: impl Into<Arc<Models>>, options: SimOptions) -> Result<Self> {
         let models = models.into();
-        let controller = models.controller()?;
+        let controller = models.controller();
         Self::with_controller(models, controller, options)
     }
 

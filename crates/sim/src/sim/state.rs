@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::Result;
-use vs_control::baselines::Calibration;
 use vs_control::{Controller, DesiredSample};
 use vs_plant::Plant;
 use vs_robot::RobotModel;
@@ -14,7 +13,7 @@ use vs_scenario::{FaultSpec, RecordingSpec, WatchdogSpec};
 use vs_vision::{BoxObstacle, CameraSensor, OcclusionScene, Rig, Visibility};
 
 pub use super::hold::Rates;
-use crate::controllers::{BuildContext, Scheme};
+use crate::controllers::Scheme;
 use crate::faults::{EnergyLedger, FaultLog, FaultedCamera, FaultedPlant};
 use crate::rendered::RenderedCamera;
 use crate::setup::{ControllerPrior, Truth};
@@ -59,6 +58,9 @@ pub struct Models {
     /// The controller's scheme, parsed once by the controller registry (units resolved from
     /// the prior).
     pub scheme: Arc<dyn Scheme>,
+    /// The scheme's controller as built from the prior, before its first update (every run
+    /// starts from a clone: [`Self::controller`]).
+    pub initial_controller: Box<dyn Controller>,
     /// Plant truth for evaluation (θ_k, θ_z; θ_d before any payload): never the controller's.
     pub truth: Truth,
     /// Desired trajectory.
@@ -93,20 +95,10 @@ impl Models {
         self.rates.step_at(t)
     }
 
-    /// The scenario's controller, built by its scheme from the prior
-    /// ([`crate::controllers::BuildContext`]).
-    pub fn controller(&self) -> Result<Box<dyn Controller>> {
-        let camera = self.rig().camera();
-        self.scheme.build(&BuildContext {
-            prior: &self.prior,
-            initial_q: &self.initial_q,
-            true_calibration: Calibration {
-                intrinsics: [camera.fx, camera.fy, camera.u0, camera.v0],
-                mounting: self.prior.mounting,
-                camera_from_mount: self.rig().mounting().fixed,
-            },
-            file: &self.scenario_file,
-        })
+    /// The scenario's controller at the start: a clone of the one its scheme built from the
+    /// prior when the scenario was compiled.
+    pub fn controller(&self) -> Box<dyn Controller> {
+        self.initial_controller.clone()
     }
 }
 

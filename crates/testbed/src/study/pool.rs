@@ -209,7 +209,7 @@ impl Controller for FiniteGuard {
 
 fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<RunStats> {
     let models = Models::build(&job.scenario)?;
-    let controller = Box::new(FiniteGuard::new(models.controller()?));
+    let controller = Box::new(FiniteGuard::new(models.controller()));
     let options = RunOptions {
         trace: None,
         trace_every: 1,
