@@ -15,7 +15,7 @@ use vs_vision::{
     rotation_from_rows,
 };
 
-use crate::controllers::{BuildContext, ControllerRegistry, Scheme, SchemeContext};
+use crate::controllers::{BuildContext, ControllerRegistry, Scheme};
 pub use crate::controllers::{ControllerPrior, prior_image_jacobian};
 use crate::rendered::RenderedCamera;
 use crate::sim::{Models, Rates};
@@ -338,7 +338,6 @@ impl Models {
         // the registry, builds the controller from it (the calibrated baseline alone is given
         // the true calibration).
         let prior = ControllerPrior::from_files(loaded, &model, (&camera, &board), &mut notes)?;
-        let ctx = SchemeContext::of(loaded, n, Some(board.features.len()));
         let build = BuildContext {
             prior: &prior,
             initial_q: &sc.robot.initial_q,
@@ -349,7 +348,7 @@ impl Models {
             },
             file: &loaded.path,
         };
-        let (scheme, controller) = registry.compile(&sc.controller.scheme, &ctx, &build)?;
+        let (scheme, controller) = registry.compile(loaded, (n, board.features.len()), &build)?;
         let scheme: Arc<dyn Scheme> = scheme.into();
         let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
         let rates = Rates {

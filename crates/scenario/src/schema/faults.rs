@@ -133,7 +133,7 @@ impl FaultSpec {
 /// (kinetic, with the armature, plus potential, of the true robot) exceeds its initial value plus
 /// the energy the torques put in, ∫ max(τ·q̇, 0) dt with τ held and q̇ sampled at each physics
 /// step, by more than `energy_margin_j` + `energy_margin_fraction` × that energy put in
-/// (`crates/testbed/src/watchdog.rs` says why energy taken out is not credited).
+/// (`crates/sim/src/watchdog.rs` says why energy taken out is not credited).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WatchdogSpec {

@@ -395,7 +395,7 @@ pub struct PriorSpec {
 }
 
 impl PriorSpec {
-    /// Why `features` may not be absent (the validator's and the World builder's message).
+    /// Why `features` may not be absent (the validator's and the compile step's message).
     pub const FEATURES_MISSING: &'static str = "missing: the controller needs its own belief of \
         the feature layout (board frame, m), one [x, y, z] per feature; the true board's is \
         never given to it";

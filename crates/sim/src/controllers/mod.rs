@@ -176,15 +176,17 @@ impl ControllerRegistry {
         self.parsers.iter().map(|(k, _)| k.as_str()).collect()
     }
 
-    /// The factory: the typed scheme of `spec` by its kind's parser, and its controller built
-    /// from the prior ([`Scheme::build`]), in one call.
+    /// The factory: the typed scheme of `loaded`'s `controller.scheme` by its kind's parser
+    /// (for a robot of `dof` joints and a board of `n_features` features), and its controller
+    /// built from the prior ([`Scheme::build`]), in one call.
     pub fn compile(
         &self,
-        spec: &SchemeSpec,
-        ctx: &SchemeContext<'_>,
+        loaded: &LoadedScenario,
+        (dof, n_features): (usize, usize),
         build: &BuildContext<'_>,
     ) -> Result<(Box<dyn Scheme>, Box<dyn Controller>)> {
-        let scheme = self.parse(spec, ctx)?;
+        let ctx = SchemeContext::of(loaded, dof, Some(n_features));
+        let scheme = self.parse(&loaded.scenario.controller.scheme, &ctx)?;
         let controller = scheme.build(build)?;
         Ok((scheme, controller))
     }

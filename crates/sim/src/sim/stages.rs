@@ -70,7 +70,7 @@ pub(super) fn step(
     eval: &Evaluation,
     clock: &mut StageClock,
 ) -> Result<(), Halt> {
-    let (step, t) = (st.step, st.time(m));
+    let (step, t) = (st.step, st.step as f64 * m.rates.dt);
     sense_encoders(&st.plant, &mut st.signals, t);
     clock.lap(Stage::Encoders, true);
     let (captured, delivered) =
@@ -149,8 +149,8 @@ fn sense_camera(
 
 /// Truth: y_d(t), the true projection and the average error (evaluation only).
 fn truth(m: &Models, sig: &mut Signals, t: f64) -> Result<()> {
-    sig.desired = m.trajectory.sample(m.rig(), t);
-    let proj = m.rig().project(&sig.q).map_err(|e| anyhow!("{e}"))?;
+    sig.desired = m.trajectory.sample(m.scene.rig(), t);
+    let proj = m.scene.rig().project(&sig.q).map_err(|e| anyhow!("{e}"))?;
     for (i, p) in proj.iter().enumerate() {
         sig.true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
         sig.depths[i] = p.depth;
