@@ -235,6 +235,82 @@ fn desired_trajectory(
     ))
 }
 
+/// The controller's prior rig: believed intrinsics, transforms and feature positions. The true
+/// files give only what the prior keeps of them: the image size, the number of features, their
+/// names and colours.
+fn believed_rig(
+    sc: &Scenario,
+    model: &RobotModel,
+    (camera, board): (&Camera, &Board),
+    file: &str,
+    notes: &mut Vec<String>,
+) -> Result<Rig> {
+    let prior = &sc.controller.prior;
+    let prior_mounting = mounting_of(
+        sc.mounting.kind,
+        &prior.placement,
+        "controller.prior.placement",
+        notes,
+    )
+    .with_context(|| file.to_string())?;
+    let mut prior_camera = camera.clone();
+    [
+        prior_camera.fx,
+        prior_camera.fy,
+        prior_camera.u0,
+        prior_camera.v0,
+    ] = prior.intrinsics;
+    prior_camera.skew = 0.0;
+    prior_camera.distortion = None;
+    // The prior board keeps the true board's feature names, colours and body (for display and
+    // matching the tracker's output); its positions are the prior's own.
+    let mut prior_board = board.clone();
+    let Some(f) = &prior.features else {
+        bail!(
+            "{file}: field `controller.prior.features`: {}",
+            vs_scenario::PriorSpec::FEATURES_MISSING
+        );
+    };
+    if f.len() != board.features.len() {
+        bail!(
+            "{file}: field `controller.prior.features`: {} given, the board has {}",
+            f.len(),
+            board.features.len()
+        );
+    }
+    for (feat, p) in prior_board.features.iter_mut().zip(f) {
+        feat.position = Point3::from(*p);
+    }
+    Ok(Rig::new(
+        model.clone(),
+        prior_camera,
+        prior_board,
+        prior_mounting,
+    ))
+}
+
+/// The controller's prior of a scenario (the compile step's reading of `controller.prior`):
+/// the URDF `model`, the believed rig, θ̂_d(0) = `dynamics_scale` × θ_d of the URDF and the
+/// prior rig's θ̂_k(0), θ̂_z(0); of the true files only what [`believed_rig`] keeps.
+fn controller_prior(
+    loaded: &LoadedScenario,
+    model: &RobotModel,
+    files: (&Camera, &Board),
+    notes: &mut Vec<String>,
+) -> Result<ControllerPrior> {
+    let file = loaded.path.display().to_string();
+    let sc = &loaded.scenario;
+    let rig = believed_rig(sc, model, files, &file, notes)?;
+    Ok(ControllerPrior {
+        model: model.clone(),
+        mounting: camera_mounting(sc.mounting.kind),
+        theta_kz0: rig_parameters(&rig),
+        rig,
+        theta_d0: model.inertial_parameters() * sc.controller.prior.dynamics_scale,
+        rate_hz: sc.controller.rate_hz,
+    })
+}
+
 /// The camera's entry of the resolved scenario.
 fn camera_json(camera: &Camera) -> serde_json::Value {
     json!({
@@ -337,7 +413,7 @@ impl Models {
         // gives only its feature count, names and colours); then its scheme, parsed once by
         // the registry, builds the controller from it (the calibrated baseline alone is given
         // the true calibration).
-        let prior = ControllerPrior::from_files(loaded, &model, (&camera, &board), &mut notes)?;
+        let prior = controller_prior(loaded, &model, (&camera, &board), &mut notes)?;
         let build = BuildContext {
             prior: &prior,
             initial_q: &sc.robot.initial_q,

@@ -368,7 +368,7 @@ fn unit_provenance(c: &IbuvsConfig, prior: &PriorSpec) -> Vec<UnitProvenance> {
 impl Scheme for IbuvsScheme {
     fn build(&self, ctx: &BuildContext<'_>) -> Result<Box<dyn Controller>> {
         let p = ctx.prior;
-        let (theta_k, theta_z) = crate::setup::rig_parameters(&p.rig);
+        let (theta_k, theta_z) = p.theta_kz0.clone();
         let init = InitialEstimates {
             theta_d: p.theta_d0.clone(),
             theta_k,

@@ -21,7 +21,7 @@ use vs_scenario::{LoadedScenario, PriorSpec, ScenarioError, SchemeSpec, SensorSp
 
 pub use baselines::{BroydenScheme, CalibratedScheme};
 pub use ibuvs::{IbuvsFile, IbuvsScheme, UnitProvenance, UnitSpec, edit_ibuvs, prior_focal_px};
-pub use prior::{ControllerPrior, believed_rig, prior_image_jacobian};
+pub use prior::{ControllerPrior, prior_image_jacobian};
 
 /// What a scheme's parse may read besides its own section: nothing of the true camera, board
 /// or dynamics.
