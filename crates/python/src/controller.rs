@@ -211,6 +211,11 @@ impl PyController {
         &self.obj
     }
 
+    /// Its name (`python:NAME`).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
     fn call(&self, py: Python<'_>, input: &RustInput<'_>) -> PyResult<Vec<f64>> {
         let inp = Bound::new(py, ControlInput::new(py, input)?)?;
         let tau = self.obj.bind(py).call_method1("update", (inp,))?;
@@ -462,6 +467,16 @@ pub struct RustController {
     inner: Box<dyn Controller>,
     /// The controller as built (its prior), for `reset`.
     initial: Box<dyn Controller>,
+}
+
+impl RustController {
+    /// A Rust controller as built (its prior kept for `reset`).
+    pub fn from_controller(controller: Box<dyn Controller>) -> Self {
+        Self {
+            initial: controller.clone(),
+            inner: controller,
+        }
+    }
 }
 
 #[pymethods]

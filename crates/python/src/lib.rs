@@ -9,6 +9,8 @@
 //!   ([`controller::ControlInput`]) and, at construction, the controller's prior
 //!   ([`controller::Kinematics`]: the kinematic model, the prior rig's image Jacobian, the
 //!   dynamics prior's gravity);
+//! - [`benchmark::Benchmark`]: a benchmark suite's tasks, scored with a Rust controller file in
+//!   parallel or with a Python controller, by the CLI's scoring code;
 //! - [`sweep::SweepPlan`]: `testbed sweep`'s specification, prepared by the testbed's own code,
 //!   one run at a time (the Python side runs them as Ray tasks).
 //!
@@ -18,6 +20,7 @@
 
 use pyo3::prelude::*;
 
+pub mod benchmark;
 pub mod controller;
 pub mod overrides;
 pub mod sim;
@@ -57,6 +60,7 @@ fn _ibuvs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<controller::Kinematics>()?;
     m.add_class::<controller::RustController>()?;
     m.add_class::<sweep::SweepPlan>()?;
+    m.add_class::<benchmark::Benchmark>()?;
     m.add_function(wrap_pyfunction!(sweep::param_keys, m)?)?;
     m.add_function(wrap_pyfunction!(repo_root, m)?)?;
     Ok(())

@@ -55,7 +55,8 @@ pub fn isometry(t: &Transform3x4, field: &str, notes: &mut Vec<String>) -> Resul
     ))
 }
 
-pub(crate) fn mounting_of(
+/// The true (or believed) [`Mounting`] of a placement; errors name `prefix.FIELD`.
+pub fn mounting_of(
     kind: MountingKind,
     p: &Placement,
     prefix: &str,

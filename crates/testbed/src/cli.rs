@@ -81,6 +81,9 @@ enum Command {
     Sweep(SweepArgs),
     /// Time the loop's parts (plant, camera, controllers, trace) and the closed loop.
     Bench(BenchArgs),
+    /// Score controllers on versioned benchmark task suites (benchmarks/NAME.toml): success rates
+    /// with Wilson intervals, medians with bootstrap intervals, a leaderboard.
+    Benchmark(crate::benchmark::BenchmarkArgs),
 }
 
 // The flags every study takes (after its own). `--duration` and `--csv` mean a different thing
@@ -217,6 +220,7 @@ where
         }
         Some(Command::Table5(args)) => table5(&args, &root).map(|()| 0),
         Some(Command::Sweep(args)) => sweep(&args, &root).map(|()| 0),
+        Some(Command::Benchmark(args)) => crate::benchmark::run_command(&args, &root, stop_flag()),
         Some(Command::Bench(args)) => {
             print!(
                 "{}",

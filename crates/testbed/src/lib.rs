@@ -6,6 +6,7 @@
 // Fixtures of `testbed bench` and the criterion benches: not part of the library's API.
 #[doc(hidden)]
 pub mod bench;
+pub mod benchmark;
 pub mod cli;
 pub mod meshes;
 pub mod observers;

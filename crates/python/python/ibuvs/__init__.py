@@ -12,10 +12,13 @@ Python:
   returning such an object;
 - :class:`RustController`: a scenario's own Rust controller callable from Python;
 - :mod:`ibuvs.gym`: Gymnasium environments ``ibuvs/EyeToHand-v0`` and ``ibuvs/EyeInHand-v0``;
-- :mod:`ibuvs.sweep`: ``testbed sweep``'s grid / Monte Carlo sweeps as Ray tasks.
+- :mod:`ibuvs.sweep`: ``testbed sweep``'s grid / Monte Carlo sweeps as Ray tasks;
+- :mod:`ibuvs.benchmark`: ``testbed benchmark``'s suites, scoring Rust or Python controllers and
+  Gymnasium policies on the same tasks with the same metrics (:func:`benchmark`).
 """
 
 from ibuvs._ibuvs import (
+    Benchmark,
     CONVERGENCE_PX,
     ControlInput,
     IbuvsError,
@@ -28,6 +31,8 @@ from ibuvs._ibuvs import (
 )
 
 __all__ = [
+    "Benchmark",
+    "benchmark",
     "CONVERGENCE_PX",
     "ControlInput",
     "IbuvsError",
@@ -43,6 +48,8 @@ __all__ = [
 
 #: Summary fields that measure the machine, not the simulation (left out when comparing runs).
 WALL_CLOCK_FIELDS = ("wall_s", "real_time_factor")
+
+from ibuvs.benchmark import benchmark  # noqa: E402  (needs the extension module above)
 
 
 def comparable_summary(summary: dict) -> dict:

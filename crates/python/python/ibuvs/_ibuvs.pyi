@@ -220,3 +220,34 @@ def param_keys() -> list[str]:
 
 def repo_root() -> str:
     """The repository root the scenarios are found under."""
+
+
+class Benchmark:
+    """A benchmark suite's tasks (``benchmarks/NAME.toml``), drawn once; scored with a Rust
+    controller file in parallel (:meth:`run`) or with a Python controller (:meth:`score`) by
+    the CLI's scoring code."""
+
+    def __init__(self, suite: str, tasks: int | None = None) -> None: ...
+    def __len__(self) -> int: ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def version(self) -> int: ...
+    @property
+    def default_controller(self) -> str: ...
+    @staticmethod
+    def shipped_controllers() -> list[str]: ...
+    def factors(self, i: int) -> dict[str, Any]:
+        """What task ``i`` drew."""
+    def scenario_text(self, i: int) -> str:
+        """Task ``i`` as a scenario file."""
+    def export(self, directory: str) -> list[str]:
+        """Every task written as a scenario file; their paths."""
+    def rust_controller(self, i: int, controller: str | None = None) -> RustController:
+        """The Rust controller a :meth:`run` of ``controller`` uses on task ``i``."""
+    def run(self, controller: str | None = None, threads: int | None = None) -> list[dict[str, Any]]:
+        """A Rust controller file scored on every task in parallel: one row per task."""
+    def score(self, i: int, controller: Any, name: str | None = None) -> dict[str, Any]:
+        """A Python controller (object or factory taking the Kinematics) scored on task ``i``."""
+    def report(self, controller: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
+        """Rates with Wilson intervals and medians with bootstrap intervals of ``rows``."""

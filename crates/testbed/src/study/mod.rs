@@ -24,6 +24,7 @@ pub use pool::{
     Batch, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check, convergence,
     run_one, run_parallel, thread_count,
 };
+pub(crate) use report::{csv_num, csv_text};
 pub use report::{
     fit_through_origin, quartiles, sweep_csv, sweep_csv_header, sweep_csv_row, sweep_report,
     write_file,

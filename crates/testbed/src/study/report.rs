@@ -16,7 +16,7 @@ pub(super) fn fmt_opt(v: Option<f64>, prec: usize) -> String {
 }
 
 /// A CSV number field: empty for `None` and for a non-finite value.
-pub(super) fn csv_num(v: Option<f64>) -> String {
+pub(crate) fn csv_num(v: Option<f64>) -> String {
     match v {
         Some(v) if v.is_finite() => format!("{v}"),
         _ => String::new(),
@@ -24,7 +24,7 @@ pub(super) fn csv_num(v: Option<f64>) -> String {
 }
 
 /// A CSV text field, quoted when it holds a comma, a quote or a line break.
-pub(super) fn csv_text(s: &str) -> String {
+pub(crate) fn csv_text(s: &str) -> String {
     if s.contains([',', '"', '\n', '\r']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {

@@ -1,0 +1,103 @@
+"""The testbed's visual-servoing benchmark from Python (``testbed benchmark``'s suites and scoring).
+
+:func:`benchmark` scores a controller on a suite's tasks (``benchmarks/NAME.toml``) with the same
+tasks and the same metrics as the CLI:
+
+- a Rust controller file (``benchmarks/controllers/NAME.toml``, a name or a path; default the
+  suite's): run in Rust in parallel, the GIL released;
+- a Python controller: an object with ``update(inp) -> tau`` (reset between tasks through its
+  ``reset()`` when it has one) or a callable taking the task's :class:`ibuvs.Kinematics` and
+  returning one (a fresh controller per task), run one task at a time;
+- a Gymnasium policy through :class:`PolicyController`: the policy sees the observation
+  :class:`ibuvs.gym.IbuvsEnv` would give at each camera frame and its action (a torque) is held
+  between frames, as the environment holds it.
+
+A Rust controller wrapped in Python (``Benchmark.rust_controller(i, name)`` returns the
+:class:`ibuvs.RustController` the Rust run uses on task ``i``) scores the same per-task figures as
+the Rust run (``crates/python/tests/test_benchmark.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from ibuvs._ibuvs import Benchmark, ControlInput
+
+__all__ = ["Benchmark", "BenchmarkResult", "PolicyController", "benchmark"]
+
+
+@dataclass
+class BenchmarkResult:
+    """A scored suite: one row per task (the CLI's CSV columns as a dict: ``task``,
+    ``controller``, ``factors``, ``rejections``, ``metrics``) and the report (success rate with
+    its Wilson 95 % interval, medians with bootstrap 95 % intervals, per suite and per drawn
+    factor)."""
+
+    rows: list[dict[str, Any]]
+    report: dict[str, Any]
+
+    @property
+    def success_rate(self) -> float:
+        """The fraction of tasks that succeeded."""
+        return float(self.report["overall"]["success_rate"])
+
+
+class PolicyController:
+    """A Gymnasium policy as a controller: at each new camera frame the policy gets the
+    observation ``env`` would return and its action (a joint torque, clipped to the effort
+    limits) is held until the next frame, as :class:`ibuvs.gym.IbuvsEnv` holds it over its frame
+    skip.
+
+    Args:
+        policy: ``policy(observation) -> action``, e.g. ``lambda obs: model.predict(obs,
+            deterministic=True)[0]`` for a Stable-Baselines3 model.
+        env: the environment the policy was trained on (its observation and action spaces).
+    """
+
+    def __init__(self, policy: Callable[[dict[str, np.ndarray]], Any], env: Any) -> None:
+        self.policy = policy
+        self.env = env.unwrapped if hasattr(env, "unwrapped") else env
+        self.name = "policy"
+        self._tau: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forgets the held action (called between tasks)."""
+        self._tau = None
+
+    def update(self, inp: ControlInput) -> np.ndarray:
+        """The held torque, renewed from the policy at each new frame."""
+        if self._tau is None or inp.new_frame:
+            st = {
+                "visible": inp.visible,
+                "pixels": inp.pixels,
+                "desired_pixels": inp.desired["y"],
+                "q": inp.q,
+                "dq": inp.dq,
+            }
+            action = np.asarray(self.policy(self.env._observation(st)), dtype=np.float64)
+            self._tau = np.clip(action.reshape(-1), -self.env.effort, self.env.effort)
+        return self._tau
+
+
+def benchmark(
+    suite: str,
+    controller: Any = None,
+    *,
+    tasks: int | None = None,
+    threads: int | None = None,
+    name: str | None = None,
+) -> BenchmarkResult:
+    """Scores ``controller`` on suite ``suite`` (see the module doc for what ``controller`` may
+    be); ``tasks`` limits the run to the first tasks, ``threads`` the Rust workers, ``name`` the
+    controller's name in the rows and the report."""
+    bm = Benchmark(suite, tasks)
+    if controller is None or isinstance(controller, str):
+        rows = bm.run(controller, threads)
+        label = name or (rows[0]["controller"] if rows else str(controller))
+    else:
+        rows = [bm.score(i, controller, name) for i in range(len(bm))]
+        label = name or (rows[0]["controller"] if rows else "python")
+    return BenchmarkResult(rows=rows, report=bm.report(label, rows))

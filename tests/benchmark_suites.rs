@@ -1,0 +1,207 @@
+//! The benchmark's suites (issue 21): the same suite file gives the same tasks byte for byte,
+//! the shipped suites' tasks match their locks (a generator change that changes a task fails
+//! here until the suite's version is raised and the lock re-recorded), every drawn task keeps
+//! the draw rules, bad suite files name their field, and a failed task always names why.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use testbed::benchmark::{Contender, Failure, Lock, Suite, score_task};
+
+const SUITES: [&str; 3] = ["smoke", "standard", "hard"];
+
+fn root() -> std::path::PathBuf {
+    testbed::repo_root()
+}
+
+fn texts(suite: &Suite) -> Vec<String> {
+    suite
+        .tasks(None)
+        .unwrap()
+        .iter()
+        .map(|t| t.scenario_text(suite).unwrap())
+        .collect()
+}
+
+#[test]
+fn shipped_suites_draw_the_same_tasks_and_match_their_locks() {
+    for name in SUITES {
+        let suite = Suite::load(name, &root()).unwrap();
+        let (a, b) = (texts(&suite), texts(&suite));
+        assert_eq!(a.len(), suite.file.suite.tasks, "{name}");
+        assert!(a == b, "{name}: two draws of the same suite differ");
+        let tasks = suite.tasks(None).unwrap();
+        let recorded = Lock::read(&suite)
+            .unwrap()
+            .unwrap_or_else(|| panic!("{name}: no lock; record it with --record-lock"));
+        Lock::of(&suite, &tasks)
+            .unwrap()
+            .verify(&recorded)
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        // Distinct tasks: the streams differ.
+        let mut unique = a.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), a.len(), "{name}: two tasks are the same");
+    }
+}
+
+/// A copy of the smoke suite in a temporary directory with `edit` applied to its text.
+fn edited_smoke(dir: &std::path::Path, edit: impl Fn(&str) -> String) -> Suite {
+    let smoke = Suite::load("smoke", &root()).unwrap();
+    let path = dir.join("smoke.toml");
+    std::fs::write(&path, edit(&smoke.text)).unwrap();
+    std::fs::copy(Lock::path(&smoke), dir.join("smoke.lock")).unwrap();
+    Suite::load(path.to_str().unwrap(), &root()).unwrap()
+}
+
+#[test]
+fn a_changed_task_fails_until_the_version_is_raised_and_the_lock_rerecorded() {
+    let dir = std::env::temp_dir().join(format!("ibuvs_lock_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The same suite (a comment changed): the same tasks.
+    let same = edited_smoke(&dir, |t| format!("# a comment\n{t}"));
+    let lock = Lock::of(&same, &same.tasks(None).unwrap()).unwrap();
+    lock.verify(&Lock::read(&same).unwrap().unwrap()).unwrap();
+    // A change to a distribution changes tasks: refused at the same version ...
+    let changed = edited_smoke(&dir, |t| {
+        t.replace("start_spread_rad = 0.2 ", "start_spread_rad = 0.21 ")
+    });
+    let lock = Lock::of(&changed, &changed.tasks(None).unwrap()).unwrap();
+    let err = lock
+        .verify(&Lock::read(&changed).unwrap().unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("raise `suite.version`"), "{err}");
+    let err = lock.record(&changed).unwrap_err().to_string();
+    assert!(err.contains("raise `suite.version`"), "{err}");
+    // ... and at a raised version it must be re-recorded, after which it verifies.
+    let raised = edited_smoke(&dir, |t| {
+        t.replace("start_spread_rad = 0.2 ", "start_spread_rad = 0.21 ")
+            .replace("version = 1", "version = 2")
+    });
+    let lock = Lock::of(&raised, &raised.tasks(None).unwrap()).unwrap();
+    let err = lock
+        .verify(&Lock::read(&raised).unwrap().unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("re-record"), "{err}");
+    lock.record(&raised).unwrap();
+    lock.verify(&Lock::read(&raised).unwrap().unwrap()).unwrap();
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn drawn_tasks_keep_the_draw_rules() {
+    let suite = Suite::load("standard", &root()).unwrap();
+    let tasks = suite.tasks(Some(60)).unwrap();
+    let [lo, hi] = suite.file.draw.initial_error_px;
+    let mut setups = std::collections::BTreeSet::new();
+    for t in &tasks {
+        let f = &t.factors;
+        assert!((lo..=hi).contains(&f.initial_error_px), "task {}", t.index);
+        setups.insert(format!("{:?}", f.setup));
+        let models = testbed::Models::build(&t.scenario).unwrap();
+        let goal = &t.scenario.scenario.trajectory.center_q;
+        let start = &t.scenario.scenario.robot.initial_q;
+        for q in [start, goal] {
+            let vis = models.scene.visibility(q).unwrap();
+            assert!(vis.iter().all(|v| v.visible), "task {}: {vis:?}", t.index);
+            for (j, &qj) in models.model.joints.iter().zip(q.iter()) {
+                if let vs_robot::JointKind::Revolute { lower, upper } = j.kind {
+                    assert!(qj > lower + 0.19 && qj < upper - 0.19, "task {}", t.index);
+                }
+            }
+        }
+        // The calibration-free rule: the controller's prior is not the truth.
+        let prior = &t.scenario.scenario.controller.prior;
+        if f.calibration_level > 0.0 {
+            let cam = &models.rig().camera();
+            assert_ne!(prior.intrinsics[0], cam.fx, "task {}", t.index);
+        }
+    }
+    assert_eq!(setups.len(), 2, "both set-ups drawn: {setups:?}");
+    assert!(tasks.iter().any(|t| t.factors.occluder));
+    assert!(tasks.iter().any(|t| t.factors.payload_kg > 0.0));
+}
+
+#[test]
+fn bad_suite_files_name_the_field() {
+    let smoke = Suite::load("smoke", &root()).unwrap();
+    let path = std::path::Path::new("benchmarks/bad.toml");
+    let cases = [
+        ("tasks = 20", "tasks = 0", "suite.tasks"),
+        (
+            "threshold_px = 5.0",
+            "threshold_px = -1.0",
+            "suite.threshold_px",
+        ),
+        (
+            "level = { uniform = [0.25, 1.0] }",
+            "level = { uniform = [1.0, 0.25] }",
+            "calibration.level",
+        ),
+        (
+            "base = \"eth_cam2\"",
+            "base = \"eih_pose1\"",
+            "setup[0].base",
+        ),
+        ("min_margin_px = 30.0", "min_margin = 30.0", "min_margin"),
+    ];
+    for (from, to, field) in cases {
+        assert!(smoke.text.contains(from), "{from}");
+        let text = smoke.text.replacen(from, to, 1);
+        let err = Suite::parse(&text, path, &root())
+            .and_then(|s| s.tasks(Some(1)).map(|_| ()))
+            .unwrap_err();
+        let msg = format!("{err:#}");
+        assert!(msg.contains(field), "{to}: {msg}");
+        assert!(msg.contains("bad.toml"), "{to}: {msg}");
+    }
+}
+
+#[test]
+fn a_task_scores_the_same_twice_and_a_failure_names_its_reason() {
+    let suite = Suite::load("smoke", &root()).unwrap();
+    let tasks = suite.tasks(Some(2)).unwrap();
+    let f = Contender::load("ibuvs_f", &root()).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let key = |s: &testbed::benchmark::Scored| {
+        let m = &s.metrics;
+        (
+            m.success,
+            m.failure,
+            m.convergent_time_s.map(f64::to_bits),
+            m.final_error_px.to_bits(),
+            m.effort.to_bits(),
+        )
+    };
+    let a = score_task(&suite, &tasks[1], &f, None, stop.clone());
+    let b = score_task(&suite, &tasks[1], &f, None, stop.clone());
+    assert_eq!(key(&a), key(&b));
+    assert!(a.metrics.success, "{:?}", a.metrics);
+    // A controller too weak to move the arm in time: the task fails and says why.
+    let dir = std::env::temp_dir().join(format!("ibuvs_weak_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let weak = dir.join("weak.toml");
+    let text = std::fs::read_to_string(Contender::resolve("ibuvs_f", &root())).unwrap();
+    std::fs::write(
+        &weak,
+        text.replace("lambda = 0.5 ", "lambda = 0.01 ")
+            .replace("lambda = 0.2 }", "lambda = 0.01 }")
+            .replace("k_y = 14.0 ", "k_y = 0.001 ")
+            .replace("k_y = 4.0 ", "k_y = 0.001 "),
+    )
+    .unwrap();
+    let w = Contender::load(weak.to_str().unwrap(), &root()).unwrap();
+    let s = score_task(&suite, &tasks[1], &w, None, stop);
+    assert!(!s.metrics.success);
+    assert_eq!(
+        s.metrics.failure,
+        Some(Failure::DidNotConverge),
+        "{:?}",
+        s.metrics
+    );
+    assert!(s.metrics.final_error_px > suite.file.suite.threshold_px);
+    std::fs::remove_dir_all(&dir).ok();
+}
