@@ -10,7 +10,8 @@
 //!   and Y_z of (42)-(43), for any number of features and both mountings.
 //! - [`Ibuvs`]: the paper's finite-time adaptive controller IBUVS-F (31)-(46); with α1 = 1 it is
 //!   IBUVS-A (ref. [31]); with the adaptive gain (66) it is IBUVS-AAG (ref. [32]).
-//! - [`baselines`]: classic calibrated IBVS and a Broyden-Jacobian scheme, not from the paper.
+//! - [`baselines`]: classic calibrated IBVS and two Jacobian-estimating schemes (Broyden's
+//!   rule, a Kalman filter), not from the paper.
 //! - [`jacobian_angles`]: how far a controller's image Jacobian ([`Controller::image_jacobian`])
 //!   points from the true one ([`regressor::image_jacobian`] of the true parameters).
 //! - [`IbuvsConfig`]: the typed configuration, every rule of it in [`IbuvsConfig::check`];
@@ -36,7 +37,7 @@ mod units;
 pub use error::ControlError;
 pub use ibuvs::{
     AdaptOn, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, InitialEstimates, LawMode,
-    LyapunovTruth, RobustAdaptation, default_max_pixel_age,
+    LyapunovTruth, PixelFilter, RobustAdaptation, default_max_pixel_age,
 };
 pub use linalg::{
     DampedPseudoInverse, DampedSolve, DampedSolver, JacobianAngles, damped_least_squares,

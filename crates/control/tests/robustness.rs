@@ -40,6 +40,7 @@ fn config() -> IbuvsConfig {
         law_features: Vec::new(),
         robust: vs_control::RobustAdaptation::default(),
         adapt_on: vs_control::AdaptOn::EveryUpdate,
+        pixel_filter: None,
         units: vs_control::ImageUnits::default(),
     }
 }

@@ -154,7 +154,13 @@ fn an_unknown_kind_names_the_file_the_field_and_the_known_kinds() {
         e.contains("controller.scheme.kind") && e.contains("`pbvs`"),
         "{e}"
     );
-    for kind in ["ibuvs", "calibrated_ibvs", "broyden", "dummy"] {
+    for kind in [
+        "ibuvs",
+        "calibrated_ibvs",
+        "broyden",
+        "kalman_jacobian",
+        "dummy",
+    ] {
         assert!(e.contains(&format!("`{kind}`")), "{kind}: {e}");
     }
     // The shipped registry does not know the dummy.

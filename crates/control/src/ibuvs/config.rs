@@ -4,6 +4,7 @@
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
+use super::PixelFilter;
 use crate::ControlError;
 use crate::units::{ImageUnits, UnitSource};
 
@@ -223,6 +224,11 @@ pub struct IbuvsConfig {
     pub robust: RobustAdaptation,
     /// When (45)-(46) integrate (default: every update).
     pub adapt_on: AdaptOn,
+    /// A Kalman filter on the measured pixels (`[controller.scheme.pixel_filter]`; default
+    /// none: the law sees the pixels as measured). With it, Δy, Q̂ (32) and ẏ_r (31) of the law,
+    /// [`crate::Telemetry::image_error`] and the Lyapunov value use the filtered pixel; the
+    /// adaptive laws (45)-(46) keep the measured one, and λ of (66) the measured ‖Δy‖∞.
+    pub pixel_filter: Option<PixelFilter>,
     /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
     /// says it by writing `"prior"` or a number).
     pub units: ImageUnits,
@@ -396,7 +402,8 @@ impl IbuvsConfig {
         }
     }
 
-    /// The options of issue 11: law mode, law features, robust adaptation.
+    /// The options of issue 11 (law mode, law features, robust adaptation) and issue 21 (the
+    /// pixel filter).
     fn check_options(&self, dof: usize, n_features: Option<usize>) -> Result<(), ControlError> {
         let bad = Rules::bad;
         if self.law == LawMode::Square {
@@ -472,7 +479,10 @@ impl IbuvsConfig {
         ] {
             Rules.non_negative(&format!("robust.{name}"), v)?;
         }
-        Ok(())
+        match &self.pixel_filter {
+            Some(f) => f.check(),
+            None => Ok(()),
+        }
     }
 }
 

@@ -19,14 +19,21 @@
 //!   [`Telemetry::residual_power`]). [`LawMode::Square`] keeps the law inside the theorem
 //!   (n/2 features, Q̂ square, (34) exact); [`RobustAdaptation`] bounds the estimates of the
 //!   stacked law instead.
+//! - The optional pixel filter ([`PixelFilter`], the paper's future work on noise): a Kalman
+//!   filter per feature on the measured pixels, driven by (22); the law's Δy, Q̂ (32) and ẏ_r
+//!   (31) use the filtered pixel, the adaptive laws (45)-(46) the measured one.
 
 mod config;
+mod pixel_filter;
 mod update;
 
 pub use config::{
     AdaptOn, GainSchedule, IbuvsConfig, IbuvsLimits, LawMode, RobustAdaptation,
     default_max_pixel_age,
 };
+pub use pixel_filter::PixelFilter;
+
+use pixel_filter::PixelKalman;
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use vs_robot::{CameraMounting, RobotModel};
@@ -95,6 +102,8 @@ pub struct Ibuvs {
     visible: Vec<bool>,
     /// Q̂ of the last update (visible features' rows), for the condition number on demand.
     last_q_stack: DMatrix<f64>,
+    /// The pixel filter's state, when configured.
+    pixel_filter: Option<PixelKalman>,
     /// Damped least squares for (33), carrying the eigenvectors of Q̂ᵀQ̂ between updates.
     solver: DampedSolver,
     /// Reused buffers of the update.
@@ -116,6 +125,17 @@ struct Row {
     dy_r: [f64; 2],
     z_hat: f64,
     q_hat: SMatrix<f64, 2, MAX_DOF>,
+    /// With the pixel filter: the measured (as without it, optionally extrapolated) pixel, its
+    /// Δy and ẏ_r, for (45)-(46); `None`: they are the law's.
+    adapt: Option<AdaptPixel>,
+}
+
+/// The measured pixel of a [`Row`] whose law pixel is filtered, in controller units.
+#[derive(Clone, Copy, Debug)]
+struct AdaptPixel {
+    y: [f64; 2],
+    err: [f64; 2],
+    dy_r: [f64; 2],
 }
 
 /// σ_min/σ_max of Q̂ (0 for an empty or non-finite one).
@@ -217,6 +237,10 @@ impl Ibuvs {
             visible: vec![false; n_features],
             last_q_stack: DMatrix::zeros(0, dof),
             solver: DampedSolver::default(),
+            pixel_filter: cfg
+                .pixel_filter
+                .as_ref()
+                .map(|f| PixelKalman::new(f, n_features)),
             rows: Vec::with_capacity(n_features),
             parts: regressor::JacobianParts {
                 per_joint: Vec::with_capacity(dof),

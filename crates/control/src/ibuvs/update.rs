@@ -5,7 +5,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, RowSVector, SMatrix, Vector3};
 use vs_robot::PoseDerivatives;
 
 use super::config::project_ball;
-use super::{AdaptOn, Ibuvs, LawMode, MAX_DOF, Row, inverse_condition};
+use super::{AdaptOn, AdaptPixel, Ibuvs, LawMode, MAX_DOF, Row, inverse_condition};
 use crate::regressor::{self, P2};
 use crate::{
     ControlError, ControlInput, ControlOutput, PinvDamping, Warning, WarningKind, sig, sig_scalar,
@@ -18,6 +18,22 @@ struct Pose {
     a_dq: Matrix3<f64>,
     b_dq: Vector3<f64>,
     depth_row: RowSVector<f64, P2>,
+}
+
+/// ŷ̇ = D̂(y) q̇ / ẑ (22) of a feature at `y` (controller units/s), from the columns of D̂ in
+/// `parts`.
+fn image_velocity(
+    parts: &regressor::JacobianParts,
+    y: [f64; 2],
+    dq: &[f64],
+    z_hat: f64,
+) -> [f64; 2] {
+    let (mut du, mut dv) = (0.0, 0.0);
+    for (pj, &w) in parts.per_joint.iter().zip(dq) {
+        du += (pj[0] - y[0] * pj[2]) * w;
+        dv += (pj[1] - y[1] * pj[2]) * w;
+    }
+    [du / z_hat, dv / z_hat]
 }
 
 /// ‖Δy‖∞ in pixels over the features that have a pixel, the argument of the gain (66).
@@ -190,6 +206,9 @@ impl Ibuvs {
             let Some(p) = pixel else {
                 self.visible[i] = false;
                 self.error_units[i] = [0.0; 2];
+                if let Some(f) = &mut self.pixel_filter {
+                    f.lose(i);
+                }
                 warnings.push(Warning::new(WarningKind::FeatureLost, Some(i)));
                 continue;
             };
@@ -197,22 +216,34 @@ impl Ibuvs {
             let z_hat = self.bounded_depth(i, &pose.depth_row, warnings);
             let mut y = [p[0] / s, p[1] / s];
             parts.recompute(&pose.t_q, &self.theta_k[i]);
-            if self.cfg.predict_pixels && input.pixel_age > 0.0 {
-                // ŷ̇ = D̂(y) q̇ / ẑ (22) at the measured pixel.
-                let (mut du, mut dv) = (0.0, 0.0);
-                for (pj, &w) in parts.per_joint.iter().zip(input.dq) {
-                    du += (pj[0] - y[0] * pj[2]) * w;
-                    dv += (pj[1] - y[1] * pj[2]) * w;
-                }
-                y = [
-                    y[0] + du / z_hat * input.pixel_age,
-                    y[1] + dv / z_hat * input.pixel_age,
-                ];
+            let predict = self.cfg.predict_pixels && input.pixel_age > 0.0;
+            // ŷ̇ = D̂(y) q̇ / ẑ (22) at the measured pixel, for the extrapolation and the filter.
+            let v = if predict || self.pixel_filter.is_some() {
+                image_velocity(parts, y, input.dq, z_hat)
+            } else {
+                [0.0; 2]
+            };
+            if predict {
+                y = [y[0] + v[0] * input.pixel_age, y[1] + v[1] * input.pixel_age];
             }
             let yd = input.desired.y[i];
             let dyd = input.desired.dy[i];
-            let err = [y[0] - yd[0] / s, y[1] - yd[1] / s];
-            let dy_r = [dyd[0] / s - lambda * err[0], dyd[1] / s - lambda * err[1]];
+            let error_of = |y: [f64; 2]| {
+                let err = [y[0] - yd[0] / s, y[1] - yd[1] / s];
+                (
+                    err,
+                    [dyd[0] / s - lambda * err[0], dyd[1] / s - lambda * err[1]],
+                )
+            };
+            // With the pixel filter the law sees the filtered pixel, (45)-(46) the measured one.
+            let (y, adapt) = match self.filtered_pixel(i, p, v, input) {
+                None => (y, None),
+                Some(filtered) => {
+                    let (err, dy_r) = error_of(y);
+                    (filtered, Some(AdaptPixel { y, err, dy_r }))
+                }
+            };
+            let (err, dy_r) = error_of(y);
             // (32): Q̂ = D̂(y) + Δy d̂ᵀ/(1 + α1), at the extrapolated pixel when predicting.
             let q_hat = SMatrix::<f64, 2, MAX_DOF>::from_fn(|r, j| {
                 parts
@@ -230,8 +261,36 @@ impl Ibuvs {
                 dy_r,
                 z_hat,
                 q_hat,
+                adapt,
             });
         }
+    }
+
+    /// The law's pixel of feature `i` (controller units) from the pixel filter, `None` without
+    /// one: a new frame's pixel `p` (px) corrects the filter at its capture time
+    /// t − pixel_age, with the image velocity `v` (controller units/s) of (22); with
+    /// `predict_pixels` the estimate is extrapolated from its time to now, as the measured pixel
+    /// is without the filter.
+    fn filtered_pixel(
+        &mut self,
+        i: usize,
+        p: [f64; 2],
+        v: [f64; 2],
+        input: &ControlInput<'_>,
+    ) -> Option<[f64; 2]> {
+        let s = self.cfg.image_scale;
+        let f = self.pixel_filter.as_mut()?;
+        if input.new_frame || !f.tracking(i) {
+            let t_c = input.t - input.pixel_age;
+            f.correct(i, p, t_c, [v[0] * s, v[1] * s]);
+        }
+        let (y, t_f) = f.estimate(i)?;
+        let ahead = if self.cfg.predict_pixels {
+            (input.t - t_f).max(0.0)
+        } else {
+            0.0
+        };
+        Some([y[0] / s + v[0] * ahead, y[1] / s + v[1] * ahead])
     }
 
     /// Depth estimate (28) of feature `i` with projection onto [z_min, z_max].
@@ -454,15 +513,31 @@ impl Ibuvs {
         let a1 = self.cfg.alpha1;
         let robust = &self.cfg.robust;
         for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
-            let ky_sig = [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]];
+            // The measured pixel's Δy, y and ẏ_r where the law's pixel is filtered.
+            let (y, err, dy_r, ky_sig) = match r.adapt {
+                None => (
+                    r.y,
+                    r.err,
+                    r.dy_r,
+                    [self.cfg.k_y * sig_e[2 * k], self.cfg.k_y * sig_e[2 * k + 1]],
+                ),
+                Some(m) => (
+                    m.y,
+                    m.err,
+                    m.dy_r,
+                    [
+                        self.cfg.k_y * sig_scalar(m.err[0], a1),
+                        self.cfg.k_y * sig_scalar(m.err[1], a1),
+                    ],
+                ),
+            };
             let w_norm = || (ky_sig[0] * ky_sig[0] + ky_sig[1] * ky_sig[1]).sqrt();
             if self.cfg.psi_k_inv > 0.0 {
                 let leak = robust.leak_k().then(|| {
                     let nu = robust.sigma_k + robust.e_mod_k * w_norm();
                     (self.theta_k[r.i] - self.theta_k0[r.i]) * (nu * h)
                 });
-                let g =
-                    regressor::y_k_transpose_times(r.y, r.err, a1, &pose.a_dq, &pose.b_dq, ky_sig);
+                let g = regressor::y_k_transpose_times(y, err, a1, &pose.a_dq, &pose.b_dq, ky_sig);
                 self.theta_k[r.i] += g * (self.cfg.psi_k_inv * h);
                 if let Some(l) = leak {
                     self.theta_k[r.i] -= l;
@@ -477,7 +552,7 @@ impl Ibuvs {
                     let nu = robust.sigma_z + robust.e_mod_z * w_norm();
                     (self.theta_z[r.i] - self.theta_z0[r.i]) * (nu * h)
                 });
-                let g = regressor::y_z_transpose_times(r.dy_r, &pose.t_q.r, &pose.t_q.p, ky_sig);
+                let g = regressor::y_z_transpose_times(dy_r, &pose.t_q.r, &pose.t_q.p, ky_sig);
                 self.theta_z[r.i] -= g * (self.cfg.psi_z_inv * h);
                 if let Some(l) = leak {
                     self.theta_z[r.i] -= l;

@@ -371,7 +371,8 @@ impl UpdateOn {
 /// new scheme needs no change here.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SchemeSpec {
-    /// Which scheme (`"ibuvs"`, `"calibrated_ibvs"`, `"broyden"`, or one registered elsewhere).
+    /// Which scheme (`"ibuvs"`, `"calibrated_ibvs"`, `"broyden"`, `"kalman_jacobian"`, or one
+    /// registered elsewhere).
     pub kind: String,
     /// The scheme's own keys, parsed by its registered parser.
     #[serde(flatten)]

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize, Serializer};
 use serde_json::json;
 use vs_control::{
     AdaptOn, Controller, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, ImageUnits,
-    InitialEstimates, LawMode, RobustAdaptation, UnitSource,
+    InitialEstimates, LawMode, PixelFilter, RobustAdaptation, UnitSource,
 };
 use vs_scenario::{LoadedScenario, PriorSpec, ScenarioError};
 
@@ -135,6 +135,9 @@ pub struct IbuvsFile {
     robust: RobustAdaptation,
     #[serde(default, skip_serializing_if = "is_default")]
     adapt_on: AdaptOn,
+    /// `[controller.scheme.pixel_filter]` (issue 21); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pixel_filter: Option<PixelFilter>,
 }
 
 /// Where one number of the controller comes from, for the resolved-scenario JSON.
@@ -235,6 +238,7 @@ impl IbuvsScheme {
             law_features: f.law_features,
             robust: f.robust,
             adapt_on: f.adapt_on,
+            pixel_filter: f.pixel_filter,
             units: ImageUnits {
                 image_scale: image_src,
                 error_unit_px: error_src,
@@ -317,6 +321,7 @@ impl IbuvsScheme {
             law_features: c.law_features,
             robust: c.robust,
             adapt_on: c.adapt_on,
+            pixel_filter: c.pixel_filter,
         }
     }
 }
@@ -419,11 +424,11 @@ fn parameter_provenance(c: &IbuvsConfig) -> serde_json::Value {
         }
     };
     let unit_m_rad = "controller image units · m / rad";
-    json!([
+    let mut out = vec![
         entry(
             "k_y",
             json!(c.k_y),
-            "gain of Q̂ᵀK_y sig(Δy)^α1 in (36), Δy in controller image units"
+            "gain of Q̂ᵀK_y sig(Δy)^α1 in (36), Δy in controller image units",
         ),
         entry("k_s", json!(c.k_s), "N·m per (rad/s)^α2, per joint"),
         entry("psi_d_inv", json!(c.psi_d_inv), "adaptation gain of (44)"),
@@ -435,5 +440,30 @@ fn parameter_provenance(c: &IbuvsConfig) -> serde_json::Value {
         entry("mu_max", json!(c.mu_max), unit_m_rad),
         entry("ddq_r_filter_tau", json!(c.ddq_r_filter_tau), "s"),
         entry("max_pixel_age", off(c.max_pixel_age), "s"),
-    ])
+    ];
+    if let Some(PixelFilter::Kalman {
+        measurement_sigma_px,
+        process_sigma_px_per_sqrt_s,
+        gate_sigma,
+    }) = c.pixel_filter
+    {
+        out.extend([
+            entry(
+                "pixel_filter.measurement_sigma_px",
+                json!(measurement_sigma_px),
+                "px (the controller's belief about its tracker)",
+            ),
+            entry(
+                "pixel_filter.process_sigma_px_per_sqrt_s",
+                json!(process_sigma_px_per_sqrt_s),
+                "px/√s",
+            ),
+            entry(
+                "pixel_filter.gate_sigma",
+                json!(gate_sigma),
+                "σ of the innovation",
+            ),
+        ]);
+    }
+    serde_json::Value::Array(out)
 }

@@ -19,7 +19,7 @@ use vs_control::Controller;
 use vs_control::baselines::Calibration;
 use vs_scenario::{LoadedScenario, PriorSpec, ScenarioError, SchemeSpec, SensorSpec};
 
-pub use baselines::{BroydenScheme, CalibratedScheme};
+pub use baselines::{BroydenScheme, CalibratedScheme, KalmanJacobianScheme};
 pub use ibuvs::{IbuvsFile, IbuvsScheme, UnitProvenance, UnitSpec, edit_ibuvs, prior_focal_px};
 pub use prior::{ControllerPrior, prior_image_jacobian};
 
@@ -161,6 +161,7 @@ impl ControllerRegistry {
         r.register("ibuvs", ibuvs::parse);
         r.register("calibrated_ibvs", baselines::parse_calibrated);
         r.register("broyden", baselines::parse_broyden);
+        r.register("kalman_jacobian", baselines::parse_kalman_jacobian);
         r
     }
 

@@ -1,5 +1,5 @@
-//! Two baselines a visual servoing user reaches for first. NOT from the paper: they are here to
-//! compare the paper's schemes against.
+//! Three baselines a visual servoing user reaches for first. NOT from the paper: they are here
+//! to compare the paper's schemes against.
 //!
 //! - [`CalibratedIbvs`]: classic image-based visual servoing (Chaumette & Hutchinson, IEEE RAM
 //!   2006): the point-feature interaction matrix with the *known* intrinsics and hand-eye
@@ -7,20 +7,27 @@
 //!   computed-torque (Slotine-Li) joint loop on the nominal dynamics.
 //! - [`BroydenIbvs`]: model-free uncalibrated servoing (Jägersand 1997; Piepmeier 2004): the image
 //!   Jacobian J ≈ ∂y/∂q is updated by Broyden's rank-one rule at every frame, same joint loop.
+//! - [`KalmanJacobianIbvs`] ([`kalman`]): the same law with J estimated by a Kalman filter
+//!   (Qian & Su, ICRA 2002; Hosoda & Asada, IROS 1994), the stochastic counterpart of Broyden.
 //!
-//! Both see only encoders, pixels and the desired trajectory (plus, for the calibrated one, the
+//! All see only encoders, pixels and the desired trajectory (plus, for the calibrated one, the
 //! calibration it is given, as a real calibrated system would have).
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
+pub mod kalman;
+
+pub use kalman::{KalmanJacobianConfig, KalmanJacobianEstimator, KalmanJacobianIbvs, KalmanStep};
+
 use crate::{
     ControlError, ControlInput, ControlOutput, Controller, PinvDamping, Telemetry, Warning,
     WarningKind, damped_pseudo_inverse,
 };
 
-/// The joint loop shared by the baselines: τ = Y_d(q, q̇, q̇_ref, q̈_ref)θ_nom − K_v(q̇ − q̇_ref).
+/// The joint loop shared by the baselines: τ = Y_d(q, q̇, q̇_ref, q̈_ref)θ_nom − K_v(q̇ − q̇_ref)
+/// (the Slotine-Li computed torque on the nominal dynamics), optionally − K_i∫(q̇ − q̇_ref)dt.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointLoopConfig {
@@ -28,6 +35,12 @@ pub struct JointLoopConfig {
     pub k_v: Vec<f64>,
     /// Time constant of the q̈_ref filter (s).
     pub ddq_filter_tau: f64,
+    /// Integral gain per joint (N·m/rad) on ∫(q̇ − q̇_ref)dt; empty (the default): none. Without
+    /// it a torque the nominal dynamics miss (a prior 20 % light, an unmodelled payload) leaves
+    /// q̇ short of q̇_ref by τ_missing/K_v, which the image loop turns into an error of
+    /// J·τ_missing/(K_v λ): a few hundred pixels on eth_cam2. IBUVS absorbs it with (44).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub k_i: Vec<f64>,
 }
 
 #[derive(Clone)]
@@ -36,6 +49,8 @@ struct JointLoop {
     theta: DVector<f64>,
     prev: Option<DVector<f64>>,
     ddq: DVector<f64>,
+    /// ∫(q̇ − q̇_ref)dt (rad), when `k_i` is set.
+    integral: DVector<f64>,
 }
 
 impl JointLoop {
@@ -45,6 +60,7 @@ impl JointLoop {
             theta: theta_nominal,
             prev: None,
             ddq: DVector::zeros(dof),
+            integral: DVector::zeros(dof),
         }
     }
 
@@ -74,6 +90,10 @@ impl JointLoop {
             .map_err(|e| e.to_string())?;
         for j in 0..tau.len() {
             tau[j] -= self.cfg.k_v[j] * (input.dq[j] - dq_ref[j]);
+        }
+        for (j, &k) in self.cfg.k_i.iter().enumerate() {
+            self.integral[j] += (input.dq[j] - dq_ref[j]) * input.dt;
+            tau[j] -= k * self.integral[j];
         }
         Ok(tau)
     }
@@ -208,6 +228,14 @@ fn validate_loop(l: &JointLoopConfig, dof: usize) -> Result<(), ControlError> {
         return Err(ControlError::BadConfig {
             field: "joint_loop".into(),
             reason: format!("k_v needs {dof} positive entries and ddq_filter_tau ≥ 0"),
+        });
+    }
+    if !(l.k_i.is_empty() || l.k_i.len() == dof)
+        || l.k_i.iter().any(|k| !(k.is_finite() && *k >= 0.0))
+    {
+        return Err(ControlError::BadConfig {
+            field: "joint_loop.k_i".into(),
+            reason: format!("needs {dof} non-negative entries (or none)"),
         });
     }
     Ok(())
