@@ -187,8 +187,8 @@ fn a_task_scores_the_same_twice_and_a_failure_names_its_reason() {
     let text = std::fs::read_to_string(Contender::resolve("ibuvs_f", &root())).unwrap();
     std::fs::write(
         &weak,
-        text.replace("lambda = 0.5 ", "lambda = 0.01 ")
-            .replace("lambda = 0.2 }", "lambda = 0.01 }")
+        text.replace("lambda = 1.0 ", "lambda = 0.01 ")
+            .replace("lambda = 1.0 }", "lambda = 0.01 }")
             .replace("k_y = 14.0 ", "k_y = 0.001 ")
             .replace("k_y = 4.0 ", "k_y = 0.001 "),
     )

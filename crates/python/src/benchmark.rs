@@ -106,23 +106,36 @@ impl Benchmark {
         Ok(RustController::from_controller(models.controller()))
     }
 
-    /// Scores controller file `controller` (default: the suite's) on every task in Rust, in
-    /// parallel on `threads` threads (default: the cores), the GIL released: one row (a dict of
-    /// the task, the controller, the drawn factors and the metrics) per task.
-    #[pyo3(signature = (controller=None, threads=None))]
+    /// Scores controller file `controller` (default: the suite's) on every task (or the tasks
+    /// `indices`) in Rust, in parallel on `threads` threads (default: the cores), the GIL
+    /// released: one row (a dict of the task, the controller, the drawn factors and the
+    /// metrics) per task.
+    #[pyo3(signature = (controller=None, threads=None, indices=None))]
     fn run<'py>(
         &self,
         py: Python<'py>,
         controller: Option<&str>,
         threads: Option<usize>,
+        indices: Option<Vec<usize>>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let contender = self.contender(controller)?;
+        let picked: Vec<Task>;
+        let tasks = match indices {
+            None => &self.tasks[..],
+            Some(ix) => {
+                picked = ix
+                    .iter()
+                    .map(|&i| self.task(i).cloned())
+                    .collect::<PyResult<_>>()?;
+                &picked[..]
+            }
+        };
         let opts = SuiteRunOptions {
             threads,
             ..SuiteRunOptions::default()
         };
         let (rows, _) = py
-            .detach(|| testbed::benchmark::run_suite(&self.suite, &self.tasks, &contender, &opts))
+            .detach(|| testbed::benchmark::run_suite(&self.suite, tasks, &contender, &opts))
             .map_err(to_py_err)?;
         to_python(py, &rows)
     }

@@ -72,3 +72,14 @@ def test_a_gymnasium_policy_is_scored_and_a_bad_controller_is_refused():
         Benchmark("smoke", 1).score(0, 3.0)
     with pytest.raises(ibuvs.IbuvsError, match="smoke_missing"):
         Benchmark("smoke_missing")
+
+
+def test_ray_gives_the_rows_of_the_rust_run():
+    pytest.importorskip("ray")
+    rust = benchmark("smoke", "ibuvs_f", tasks=4, threads=2)
+    ray_res = benchmark("smoke", "ibuvs_f", tasks=4, backend="ray", chunk=2)
+    assert [r["task"] for r in ray_res.rows] == [0, 1, 2, 3]
+    assert [figures(r) for r in ray_res.rows] == [figures(r) for r in rust.rows]
+    assert ray_res.report["overall"]["successes"] == rust.report["overall"]["successes"]
+    with pytest.raises(ValueError, match="backend"):
+        benchmark("smoke", "ibuvs_f", tasks=1, backend="dask")

@@ -245,8 +245,9 @@ class Benchmark:
         """Every task written as a scenario file; their paths."""
     def rust_controller(self, i: int, controller: str | None = None) -> RustController:
         """The Rust controller a :meth:`run` of ``controller`` uses on task ``i``."""
-    def run(self, controller: str | None = None, threads: int | None = None) -> list[dict[str, Any]]:
-        """A Rust controller file scored on every task in parallel: one row per task."""
+    def run(self, controller: str | None = None, threads: int | None = None,
+            indices: list[int] | None = None) -> list[dict[str, Any]]:
+        """A Rust controller file scored on every task (or ``indices``) in parallel: one row per task."""
     def score(self, i: int, controller: Any, name: str | None = None) -> dict[str, Any]:
         """A Python controller (object or factory taking the Kinematics) scored on task ``i``."""
     def report(self, controller: str, rows: list[dict[str, Any]]) -> dict[str, Any]:

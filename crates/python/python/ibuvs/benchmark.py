@@ -4,7 +4,10 @@
 tasks and the same metrics as the CLI:
 
 - a Rust controller file (``benchmarks/controllers/NAME.toml``, a name or a path; default the
-  suite's): run in Rust in parallel, the GIL released;
+  suite's): run in Rust in parallel, the GIL released (``backend="rust"``), or as Ray tasks on
+  whatever cluster :func:`ray.init` finds (``backend="ray"``: a local one, or ``RAY_ADDRESS`` after
+  ``ray start --head``; every node needs this package from the same repository), chunks of
+  tasks per Ray task, each chunk scored by the same Rust code, so the rows are the same;
 - a Python controller: an object with ``update(inp) -> tau`` (reset between tasks through its
   ``reset()`` when it has one) or a callable taking the task's :class:`ibuvs.Kinematics` and
   returning one (a fresh controller per task), run one task at a time;
@@ -21,6 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any, Callable
+
+import os
 
 import numpy as np
 
@@ -82,6 +87,26 @@ class PolicyController:
         return self._tau
 
 
+def _score_chunk(suite: str, tasks: int | None, controller: str | None, indices: list[int]) -> list[dict[str, Any]]:
+    return Benchmark(suite, tasks).run(controller, 1, indices)
+
+
+def _run_on_ray(bm: Benchmark, suite: str, tasks: int | None, controller: str | None,
+                chunk: int, address: str | None) -> list[dict[str, Any]]:
+    import ray
+
+    from ibuvs._ibuvs import repo_root
+
+    if not ray.is_initialized():
+        kwargs: dict[str, Any] = {"address": address} if address else {}
+        kwargs["runtime_env"] = {"env_vars": {"IBUVS_ROOT": os.environ.get("IBUVS_ROOT", repo_root())}}
+        ray.init(**kwargs, log_to_driver=False)
+    task = ray.remote(num_cpus=1)(_score_chunk)
+    n = len(bm)
+    refs = [task.remote(suite, tasks, controller, list(range(i, min(i + chunk, n)))) for i in range(0, n, chunk)]
+    return [row for part in ray.get(refs) for row in part]
+
+
 def benchmark(
     suite: str,
     controller: Any = None,
@@ -89,12 +114,21 @@ def benchmark(
     tasks: int | None = None,
     threads: int | None = None,
     name: str | None = None,
+    backend: str = "rust",
+    chunk: int = 8,
+    address: str | None = None,
 ) -> BenchmarkResult:
     """Scores ``controller`` on suite ``suite`` (see the module doc for what ``controller`` may
     be); ``tasks`` limits the run to the first tasks, ``threads`` the Rust workers, ``name`` the
-    controller's name in the rows and the report."""
+    controller's name in the rows and the report. A controller file runs on ``backend`` ``"rust"``
+    (rayon threads) or ``"ray"`` (``chunk`` tasks per Ray task, ``ray.init(address=address)``)."""
+    if backend not in ("rust", "ray"):
+        raise ValueError(f"backend {backend!r}: expected 'rust' or 'ray'")
     bm = Benchmark(suite, tasks)
-    if controller is None or isinstance(controller, str):
+    if (controller is None or isinstance(controller, str)) and backend == "ray":
+        rows = _run_on_ray(bm, suite, tasks, controller, max(1, int(chunk)), address)
+        label = name or (rows[0]["controller"] if rows else str(controller))
+    elif controller is None or isinstance(controller, str):
         rows = bm.run(controller, threads)
         label = name or (rows[0]["controller"] if rows else str(controller))
     else:

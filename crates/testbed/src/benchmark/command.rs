@@ -232,12 +232,23 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
     if reports.is_empty() {
         return Ok(0);
     }
-    let board = leaderboard_markdown(&reports);
+    finish(args, &reports, &all_rows, &command)
+}
+
+/// The outputs of every run together (leaderboard, HTML, the joint CSV, the README, the
+/// baseline) and the exit status.
+fn finish(
+    args: &BenchmarkArgs,
+    reports: &[SuiteReport],
+    all_rows: &[(String, u32, Scored)],
+    command: &str,
+) -> Result<i32> {
+    let board = leaderboard_markdown(reports);
     write(&args.out.join("leaderboard.md"), &board)?;
-    write(&args.out.join("report.html"), &html(&reports, &command))?;
+    write(&args.out.join("report.html"), &html(reports, command))?;
     if let Some(p) = &args.csv {
         let mut text = format!("{}\n", super::CSV_HEADER);
-        for (s, v, r) in &all_rows {
+        for (s, v, r) in all_rows {
             text.push_str(&super::csv_row(s, *v, r));
         }
         write(p, &text)?;
@@ -247,12 +258,12 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
         args.out.display()
     );
     if let Some(readme) = &args.readme {
-        update_readme(readme, &board, &command)?;
+        update_readme(readme, &board, command)?;
         eprintln!("updated the leaderboard in {}", readme.display());
     }
     if let Some(p) = &args.record_baseline {
         let mut base: Baseline = BTreeMap::new();
-        for r in &reports {
+        for r in reports {
             base.entry(r.suite.clone())
                 .or_default()
                 .insert(r.controller.clone(), [r.overall.successes, r.overall.tasks]);
@@ -260,7 +271,7 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
         write(p, &format!("{}\n", serde_json::to_string_pretty(&base)?))?;
     }
     if let Some(p) = &args.baseline {
-        let (lines, below) = check_baseline(p, &reports)?;
+        let (lines, below) = check_baseline(p, reports)?;
         for l in lines {
             println!("{l}");
         }
@@ -269,4 +280,53 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
         }
     }
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::benchmark::{Factors, TaskMetrics};
+
+    fn report(successes: usize, tasks: usize) -> SuiteReport {
+        let rows: Vec<Scored> = (0..tasks)
+            .map(|i| Scored {
+                task: i,
+                controller: "C".into(),
+                factors: Factors {
+                    setup: vs_scenario::MountingKind::EyeToHand,
+                    initial_error_px: 50.0,
+                    calibration_level: 0.5,
+                    dynamics_scale: 1.0,
+                    noise_px: 0.0,
+                    latency_frames: 0,
+                    drop_probability: 0.0,
+                    payload_kg: 0.0,
+                    occluder: false,
+                    camera_moved_m: 0.0,
+                },
+                rejections: 0,
+                metrics: TaskMetrics {
+                    success: i < successes,
+                    convergent_time_s: Some(1.0),
+                    ..TaskMetrics::default()
+                },
+            })
+            .collect();
+        SuiteReport::of(("smoke", 1), "C", &rows, (1.0, 1), 1)
+    }
+
+    #[test]
+    fn the_baseline_fails_a_drop_and_passes_an_equal_or_better_rate() {
+        let path = std::env::temp_dir().join(format!("ibuvs_baseline_{}.json", std::process::id()));
+        std::fs::write(&path, r#"{"smoke": {"C": [15, 20]}}"#).unwrap();
+        let (_, below) = check_baseline(&path, &[report(14, 20)]).unwrap();
+        assert!(below);
+        let (lines, below) = check_baseline(&path, &[report(15, 20)]).unwrap();
+        assert!(!below, "{lines:?}");
+        assert!(!check_baseline(&path, &[report(20, 20)]).unwrap().1);
+        std::fs::write(&path, "not json").unwrap();
+        let err = check_baseline(&path, &[report(1, 1)]).unwrap_err();
+        assert!(format!("{err:#}").contains("not a baseline"));
+        std::fs::remove_file(&path).ok();
+    }
 }
