@@ -5,7 +5,10 @@
 //!   fields of [`vs_control::ControlInput`]; an exception becomes [`ControlError::BadInput`] with
 //!   the Python traceback (the run stops, `stopped_early` says `controller failure: …`); τ goes
 //!   back unchanged, so the watchdog refuses a non-finite one before the plant, as in Rust.
-//! - [`HeldTorque`]: the torque set from outside (the Gymnasium environment's action), held.
+//! - [`ExternalDrive`]: a command set from outside and held (the Gymnasium environment's
+//!   action), made a torque at each update by its [`DriveMode`]: the torque itself, on top of the
+//!   prior's gravity, a joint-velocity loop on the prior's model, or a residual added to the
+//!   scenario's own controller.
 //! - [`RustController`]: a scenario's own Rust controller callable from Python.
 //! - [`Kinematics`]: what a controller may know besides its inputs
 //!   ([`testbed::setup::ControllerPrior`]): the kinematic model, the prior rig's image Jacobian,
@@ -261,41 +264,195 @@ impl Controller for PyController {
     }
 }
 
-/// A torque set from outside and held: the Gymnasium environment's action.
-#[derive(Clone)]
-pub struct HeldTorque {
-    /// The torque the next updates return.
-    pub tau: Arc<Mutex<Vec<f64>>>,
+/// What the command held by an [`ExternalDrive`] means: the Gymnasium environment's action
+/// modes that need a loop in Rust (the environment's `normalized` mode is `Torque` scaled in
+/// Python).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DriveMode {
+    /// τ = u (N·m).
+    Torque,
+    /// τ = ĝ(q) + u: u (N·m) on top of the dynamics prior's gravity, as the MICO's base does in
+    /// its torque mode.
+    GravityCompensated,
+    /// τ = ĝ(q) + K_v (u − q̇): a joint-velocity loop on the prior's model, u the commanded
+    /// q̇ (rad/s).
+    JointVelocity,
+    /// τ = τ_c + u: u (N·m) added to the scenario's own controller's torque τ_c.
+    Residual,
 }
 
-impl Controller for HeldTorque {
+impl DriveMode {
+    /// The modes' names, as Python gives them.
+    pub const NAMES: [&'static str; 4] = [
+        "torque",
+        "gravity_compensated",
+        "joint_velocity",
+        "residual",
+    ];
+
+    /// The mode of a name of [`Self::NAMES`].
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "torque" => Some(Self::Torque),
+            "gravity_compensated" => Some(Self::GravityCompensated),
+            "joint_velocity" => Some(Self::JointVelocity),
+            "residual" => Some(Self::Residual),
+            _ => None,
+        }
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Torque => "torque",
+            Self::GravityCompensated => "gravity_compensated",
+            Self::JointVelocity => "joint_velocity",
+            Self::Residual => "residual",
+        }
+    }
+
+    /// Whether the drive is a low-level loop of the arm's base, run at every physics step (the
+    /// scenario's control rate is then the physics rate): gravity compensation and the
+    /// joint-velocity loop.
+    pub fn at_physics_rate(self) -> bool {
+        matches!(self, Self::GravityCompensated | Self::JointVelocity)
+    }
+
+    /// Whether the command is a torque (N·m), not a velocity.
+    pub fn command_is_torque(self) -> bool {
+        self != Self::JointVelocity
+    }
+}
+
+/// The velocity gain K_v (N·m per rad/s) of the joint-velocity drive when none is given, for a
+/// 6-joint arm (the MICO): 40 on the three large actuators, 10 on the wrist. The loop
+/// τ = ĝ(q) + K_v (q̇_cmd − q̇) is a discrete P loop at the physics rate, stable while
+/// dt·K_v / I_j < 2 for each joint's inertia I_j seen from the motor (link and reflected rotor).
+/// Measured on eth_cam2 and eih_pose1 (dt = 1 ms, their armature), it oscillates from about 75
+/// on joints 1-3 (joint 3 binding) and 22 on the wrist: these defaults are about half that. Its
+/// steady-state error is the prior's gravity error over K_v (eth_cam2, a prior 20 % light and
+/// no board: 0.05 rad/s on joint 2, 0.04 on joint 4; `crates/python/tests/test_gym.py`).
+pub const DEFAULT_VELOCITY_GAIN: [f64; 6] = [40.0, 40.0, 40.0, 10.0, 10.0, 10.0];
+
+/// A command set from outside and held, turned into a torque at each control update by its
+/// [`DriveMode`]: the Gymnasium environment's action. It sees only the controller's inputs
+/// (encoders, pixels) and the prior ([`ControllerPrior`]: ĝ(q) of θ̂_d(0)), or is the
+/// scenario's own controller plus the residual; nothing of the true plant or camera.
+#[derive(Clone)]
+pub struct ExternalDrive {
+    mode: DriveMode,
+    /// The command the next updates use (N·m, or rad/s for [`DriveMode::JointVelocity`]).
+    command: Arc<Mutex<Vec<f64>>>,
+    /// The prior whose gravity the gravity-compensated and velocity drives use.
+    prior: Arc<ControllerPrior>,
+    /// K_v of the velocity drive (N·m per rad/s, one per joint).
+    velocity_gain: Vec<f64>,
+    /// The scenario's own controller of the residual drive.
+    inner: Option<Box<dyn Controller>>,
+    name: String,
+}
+
+impl ExternalDrive {
+    /// A drive of `mode` holding `command` (one value per joint); `inner` is the scenario's
+    /// controller (used by [`DriveMode::Residual`] only), `velocity_gain` K_v (used by
+    /// [`DriveMode::JointVelocity`] only).
+    pub fn new(
+        mode: DriveMode,
+        command: Arc<Mutex<Vec<f64>>>,
+        prior: Arc<ControllerPrior>,
+        velocity_gain: Vec<f64>,
+        inner: Box<dyn Controller>,
+    ) -> Self {
+        let name = match mode {
+            DriveMode::Torque => "external torque".to_string(),
+            DriveMode::GravityCompensated => "external torque + prior gravity".to_string(),
+            DriveMode::JointVelocity => "external joint velocity (prior gravity + K_v)".to_string(),
+            DriveMode::Residual => format!("{} + external residual", inner.name()),
+        };
+        Self {
+            mode,
+            command,
+            prior,
+            velocity_gain,
+            inner: (mode == DriveMode::Residual).then_some(inner),
+            name,
+        }
+    }
+
+    fn bad(&self, reason: String) -> ControlError {
+        ControlError::BadInput {
+            controller: self.name.clone(),
+            reason,
+        }
+    }
+
+    /// ĝ(q) of the prior.
+    fn gravity(&self, q: &[f64]) -> Result<nalgebra::DVector<f64>, ControlError> {
+        self.prior
+            .gravity(q)
+            .map_err(|e| self.bad(format!("prior gravity: {e:#}")))
+    }
+}
+
+impl Controller for ExternalDrive {
     fn name(&self) -> &str {
-        "external torque"
+        &self.name
     }
 
     fn update(&mut self, input: &RustInput<'_>) -> Result<ControlOutput, ControlError> {
-        let tau = self
-            .tau
+        let u = self
+            .command
             .lock()
-            .map_err(|_| ControlError::BadInput {
-                controller: "external torque".into(),
-                reason: "the torque's lock is poisoned".into(),
-            })?
+            .map_err(|_| self.bad("the command's lock is poisoned".into()))?
             .clone();
-        if tau.len() != input.q.len() {
-            return Err(ControlError::BadInput {
-                controller: "external torque".into(),
-                reason: format!("{} torques for {} joints", tau.len(), input.q.len()),
-            });
+        if u.len() != input.q.len() {
+            return Err(self.bad(format!("{} commands for {} joints", u.len(), input.q.len())));
         }
-        Ok(ControlOutput {
-            tau,
-            warnings: Vec::new(),
-        })
+        // Non-finite commands go on as they are: the watchdog refuses the torque.
+        let (tau, warnings) = match self.mode {
+            DriveMode::Torque => (u, Vec::new()),
+            DriveMode::GravityCompensated => {
+                let g = self.gravity(input.q)?;
+                (g.iter().zip(&u).map(|(g, u)| g + u).collect(), Vec::new())
+            }
+            DriveMode::JointVelocity => {
+                let g = self.gravity(input.q)?;
+                let tau = (0..u.len())
+                    .map(|j| g[j] + self.velocity_gain[j] * (u[j] - input.dq[j]))
+                    .collect();
+                (tau, Vec::new())
+            }
+            DriveMode::Residual => {
+                let inner = self
+                    .inner
+                    .as_mut()
+                    .expect("the residual drive holds the scenario's controller");
+                let out = inner.update(input)?;
+                let tau = out.tau.iter().zip(&u).map(|(t, u)| t + u).collect();
+                (tau, out.warnings)
+            }
+        };
+        Ok(ControlOutput { tau, warnings })
     }
 
     fn telemetry(&self) -> Telemetry {
-        Telemetry::default()
+        self.inner
+            .as_ref()
+            .map_or_else(Telemetry::default, |c| c.telemetry())
+    }
+
+    fn estimates(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        self.inner
+            .as_ref()
+            .map_or_else(|| (Vec::new(), Vec::new(), Vec::new()), |c| c.estimates())
+    }
+
+    fn lyapunov(&self, truth: &vs_control::LyapunovTruth<'_>) -> Option<f64> {
+        self.inner.as_ref().and_then(|c| c.lyapunov(truth))
+    }
+
+    fn image_jacobian(&self) -> Option<nalgebra::DMatrix<f64>> {
+        self.inner.as_ref().and_then(|c| c.image_jacobian())
     }
 }
 

@@ -9,6 +9,12 @@
 //!   ([`controller::ControlInput`]) and, at construction, the controller's prior
 //!   ([`controller::Kinematics`]: the kinematic model, the prior rig's image Jacobian, the
 //!   dynamics prior's gravity);
+//! - [`controller::ExternalDrive`]: a command held from outside (the Gymnasium environment's
+//!   action) made a torque in Rust at each update: the torque itself, the torque on the prior's
+//!   gravity, a joint-velocity loop on the prior's model at the physics rate, or a residual on
+//!   the scenario's own controller;
+//! - [`camera_image::FrameRenderer`]: the true camera's rendered image of the current state
+//!   (`Simulation.camera_image`), resized by the `image` crate;
 //! - [`benchmark::Benchmark`]: a benchmark suite's tasks, scored with a Rust controller file in
 //!   parallel or with a Python controller, by the CLI's scoring code;
 //! - [`sweep::SweepPlan`]: `testbed sweep`'s specification, prepared by the testbed's own code,
@@ -21,6 +27,7 @@
 use pyo3::prelude::*;
 
 pub mod benchmark;
+pub mod camera_image;
 pub mod controller;
 pub mod overrides;
 pub mod sim;

@@ -1,12 +1,15 @@
 //! `ibuvs.Simulation`: one run of a scenario driven from Python, made as the CLI makes its runs
 //! ([`testbed::run::CliRun::options`], [`testbed::run::simulation`]), with the controller
-//! optionally replaced by a Python one or by a held external torque.
+//! optionally replaced by a Python one or by a command held from outside ([`ExternalDrive`]: a
+//! torque, a torque on the prior's gravity, a joint velocity, a residual on the scenario's
+//! controller), and the true camera's rendered image of the current state
+//! ([`Simulation::camera_image`]).
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
-use numpy::PyArray1;
+use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use testbed::run::{CliRun, RerunMode};
@@ -14,8 +17,10 @@ use testbed::{Models, StepStatus, Summary};
 use vs_control::Controller;
 use vs_scenario::LoadedScenario;
 
+use crate::camera_image::FrameRenderer;
 use crate::controller::{
-    HeldTorque, Kinematics, PyController, array1, matrix_array, pixels_array, points_array, vec_of,
+    DEFAULT_VELOCITY_GAIN, DriveMode, ExternalDrive, Kinematics, PyController, array1,
+    matrix_array, pixels_array, points_array, vec_of,
 };
 use crate::overrides::{self, Override};
 use crate::trace::TraceBuffer;
@@ -30,8 +35,15 @@ enum Drive {
     Scenario,
     /// A Python object's `update` (or a factory called with the `Kinematics`).
     Python(Py<PyAny>),
-    /// [`HeldTorque`], set by `set_torque`.
-    External(Arc<Mutex<Vec<f64>>>),
+    /// [`ExternalDrive`]: its mode, the command set by `set_command` / `set_torque`, K_v.
+    External {
+        /// What the command means.
+        mode: DriveMode,
+        /// The held command.
+        command: Arc<Mutex<Vec<f64>>>,
+        /// K_v of the joint-velocity drive.
+        velocity_gain: Vec<f64>,
+    },
 }
 
 /// A run of a scenario (see the Python stub `ibuvs/_ibuvs.pyi` for the whole API).
@@ -47,6 +59,8 @@ pub struct Simulation {
     /// The summary with the observers' additions, once the run has ended.
     finished: Option<Summary>,
     controller_obj: Option<Py<PyAny>>,
+    /// The true camera's renderer of [`Simulation::camera_image`], made on its first call.
+    renderer: Option<FrameRenderer>,
 }
 
 fn status_name(s: StepStatus) -> &'static str {
@@ -72,7 +86,17 @@ impl Simulation {
         let mut obj = None;
         let controller: Box<dyn Controller> = match drive {
             Drive::Scenario => models.controller(),
-            Drive::External(tau) => Box::new(HeldTorque { tau: tau.clone() }),
+            Drive::External {
+                mode,
+                command,
+                velocity_gain,
+            } => Box::new(ExternalDrive::new(
+                *mode,
+                command.clone(),
+                Arc::new(models.prior.clone()),
+                velocity_gain.clone(),
+                models.controller(),
+            )),
             Drive::Python(c) => {
                 let c = c.bind(py);
                 // An object with `update` is the controller; a class or anything else callable
@@ -139,12 +163,94 @@ impl Simulation {
     fn current_summary(&self) -> Summary {
         self.finished.clone().unwrap_or_else(|| self.sim.summary())
     }
+
+    /// The held command of an external drive, set to `values` (one per joint).
+    fn hold(&self, what: &str, values: &Bound<'_, PyAny>) -> PyResult<()> {
+        let Drive::External { command, .. } = &self.drive else {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(format!(
+                "{what}: only for a Simulation made with controller=\"external\""
+            )));
+        };
+        let u = vec_of(values)?;
+        let mut h = command
+            .lock()
+            .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("poisoned command lock"))?;
+        if u.len() != h.len() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "{what}: {} values for {} joints",
+                u.len(),
+                h.len()
+            )));
+        }
+        *h = u;
+        Ok(())
+    }
+}
+
+/// The drive of `controller` (and `external`, `velocity_gain`, which only an external one
+/// takes), for a scenario of `n` joints.
+fn drive_of(
+    controller: Option<&Bound<'_, PyAny>>,
+    external: Option<&str>,
+    velocity_gain: Option<Vec<f64>>,
+    n: usize,
+) -> PyResult<Drive> {
+    let value_err = |m: String| pyo3::exceptions::PyValueError::new_err(m);
+    let is_external = controller
+        .and_then(|c| c.extract::<String>().ok())
+        .is_some_and(|s| s == "external");
+    if !is_external && (external.is_some() || velocity_gain.is_some()) {
+        return Err(value_err(
+            "external and velocity_gain: only with controller=\"external\"".into(),
+        ));
+    }
+    let Some(c) = controller else {
+        return Ok(Drive::Scenario);
+    };
+    match c.extract::<String>() {
+        Ok(s) if s == "scenario" => Ok(Drive::Scenario),
+        Ok(s) if s == "external" => {
+            let name = external.unwrap_or("torque");
+            let mode = DriveMode::parse(name).ok_or_else(|| {
+                value_err(format!("external `{name}`: one of {:?}", DriveMode::NAMES))
+            })?;
+            if velocity_gain.is_some() && mode != DriveMode::JointVelocity {
+                return Err(value_err(
+                    "velocity_gain: only with external=\"joint_velocity\"".into(),
+                ));
+            }
+            let velocity_gain = match velocity_gain {
+                Some(k) if k.len() == n && k.iter().all(|k| k.is_finite() && *k >= 0.0) => k,
+                Some(k) => {
+                    return Err(value_err(format!(
+                        "velocity_gain: {n} finite gains ≥ 0 (N·m per rad/s), got {k:?}"
+                    )));
+                }
+                None if n == DEFAULT_VELOCITY_GAIN.len() => DEFAULT_VELOCITY_GAIN.to_vec(),
+                None if mode == DriveMode::JointVelocity => {
+                    return Err(value_err(format!(
+                        "velocity_gain: the default is for 6 joints; give {n} gains"
+                    )));
+                }
+                None => vec![0.0; n],
+            };
+            Ok(Drive::External {
+                mode,
+                command: Arc::new(Mutex::new(vec![0.0; n])),
+                velocity_gain,
+            })
+        }
+        Ok(s) => Err(value_err(format!(
+            "controller `{s}`: the strings are \"scenario\" and \"external\"; else give an object with update(inp) -> tau"
+        ))),
+        Err(_) => Ok(Drive::Python(c.clone().unbind())),
+    }
 }
 
 #[pymethods]
 impl Simulation {
     #[new]
-    #[pyo3(signature = (scenario, overrides=None, rerun="none", rrd=None, connect_url=None, controller=None, trace_every=None, seed=None))]
+    #[pyo3(signature = (scenario, overrides=None, rerun="none", rrd=None, connect_url=None, controller=None, trace_every=None, seed=None, external=None, velocity_gain=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn py_new(
         py: Python<'_>,
@@ -156,6 +262,8 @@ impl Simulation {
         controller: Option<&Bound<'_, PyAny>>,
         trace_every: Option<usize>,
         seed: Option<u64>,
+        external: Option<&str>,
+        velocity_gain: Option<Vec<f64>>,
     ) -> PyResult<Self> {
         let ov: Vec<Override> = overrides::parse(overrides)?;
         let root = testbed::repo_root();
@@ -177,22 +285,23 @@ impl Simulation {
                 std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
             ),
         };
-        let drive = match controller {
-            None => Drive::Scenario,
-            Some(c) => match c.extract::<String>() {
-                Ok(s) if s == "scenario" => Drive::Scenario,
-                Ok(s) if s == "external" => {
-                    let n = loaded.scenario.robot.initial_q.len();
-                    Drive::External(Arc::new(Mutex::new(vec![0.0; n])))
-                }
-                Ok(s) => {
-                    return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                        "controller `{s}`: the strings are \"scenario\" and \"external\"; else give an object with update(inp) -> tau"
-                    )));
-                }
-                Err(_) => Drive::Python(c.clone().unbind()),
-            },
-        };
+        let n = loaded.scenario.robot.initial_q.len();
+        let drive = drive_of(controller, external, velocity_gain, n)?;
+        if let Drive::External { mode, .. } = &drive
+            && mode.at_physics_rate()
+        {
+            // The base's low-level loop runs at every physics step: the control slot's rate
+            // becomes the physics rate (the scenario's controller is not used by this drive).
+            let sc = &mut loaded.scenario;
+            if sc.sensor.continuous {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "external=\"{}\" runs at the physics rate, and a continuous camera (sensor.continuous) observes at the control rate: not supported",
+                    mode.name()
+                )));
+            }
+            sc.controller.rate_hz = 1.0 / sc.plant.dt;
+            sc.controller.update_on = vs_scenario::UpdateOn::Clock;
+        }
         let models = Models::build(&loaded).map_err(to_py_err)?;
         let kinematics = Py::new(py, Kinematics::new(models.prior.clone()))?;
         let (sim, controller_obj) =
@@ -207,6 +316,7 @@ impl Simulation {
             sim,
             finished: None,
             controller_obj,
+            renderer: None,
         })
     }
 
@@ -224,10 +334,10 @@ impl Simulation {
                 obj.call_method0("reset")?;
             }
         }
-        if let Drive::External(tau) = &self.drive
-            && let Ok(mut t) = tau.lock()
+        if let Drive::External { command, .. } = &self.drive
+            && let Ok(mut u) = command.lock()
         {
-            t.iter_mut().for_each(|x| *x = 0.0);
+            u.iter_mut().for_each(|x| *x = 0.0);
         }
         let models = Models::build(&self.loaded).map_err(to_py_err)?;
         let (sim, obj) = Self::build(
@@ -284,28 +394,83 @@ impl Simulation {
         self.current_summary().render()
     }
 
-    /// Sets the held torque (N·m) of a simulation made with `controller="external"`: the
-    /// controller's updates return it from the next one on (the watchdog and the effort clamp
-    /// apply as to any controller's).
+    /// Sets the held torque (N·m) of a simulation made with `controller="external"` whose
+    /// command is a torque (`external` "torque", "gravity_compensated", "residual"): the drive
+    /// uses it from the next control update on (the watchdog and the effort clamp apply as to
+    /// any controller's).
     fn set_torque(&mut self, tau: &Bound<'_, PyAny>) -> PyResult<()> {
-        let Drive::External(held) = &self.drive else {
-            return Err(pyo3::exceptions::PyRuntimeError::new_err(
-                "set_torque: only for a Simulation made with controller=\"external\"",
-            ));
-        };
-        let tau = vec_of(tau)?;
-        let mut h = held
-            .lock()
-            .map_err(|_| pyo3::exceptions::PyRuntimeError::new_err("poisoned torque lock"))?;
-        if tau.len() != h.len() {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                "set_torque: {} torques for {} joints",
-                tau.len(),
-                h.len()
+        if let Drive::External { mode, .. } = &self.drive
+            && !mode.command_is_torque()
+        {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(format!(
+                "set_torque: the command of external=\"{}\" is a joint velocity: set_command",
+                mode.name()
             )));
         }
-        *h = tau;
-        Ok(())
+        self.hold("set_torque", tau)
+    }
+
+    /// Sets the held command of a simulation made with `controller="external"`, one value per
+    /// joint: N·m for the torque drives, rad/s for "joint_velocity".
+    fn set_command(&mut self, command: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.hold("set_command", command)
+    }
+
+    /// The external drive's mode ("torque", "gravity_compensated", "joint_velocity",
+    /// "residual"), `None` for another controller.
+    #[getter]
+    fn external(&self) -> Option<&'static str> {
+        match &self.drive {
+            Drive::External { mode, .. } => Some(mode.name()),
+            _ => None,
+        }
+    }
+
+    /// K_v of the joint-velocity drive (N·m per rad/s), `None` for another controller.
+    #[getter]
+    fn velocity_gain(&self) -> Option<Vec<f64>> {
+        match &self.drive {
+            Drive::External {
+                mode: DriveMode::JointVelocity,
+                velocity_gain,
+                ..
+            } => Some(velocity_gain.clone()),
+            _ => None,
+        }
+    }
+
+    /// The TRUE camera's image of the current state, uint8 `height × width × 3`: what vs-render
+    /// draws of the board, its squares and the link capsules at the plant's q (the scenario's
+    /// `[sensor.render]` settings for a rendered sensor, the renderer's defaults otherwise; the
+    /// image noise, if any, drawn from a stream of the scenario seed and the step). Resized
+    /// from the camera's resolution to `width × height` when given (one of the two: the other
+    /// keeps the aspect ratio) by the `image` crate (triangle filter). `mark_features`: a
+    /// ring in each feature's colour at y_d and a white cross at each measured pixel.
+    #[pyo3(signature = (width=None, height=None, mark_features=false))]
+    fn camera_image<'py>(
+        &mut self,
+        py: Python<'py>,
+        width: Option<u32>,
+        height: Option<u32>,
+        mark_features: bool,
+    ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        if self.renderer.is_none() {
+            self.renderer = Some(FrameRenderer::new(self.sim.models()).map_err(to_py_err)?);
+        }
+        let r = self.renderer.as_ref().expect("made above");
+        let st = self.sim.state();
+        let marks = mark_features.then_some((&st.signals.desired.y[..], &st.signals.pixels[..]));
+        let image = r
+            .render(
+                self.sim.models(),
+                &st.plant.q(),
+                (self.loaded.scenario.seed, st.step),
+                (width, height),
+                marks,
+            )
+            .map_err(to_py_err)?;
+        let (w, h) = image.dimensions();
+        numpy::PyArray1::from_vec(py, image.into_raw()).reshape([h as usize, w as usize, 3])
     }
 
     /// The state at the current step as NumPy arrays (see the stub for the keys): q, q̇ of the

@@ -8,6 +8,7 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+ImageArray = npt.NDArray[np.uint8]
 
 #: The paper's convergence threshold: average pixel error of the four features below 10 px.
 CONVERGENCE_PX: float
@@ -111,6 +112,9 @@ class RustController:
 
 Status = Literal["running", "finished", "stopped"]
 
+#: What the command of ``controller="external"`` means (``Simulation(external=...)``).
+ExternalDrive = Literal["torque", "gravity_compensated", "joint_velocity", "residual"]
+
 class Simulation:
     """One run of a scenario, made as the CLI makes it.
 
@@ -123,11 +127,29 @@ class Simulation:
         rerun: ``"spawn"``, ``"connect"``, ``"save"`` or ``"none"`` (the CLI's ``--rerun``).
         rrd: the ``.rrd`` of ``"save"`` and the fallback (default ``out/NAME.rrd``).
         connect_url: the viewer of ``"connect"`` (default the CLI's).
-        controller: ``None`` / ``"scenario"``: the scenario's own; ``"external"``: a held torque
-            set by :meth:`set_torque`; an object with ``update(inp) -> tau``; or a callable taking
-            the :class:`Kinematics` and returning one (called again at each reset).
+        controller: ``None`` / ``"scenario"``: the scenario's own; ``"external"``: a command
+            held from outside (:meth:`set_command`, :meth:`set_torque`) and made a torque in Rust
+            at each control update as ``external`` says; an object with ``update(inp) -> tau``;
+            or a callable taking the :class:`Kinematics` and returning one (called again at each
+            reset).
         trace_every: keep the CSV trace in memory, one row every N physics steps (:meth:`trace`).
         seed: the scenario seed (camera noise, frame drops), instead of the file's.
+        external: the drive of ``controller="external"`` (default ``"torque"``); u the held
+            command, ĝ(q) the gravity of the dynamics prior θ̂_d(0) (:meth:`Kinematics.prior_gravity`,
+            never the plant's), q, q̇ the encoders:
+
+            - ``"torque"``: τ = u (N·m);
+            - ``"gravity_compensated"``: τ = ĝ(q) + u (N·m), at every physics step (the
+              scenario's control rate becomes the physics rate), as the MICO's base in torque
+              mode;
+            - ``"joint_velocity"``: τ = ĝ(q) + K_v (u − q̇), u in rad/s, at every physics step;
+            - ``"residual"``: τ = τ_c + u (N·m), τ_c the scenario's own controller at its own rate
+              (its telemetry, estimates and watchdog checks as in the scenario's run; u = 0 gives
+              the scenario's run bit for bit).
+
+            The command starts at 0 and is set to 0 again by :meth:`reset`.
+        velocity_gain: K_v of ``"joint_velocity"`` (N·m per rad/s, one per joint; default
+            40, 40, 40, 10, 10, 10 for a 6-joint arm).
     """
 
     def __init__(
@@ -140,6 +162,8 @@ class Simulation:
         controller: Controller | Callable[[Kinematics], Controller] | str | None = None,
         trace_every: int | None = None,
         seed: int | None = None,
+        external: ExternalDrive | None = None,
+        velocity_gain: npt.ArrayLike | None = None,
     ) -> None: ...
     def reset(self, seed: int | None = None) -> None:
         """Back to t = 0 (a new world; a Python controller's ``reset()`` is called if it has one)."""
@@ -152,7 +176,29 @@ class Simulation:
     def render_summary(self) -> str:
         """The summary as the CLI prints it."""
     def set_torque(self, tau: npt.ArrayLike) -> None:
-        """The held torque (N·m) of ``controller="external"``, from the next control update on."""
+        """The held torque (N·m) of ``controller="external"`` with a torque command (``external``
+        ``"torque"``, ``"gravity_compensated"``, ``"residual"``), from the next control update on;
+        ``RuntimeError`` for ``"joint_velocity"`` or another controller."""
+    def set_command(self, command: npt.ArrayLike) -> None:
+        """The held command of ``controller="external"``, n values: N·m, or rad/s for
+        ``"joint_velocity"``; from the next control update on."""
+    @property
+    def external(self) -> ExternalDrive | None:
+        """The external drive, ``None`` for another controller."""
+    @property
+    def velocity_gain(self) -> list[float] | None:
+        """K_v of ``external="joint_velocity"`` (N·m per rad/s), else ``None``."""
+    def camera_image(
+        self, width: int | None = None, height: int | None = None, mark_features: bool = False
+    ) -> ImageArray:
+        """The TRUE camera's image of the current state, uint8 (height, width, 3): vs-render's
+        drawing of the board, its squares and the link capsules at the plant's q (the scenario's
+        ``[sensor.render]`` settings for a rendered sensor, the renderer's defaults otherwise;
+        image noise, if any, from the scenario seed and the step: the same state gives the same
+        image). Resized from the camera's resolution by the ``image`` crate (triangle filter)
+        when ``width`` / ``height`` are given (one of them: the aspect ratio kept).
+        ``mark_features``: a ring in each feature's colour at y_d and a white cross at each
+        measured (held) pixel."""
     def state(self) -> dict[str, Any]:
         """The current step: ``t``, ``step``, ``q``, ``dq`` (the plant's now, n), ``tau`` (held, after
         the clamp), ``pixels`` (measured, nf × 2, NaN hidden), ``visible`` (nf), ``pixel_time``,

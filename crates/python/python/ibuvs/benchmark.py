@@ -9,8 +9,8 @@ tasks and the same metrics as the CLI:
   ``reset()`` when it has one) or a callable taking the task's :class:`ibuvs.Kinematics` and
   returning one (a fresh controller per task), run one task at a time;
 - a Gymnasium policy through :class:`PolicyController`: the policy sees the observation
-  :class:`ibuvs.gym.IbuvsEnv` would give at each camera frame and its action (a torque) is held
-  between frames, as the environment holds it.
+  :class:`ibuvs.gym.IbuvsEnv` would give at each camera frame and its action (a torque, or a
+  normalised torque) is held between frames, as the environment holds it.
 
 A Rust controller wrapped in Python (``Benchmark.rust_controller(i, name)`` returns the
 :class:`ibuvs.RustController` the Rust run uses on task ``i``) scores the same per-task figures as
@@ -47,9 +47,15 @@ class BenchmarkResult:
 
 class PolicyController:
     """A Gymnasium policy as a controller: at each new camera frame the policy gets the
-    observation ``env`` would return and its action (a joint torque, clipped to the effort
-    limits) is held until the next frame, as :class:`ibuvs.gym.IbuvsEnv` holds it over its frame
-    skip.
+    observation ``env`` would return and its action is held until the next frame, as
+    :class:`ibuvs.gym.IbuvsEnv` holds it over its frame skip; the action becomes a torque as the
+    environment's ``action_mode`` says (clipped to the Box; ``"normalized"``: × the effort
+    limits, ``"torque"``: itself).
+
+    Only the environment's torque modes (``"normalized"``, ``"torque"``) and its ``"state"``
+    observation are supported here: the other action modes are drives in Rust
+    (``Simulation(external=...)``) and the image observation needs the simulation's renderer,
+    neither of which a Python controller of a benchmark task has.
 
     Args:
         policy: ``policy(observation) -> action``, e.g. ``lambda obs: model.predict(obs,
@@ -60,6 +66,15 @@ class PolicyController:
     def __init__(self, policy: Callable[[dict[str, np.ndarray]], Any], env: Any) -> None:
         self.policy = policy
         self.env = env.unwrapped if hasattr(env, "unwrapped") else env
+        mode = getattr(self.env, "action_mode", "torque")
+        if mode not in ("normalized", "torque"):
+            raise ValueError(
+                f"PolicyController: action_mode {mode!r} is a drive in Rust; a benchmark's Python "
+                "controller takes the torque modes 'normalized' and 'torque'"
+            )
+        obs_mode = getattr(self.env, "observation_mode", "state")
+        if obs_mode != "state":
+            raise ValueError(f"PolicyController: observation_mode {obs_mode!r}; only 'state' is supported")
         self.name = "policy"
         self._tau: np.ndarray | None = None
 
@@ -77,8 +92,8 @@ class PolicyController:
                 "q": inp.q,
                 "dq": inp.dq,
             }
-            action = np.asarray(self.policy(self.env._observation(st)), dtype=np.float64)
-            self._tau = np.clip(action.reshape(-1), -self.env.effort, self.env.effort)
+            action = np.asarray(self.policy(self.env.state_observation(st)), dtype=np.float64)
+            self._tau, _ = self.env.command_of(action)
         return self._tau
 
 
