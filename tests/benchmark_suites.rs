@@ -205,3 +205,34 @@ fn a_task_scores_the_same_twice_and_a_failure_names_its_reason() {
     assert!(s.metrics.final_error_px > suite.file.suite.threshold_px);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn an_exported_task_reruns_the_benchmarks_run() {
+    let suite = Suite::load("smoke", &root()).unwrap();
+    let tasks = suite.tasks(Some(3)).unwrap();
+    let c = Contender::load("broyden", &root()).unwrap();
+    let dir = std::env::temp_dir().join(format!("ibuvs_export_{}", std::process::id()));
+    let paths = c.export(&suite, &tasks, &dir).unwrap();
+    let scored = score_task(
+        &suite,
+        &tasks[2],
+        &c,
+        None,
+        Arc::new(AtomicBool::new(false)),
+    );
+    // The file as a user runs it: loaded, compiled, run to its end.
+    let models = testbed::Models::load(paths[2].to_str().unwrap(), &root()).unwrap();
+    let mut sim = testbed::Simulation::new(models, testbed::SimOptions::default()).unwrap();
+    sim.run_to_end().unwrap();
+    let s = sim.summary();
+    assert_eq!(s.controller, "IBVS-Broyden");
+    assert_eq!(
+        s.final_error_px.to_bits(),
+        scored.metrics.final_error_px.to_bits()
+    );
+    assert_eq!(
+        s.rms_error_px.to_bits(),
+        scored.metrics.rms_error_px.to_bits()
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -75,9 +75,12 @@ def test_a_gymnasium_policy_is_scored_and_a_bad_controller_is_refused():
 
 
 def test_ray_gives_the_rows_of_the_rust_run():
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     rust = benchmark("smoke", "ibuvs_f", tasks=4, threads=2)
-    ray_res = benchmark("smoke", "ibuvs_f", tasks=4, backend="ray", chunk=2)
+    try:
+        ray_res = benchmark("smoke", "ibuvs_f", tasks=4, backend="ray", chunk=2)
+    finally:
+        ray.shutdown()  # the other tests start their own
     assert [r["task"] for r in ray_res.rows] == [0, 1, 2, 3]
     assert [figures(r) for r in ray_res.rows] == [figures(r) for r in rust.rows]
     assert ray_res.report["overall"]["successes"] == rust.report["overall"]["successes"]

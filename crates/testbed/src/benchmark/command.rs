@@ -36,7 +36,8 @@ pub struct BenchmarkArgs {
     /// One CSV of every scored task (every run's rows).
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
-    /// Write every task as a scenario file under DIR/SUITE/ (rerun one with `--scenario`).
+    /// Write every task, with each controller applied, as a scenario file under
+    /// DIR/SUITE/CONTROLLER/ (`testbed --scenario FILE` reruns that task's run).
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
     /// Only draw (and export or lock) the tasks; run nothing.
@@ -186,9 +187,18 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
             continue;
         }
         if let Some(dir) = &args.export {
-            let dir = dir.join(suite.name());
-            let paths = suite.export(&tasks, &dir)?;
-            eprintln!("exported {} tasks to {}", paths.len(), dir.display());
+            for c in contenders(args, &suite, root) {
+                let contender = Contender::load(&c, root)?;
+                let dir = dir.join(suite.name()).join(c.replace(['/', '.'], "_"));
+                let paths = contender.export(&suite, &tasks, &dir)?;
+                eprintln!(
+                    "exported {} tasks with {} to {} (`testbed --scenario {}` reruns one)",
+                    paths.len(),
+                    contender.name,
+                    dir.display(),
+                    dir.join("task_0000.toml").display()
+                );
+            }
         }
         if args.no_run {
             continue;
@@ -246,6 +256,9 @@ fn finish(
     let board = leaderboard_markdown(reports);
     write(&args.out.join("leaderboard.md"), &board)?;
     write(&args.out.join("report.html"), &html(reports, command))?;
+    for (stem, svg) in super::report::charts(reports) {
+        write(&args.out.join(format!("{stem}.svg")), &svg)?;
+    }
     if let Some(p) = &args.csv {
         let mut text = format!("{}\n", super::CSV_HEADER);
         for (s, v, r) in all_rows {
@@ -254,7 +267,7 @@ fn finish(
         write(p, &text)?;
     }
     eprintln!(
-        "wrote {}/leaderboard.md, report.html and a CSV and JSON per run",
+        "wrote {}/leaderboard.md, report.html, the charts (SUITE_FACTOR.svg) and a CSV and JSON per run",
         args.out.display()
     );
     if let Some(readme) = &args.readme {

@@ -123,6 +123,35 @@ impl Contender {
         names
     }
 
+    /// Writes every task with this controller applied as a scenario file under `dir` (created):
+    /// `testbed --scenario DIR/task_NNNN.toml` reruns the benchmark's run of that task (the same
+    /// plant, sensor, controller and seed), in the viewer if wanted. Returns the paths.
+    pub fn export(
+        &self,
+        suite: &super::Suite,
+        tasks: &[super::Task],
+        dir: &Path,
+    ) -> Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let note = format!(
+            "# The controller is benchmarks/controllers/{}'s (`{}`), applied as `testbed benchmark` applies it.\n",
+            self.path
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            self.name
+        );
+        tasks
+            .iter()
+            .map(|t| {
+                let applied = self.apply(&t.scenario)?;
+                let path = dir.join(t.file_name());
+                std::fs::write(&path, t.text_of(suite, &applied.scenario, &note)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                Ok(path)
+            })
+            .collect()
+    }
+
     /// The task with this controller: rate, trigger and scheme replaced (the set-up's overrides
     /// merged), the scheme's `name` set to the contender's when the scheme has one.
     pub fn apply(&self, task: &LoadedScenario) -> Result<LoadedScenario> {

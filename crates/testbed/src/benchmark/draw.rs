@@ -70,7 +70,18 @@ impl Task {
     /// scenario (every number of it either the base scenario's, whose file says why, or drawn
     /// as the header says).
     pub fn scenario_text(&self, suite: &Suite) -> Result<String> {
-        let body = toml::to_string(&self.scenario.scenario)
+        self.text_of(suite, &self.scenario.scenario, "")
+    }
+
+    /// [`Self::scenario_text`] of `scenario` (the task with a contender applied), `note` after
+    /// the header.
+    pub(super) fn text_of(
+        &self,
+        suite: &Suite,
+        scenario: &vs_scenario::Scenario,
+        note: &str,
+    ) -> Result<String> {
+        let body = toml::to_string(scenario)
             .map_err(|e| anyhow!("task {}: cannot serialise: {e}", self.index))?;
         let f = &self.factors;
         let s = &suite.file.suite;
@@ -81,7 +92,7 @@ impl Task {
              # image), true camera pose, controller.prior, sensor, faults and obstacles are drawn from\n\
              # the distributions of the suite file (calibration level {:.3}, noise {} px, latency {} frames,\n\
              # drops {:.3}, payload {} kg, occluder {}); every other number is the base scenario's.\n\
-             # Success: average true error below {} px by {} s and staying below to {} s.\n\n{body}",
+             # Success: average true error below {} px by {} s and staying below to {} s.\n{note}\n{body}",
             self.index,
             s.name,
             s.version,

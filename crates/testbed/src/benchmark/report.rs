@@ -312,13 +312,15 @@ pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0.0f64..1.0);
+            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0.0f64..1.02);
         let Ok(mut chart) = chart else {
             return svg_fallback(title);
         };
         let label_of = labels.clone();
         let _ = chart
             .configure_mesh()
+            .disable_x_mesh()
+            .light_line_style(WHITE)
             .x_labels(n)
             .x_label_formatter(&|x| {
                 let i = x.round();
@@ -366,6 +368,7 @@ pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String
         }
         let _ = chart
             .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
             .draw();
@@ -378,6 +381,28 @@ fn svg_fallback(title: &str) -> String {
     format!(
         "<svg xmlns='http://www.w3.org/2000/svg' width='720' height='40'><text x='10' y='25'>{title}: no data</text></svg>"
     )
+}
+
+/// The plotted factors and what they are.
+pub const CHARTS: [(&str, &str); 3] = [
+    ("noise_px", "pixel noise σ (px)"),
+    ("calibration_level", "calibration error level"),
+    ("setup", "set-up"),
+];
+
+/// Every chart of [`html`] as `(file stem, SVG)`: `SUITE_FACTOR`.
+pub fn charts(reports: &[SuiteReport]) -> Vec<(String, String)> {
+    let mut suites: Vec<&str> = reports.iter().map(|r| r.suite.as_str()).collect();
+    suites.dedup();
+    let mut out = Vec::new();
+    for suite in suites {
+        let rs: Vec<&SuiteReport> = reports.iter().filter(|r| r.suite == suite).collect();
+        for (factor, what) in CHARTS {
+            let title = format!("{suite}: success rate against {what}");
+            out.push((format!("{suite}_{factor}"), rate_chart(&rs, factor, &title)));
+        }
+    }
+    out
 }
 
 /// An HTML page: the leaderboard table and the plots of success rate against noise,
@@ -394,11 +419,7 @@ pub fn html(reports: &[SuiteReport], command: &str) -> String {
     for suite in suites {
         let rs: Vec<&SuiteReport> = reports.iter().filter(|r| r.suite == suite).collect();
         let _ = writeln!(body, "<h2>Suite <code>{suite}</code></h2>");
-        for (factor, what) in [
-            ("noise_px", "pixel noise σ (px)"),
-            ("calibration_level", "calibration error level"),
-            ("setup", "set-up"),
-        ] {
+        for (factor, what) in CHARTS {
             let _ = writeln!(
                 body,
                 "<div>{}</div>",
