@@ -6,9 +6,8 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
 use testbed::{Models, RunOptions, RunResult, run};
-use vs_scenario::{LoadedScenario, MountingKind, SchemeSpec, UpdateOn};
+use vs_scenario::{LoadedScenario, SchemeSpec};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -20,40 +19,12 @@ fn controller_file(name: &str) -> toml::Table {
     toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
 }
 
-/// `over` merged into `base`, tables recursively.
-fn merge(base: &mut toml::Table, over: &toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            _ => {
-                base.insert(k.clone(), v.clone());
-            }
-        }
-    }
-}
-
-/// The benchmark's controller file applied to a task: its `[controller]` replaces rate_hz,
-/// update_on and the scheme (with `[eye_in_hand.scheme]` merged over it for an eye-in-hand
-/// task); the task's `[controller.prior]` stays.
-fn apply(loaded: &mut LoadedScenario, file: &toml::Table) {
-    let ctl = file["controller"].as_table().unwrap();
-    let mut scheme = ctl["scheme"].as_table().unwrap().clone();
-    if loaded.scenario.mounting.kind == MountingKind::EyeInHand
-        && let Some(over) = file.get("eye_in_hand").and_then(|e| e.get("scheme"))
-    {
-        merge(&mut scheme, over.as_table().unwrap());
-    }
-    let c = &mut loaded.scenario.controller;
-    c.rate_hz = ctl["rate_hz"].as_float().unwrap();
-    c.update_on = match ctl.get("update_on") {
-        Some(v) => UpdateOn::deserialize(v.clone()).unwrap(),
-        None => UpdateOn::Clock,
-    };
-    let kind = scheme.remove("kind").unwrap().as_str().unwrap().to_owned();
-    c.scheme = SchemeSpec {
-        kind,
-        params: scheme,
-    };
+/// The benchmark's controller file `name` applied to a task as the runner applies it
+/// ([`testbed::benchmark::Contender::apply`]: its `[controller]` replaces rate_hz, update_on and
+/// the scheme, `[eye_in_hand.scheme]` merged for an eye-in-hand task; the task keeps its prior).
+fn apply(loaded: &mut LoadedScenario, name: &str) {
+    let c = testbed::benchmark::Contender::load(name, &root()).unwrap();
+    *loaded = c.apply(loaded).unwrap();
 }
 
 /// eth_cam2 in regulation (radius 0) with pixel noise σ (px).
@@ -105,8 +76,7 @@ fn report(label: &str, r: &RunResult) -> (f64, f64) {
 fn kalman_jacobian_regulates_eth_cam2_below_10px() {
     for noise in [0.0, 1.0] {
         let mut loaded = eth_cam2_regulation(noise);
-        let file = controller_file("kalman_jacobian");
-        apply(&mut loaded, &file);
+        apply(&mut loaded, "kalman_jacobian");
         assert_eq!(loaded.scenario.controller.scheme.kind, "kalman_jacobian");
         let kalman = run_for(&loaded, 8.0);
         report(&format!("kalman_jacobian, noise {noise} px"), &kalman);
@@ -144,11 +114,17 @@ fn kalman_jacobian_regulates_eth_cam2_below_10px() {
 #[test]
 fn the_pixel_filter_regulates_noisy_eth_cam2_against_ibuvs_f_without_it() {
     let noisy = eth_cam2_regulation(1.0);
-    let plain = run_for(&noisy, 8.0);
+    // The two benchmark files: the same gains, the filter the one difference.
+    let mut unfiltered = noisy.clone();
+    apply(&mut unfiltered, "ibuvs_f");
+    let plain = run_for(&unfiltered, 8.0);
     let mut filtered = noisy.clone();
-    apply(&mut filtered, &controller_file("ibuvs_f_kf"));
+    apply(&mut filtered, "ibuvs_f_kf");
     let kf = run_for(&filtered, 8.0);
-    let (_, dq_plain) = report("IBUVS-F (eth_cam2), noise 1 px", &plain);
+    let (_, dq_plain) = report(
+        "IBUVS-F (benchmarks/controllers/ibuvs_f.toml), noise 1 px",
+        &plain,
+    );
     let (_, dq_kf) = report("IBUVS-F-KF, noise 1 px", &kf);
     assert_eq!(kf.summary.controller, "IBUVS-F-KF");
     for r in [&plain, &kf] {
@@ -162,7 +138,7 @@ fn the_pixel_filter_regulates_noisy_eth_cam2_against_ibuvs_f_without_it() {
     }
     // The final error is mostly the four-feature law's own offset (2.5 px without noise), the
     // same for both: the filter must not add to it. What it removes is the noise the
-    // fractional term passes to the joints (measured 0.044 against 0.109 rad/s).
+    // fractional term passes to the joints (measured 0.107 against 0.191 rad/s with the files' λ = 1).
     assert!(kf.summary.final_error_px < plain.summary.final_error_px + 1.0);
     assert!(dq_kf < 0.7 * dq_plain, "q̇ RMS {dq_kf} vs {dq_plain} rad/s");
 }
@@ -247,7 +223,7 @@ fn the_pixel_filter_is_shown_as_run() {
     let plain = testbed::controllers::IbuvsScheme::of(&loaded).unwrap();
     let as_run = testbed::controllers::resolved_json(&plain);
     assert!(as_run["scheme_as_run"].get("pixel_filter").is_none());
-    apply(&mut loaded, &controller_file("ibuvs_f_kf"));
+    apply(&mut loaded, "ibuvs_f_kf");
     let kf = testbed::controllers::IbuvsScheme::of(&loaded).unwrap();
     let as_run = testbed::controllers::resolved_json(&kf);
     let pf = &as_run["scheme_as_run"]["pixel_filter"];
