@@ -314,7 +314,10 @@ pub struct PinvDamping {
 ///
 /// Controllers are cloneable (through [`ControllerClone`], implemented for every `Clone`
 /// controller), so that a simulation's state can be forked or checkpointed with its estimates.
-pub trait Controller: Send + ControllerClone {
+/// They are `Send + Sync` (plain data): a simulation, whose models hold the scenario's controller
+/// as built, can then be moved to another thread, as the Python batch of the vector environment
+/// does to step its simulations in parallel.
+pub trait Controller: Send + Sync + ControllerClone {
     /// Short name used in traces and tables (e.g. "IBUVS-F").
     fn name(&self) -> &str;
     /// Computes the torque for this instant and advances internal estimates by `input.dt`.

@@ -13,6 +13,9 @@
 //!   action) made a torque in Rust at each update: the torque itself, the torque on the prior's
 //!   gravity, a joint-velocity loop on the prior's model at the physics rate, or a residual on
 //!   the scenario's own controller;
+//! - [`batch::BatchSimulation`]: N such runs with external drives stepped together in parallel
+//!   (rayon, the GIL released), writing observations, rewards and terminations into NumPy
+//!   arrays the caller owns: the Rust half of the Gymnasium vector environment;
 //! - [`camera_image::FrameRenderer`]: the true camera's rendered image of the current state
 //!   (`Simulation.camera_image`), resized by the `image` crate;
 //! - [`benchmark::Benchmark`]: a benchmark suite's tasks, scored with a Rust controller file in
@@ -26,6 +29,7 @@
 
 use pyo3::prelude::*;
 
+pub mod batch;
 pub mod benchmark;
 pub mod camera_image;
 pub mod controller;
@@ -63,6 +67,7 @@ fn _ibuvs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("IbuvsError", m.py().get_type::<IbuvsError>())?;
     m.add("CONVERGENCE_PX", testbed::sim::CONVERGENCE_PX)?;
     m.add_class::<sim::Simulation>()?;
+    m.add_class::<batch::BatchSimulation>()?;
     m.add_class::<controller::ControlInput>()?;
     m.add_class::<controller::Kinematics>()?;
     m.add_class::<controller::RustController>()?;

@@ -116,10 +116,7 @@ impl Simulation {
                 Box::new(wrapped)
             }
         };
-        let stop = Arc::new(AtomicBool::new(false));
-        let options = cli.options(&models.name, root, stop).map_err(to_py_err)?;
-        let mut sim = testbed::run::simulation_with_controller(models, controller, &options)
-            .map_err(to_py_err)?;
+        let mut sim = simulation_of(models, controller, root, cli, false)?;
         if let Some(every) = trace_every {
             let buffer = TraceBuffer::new(every, sim.models());
             sim.observe(buffer);
@@ -187,6 +184,97 @@ impl Simulation {
     }
 }
 
+/// The mode and K_v of an external drive: `external` (default "torque") and `velocity_gain`
+/// (only for "joint_velocity"; default [`DEFAULT_VELOCITY_GAIN`] for 6 joints), for a scenario
+/// of `n` joints.
+pub(crate) fn external_drive(
+    external: Option<&str>,
+    velocity_gain: Option<Vec<f64>>,
+    n: usize,
+) -> PyResult<(DriveMode, Vec<f64>)> {
+    let value_err = |m: String| pyo3::exceptions::PyValueError::new_err(m);
+    let name = external.unwrap_or("torque");
+    let mode = DriveMode::parse(name)
+        .ok_or_else(|| value_err(format!("external `{name}`: one of {:?}", DriveMode::NAMES)))?;
+    if velocity_gain.is_some() && mode != DriveMode::JointVelocity {
+        return Err(value_err(
+            "velocity_gain: only with external=\"joint_velocity\"".into(),
+        ));
+    }
+    let velocity_gain = match velocity_gain {
+        Some(k) if k.len() == n && k.iter().all(|k| k.is_finite() && *k >= 0.0) => k,
+        Some(k) => {
+            return Err(value_err(format!(
+                "velocity_gain: {n} finite gains ≥ 0 (N·m per rad/s), got {k:?}"
+            )));
+        }
+        None if n == DEFAULT_VELOCITY_GAIN.len() => DEFAULT_VELOCITY_GAIN.to_vec(),
+        None if mode == DriveMode::JointVelocity => {
+            return Err(value_err(format!(
+                "velocity_gain: the default is for 6 joints; give {n} gains"
+            )));
+        }
+        None => vec![0.0; n],
+    };
+    Ok((mode, velocity_gain))
+}
+
+/// Adapts `loaded` to an external drive of `mode`: a drive at the physics rate (the base's
+/// low-level loop) makes the control slot's rate the physics rate (the scenario's controller is
+/// not used by such a drive); refused with a continuous camera.
+pub(crate) fn prepare_external(loaded: &mut LoadedScenario, mode: DriveMode) -> PyResult<()> {
+    if !mode.at_physics_rate() {
+        return Ok(());
+    }
+    let sc = &mut loaded.scenario;
+    if sc.sensor.continuous {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "external=\"{}\" runs at the physics rate, and a continuous camera (sensor.continuous) observes at the control rate: not supported",
+            mode.name()
+        )));
+    }
+    sc.controller.rate_hz = 1.0 / sc.plant.dt;
+    sc.controller.update_on = vs_scenario::UpdateOn::Clock;
+    Ok(())
+}
+
+/// The CLI's run options of a run made from Python (Rerun as asked; the viewer's meshes from
+/// `ROS_PACKAGE_PATH`, as the CLI without `--mesh-path`).
+pub(crate) fn cli_run(
+    rerun: RerunMode,
+    connect_url: Option<String>,
+    rrd: Option<PathBuf>,
+) -> CliRun {
+    CliRun {
+        rerun,
+        connect_url: connect_url.unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string()),
+        rrd,
+        trace: None,
+        trace_every: 1,
+        duration: None,
+        mesh_path: testbed::meshes::mesh_path(
+            &[],
+            std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
+        ),
+    }
+}
+
+/// A simulation of `models` driven by `controller`, with the observers the CLI's options of
+/// `cli` ask for ([`CliRun::options`], [`testbed::run::simulation_with_controller`]); its stages
+/// timed when `profile` (`Simulation::stage_times`: a clock read per stage, nothing else changes).
+pub(crate) fn simulation_of(
+    models: Models,
+    controller: Box<dyn Controller>,
+    root: &std::path::Path,
+    cli: &CliRun,
+    profile: bool,
+) -> PyResult<testbed::Simulation> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut options = cli.options(&models.name, root, stop).map_err(to_py_err)?;
+    options.profile = profile;
+    testbed::run::simulation_with_controller(models, controller, &options).map_err(to_py_err)
+}
+
 /// The drive of `controller` (and `external`, `velocity_gain`, which only an external one
 /// takes), for a scenario of `n` joints.
 fn drive_of(
@@ -210,30 +298,7 @@ fn drive_of(
     match c.extract::<String>() {
         Ok(s) if s == "scenario" => Ok(Drive::Scenario),
         Ok(s) if s == "external" => {
-            let name = external.unwrap_or("torque");
-            let mode = DriveMode::parse(name).ok_or_else(|| {
-                value_err(format!("external `{name}`: one of {:?}", DriveMode::NAMES))
-            })?;
-            if velocity_gain.is_some() && mode != DriveMode::JointVelocity {
-                return Err(value_err(
-                    "velocity_gain: only with external=\"joint_velocity\"".into(),
-                ));
-            }
-            let velocity_gain = match velocity_gain {
-                Some(k) if k.len() == n && k.iter().all(|k| k.is_finite() && *k >= 0.0) => k,
-                Some(k) => {
-                    return Err(value_err(format!(
-                        "velocity_gain: {n} finite gains ≥ 0 (N·m per rad/s), got {k:?}"
-                    )));
-                }
-                None if n == DEFAULT_VELOCITY_GAIN.len() => DEFAULT_VELOCITY_GAIN.to_vec(),
-                None if mode == DriveMode::JointVelocity => {
-                    return Err(value_err(format!(
-                        "velocity_gain: the default is for 6 joints; give {n} gains"
-                    )));
-                }
-                None => vec![0.0; n],
-            };
+            let (mode, velocity_gain) = external_drive(external, velocity_gain, n)?;
             Ok(Drive::External {
                 mode,
                 command: Arc::new(Mutex::new(vec![0.0; n])),
@@ -271,36 +336,15 @@ impl Simulation {
         if let Some(s) = seed {
             loaded.scenario.seed = s;
         }
-        let cli = CliRun {
-            rerun: RerunMode::parse(rerun).map_err(to_py_err)?,
-            connect_url: connect_url
-                .unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string()),
+        let cli = cli_run(
+            RerunMode::parse(rerun).map_err(to_py_err)?,
+            connect_url,
             rrd,
-            trace: None,
-            trace_every: 1,
-            duration: None,
-            // The viewer's meshes from ROS_PACKAGE_PATH, as the CLI without --mesh-path.
-            mesh_path: testbed::meshes::mesh_path(
-                &[],
-                std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
-            ),
-        };
+        );
         let n = loaded.scenario.robot.initial_q.len();
         let drive = drive_of(controller, external, velocity_gain, n)?;
-        if let Drive::External { mode, .. } = &drive
-            && mode.at_physics_rate()
-        {
-            // The base's low-level loop runs at every physics step: the control slot's rate
-            // becomes the physics rate (the scenario's controller is not used by this drive).
-            let sc = &mut loaded.scenario;
-            if sc.sensor.continuous {
-                return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                    "external=\"{}\" runs at the physics rate, and a continuous camera (sensor.continuous) observes at the control rate: not supported",
-                    mode.name()
-                )));
-            }
-            sc.controller.rate_hz = 1.0 / sc.plant.dt;
-            sc.controller.update_on = vs_scenario::UpdateOn::Clock;
+        if let Drive::External { mode, .. } = &drive {
+            prepare_external(&mut loaded, *mode)?;
         }
         let models = Models::build(&loaded).map_err(to_py_err)?;
         let kinematics = Py::new(py, Kinematics::new(models.prior.clone()))?;

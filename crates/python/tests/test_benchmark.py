@@ -75,9 +75,14 @@ def test_a_gymnasium_policy_is_scored_and_a_bad_controller_is_refused():
 
 
 def test_ray_gives_the_rows_of_the_rust_run():
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     rust = benchmark("smoke", "ibuvs_f", tasks=4, threads=2)
-    ray_res = benchmark("smoke", "ibuvs_f", tasks=4, backend="ray", chunk=2)
+    started = not ray.is_initialized()
+    try:
+        ray_res = benchmark("smoke", "ibuvs_f", tasks=4, backend="ray", chunk=2)
+    finally:
+        if started:  # the Ray this test started stops with it (test_sweep starts its own)
+            ray.shutdown()
     assert [r["task"] for r in ray_res.rows] == [0, 1, 2, 3]
     assert [figures(r) for r in ray_res.rows] == [figures(r) for r in rust.rows]
     assert ray_res.report["overall"]["successes"] == rust.report["overall"]["successes"]

@@ -20,6 +20,7 @@ Python:
 """
 
 from ibuvs._ibuvs import (
+    BatchSimulation,
     Benchmark,
     CONVERGENCE_PX,
     ControlInput,
@@ -33,6 +34,7 @@ from ibuvs._ibuvs import (
 )
 
 __all__ = [
+    "BatchSimulation",
     "Benchmark",
     "benchmark",
     "CONVERGENCE_PX",
@@ -66,8 +68,9 @@ GYM_ENV_IDS: dict[str, str] = {"ibuvs/EyeToHand-v0": "eth_cam2", "ibuvs/EyeInHan
 
 def _register_gym_envs() -> None:
     """Registers :data:`GYM_ENV_IDS` with Gymnasium when it is installed (Gymnasium 1.x reads no
-    entry points: a package registers its ids when imported). Only the ids and the entry point
-    ``ibuvs.gym:IbuvsEnv`` (a string: imported by ``gym.make``); nothing is imported when
+    entry points: a package registers its ids when imported). Only the ids and the entry points
+    ``ibuvs.gym:IbuvsEnv`` and ``ibuvs.gym:IbuvsVectorEnv`` (strings: imported by ``gym.make`` and
+    ``gym.make_vec``); nothing is imported when
     gymnasium is not installed, and a failing gymnasium leaves ``import ibuvs`` working (with a
     warning)."""
     import importlib.util
@@ -82,7 +85,12 @@ def _register_gym_envs() -> None:
 
         for env_id, scenario in GYM_ENV_IDS.items():
             if env_id not in registry:
-                register(id=env_id, entry_point="ibuvs.gym:IbuvsEnv", kwargs={"scenario": scenario})
+                register(
+                    id=env_id,
+                    entry_point="ibuvs.gym:IbuvsEnv",
+                    vector_entry_point="ibuvs.gym:IbuvsVectorEnv",
+                    kwargs={"scenario": scenario},
+                )
     except Exception as e:  # pragma: no cover - a broken gymnasium install
         import warnings
 

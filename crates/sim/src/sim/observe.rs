@@ -24,8 +24,10 @@ pub struct StepEvent {
     pub frame_captured: bool,
 }
 
-/// Something that watches a run. Every method but [`Observer::observe`] has a default.
-pub trait Observer: Any {
+/// Something that watches a run. Every method but [`Observer::observe`] has a default. `Send`,
+/// so that a simulation with its observers can be stepped on another thread (the Python batch
+/// of the vector environment steps its simulations in parallel).
+pub trait Observer: Any + Send {
     /// Once, before the first step it sees (also when attached to a resumed state).
     fn start(&mut self, _models: &Models, _state: &SimState) -> Result<()> {
         Ok(())

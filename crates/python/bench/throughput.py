@@ -1,0 +1,186 @@
+"""Environment steps per second (and per core) of the Gymnasium environments (issue 22).
+
+One env step = one action held for ``frame_skip`` physics steps (default one camera period:
+33 steps of 1 ms on eth_cam2). Measured, for zero and random actions (seeded), ``state`` and
+``pixels`` (84 × 84) observations: the single environment (``gym.make``), the vector
+environment (``gym.make_vec``, one Rust batch) at N = 1, 8, 64, Gymnasium's ``SyncVectorEnv``
+over the single one (N = 8), and MuJoCo's ``Reacher-v5`` beside them (if ``mujoco`` is
+installed). Episodes run at the scenario's duration (autoresets included where they happen).
+
+Per core: steps / CPU seconds of this process (``time.process_time``: user + system time of
+all its threads, the batch's rayon workers included), i.e. steps/s divided by the cores the
+run actually kept busy; the busy cores (CPU s / wall s) are printed beside it, and
+``--threads`` caps the batch's workers. On a machine shared with other jobs the wall-clock
+rates fall with the load while the per-core rates hold better.
+
+The package is the dev-profile build (``pip install ./crates/python``: the workspace's
+dependencies at opt-level 3, the workspace crates at opt-level 1).
+
+Run: python crates/python/bench/throughput.py [--seconds 3] [--threads N] [--only TEXT] [--json PATH]
+     python crates/python/bench/throughput.py --profile 8 --threads 1 [--obs pixels]  (one step's parts)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import ibuvs  # noqa: F401  (registers the ids)
+
+ENV_ID = "ibuvs/EyeToHand-v0"
+
+
+def measure(
+    make: Callable[[], Any], vector: bool, action: str, seconds: float, warmup: int = 3
+) -> dict[str, float]:
+    """Steps/s, CPU s per wall s and steps per CPU s of `make()`'s env over about `seconds`."""
+    env = make()
+    n = env.num_envs if vector else 1
+    env.reset(seed=0)
+    space = env.action_space
+    space.seed(0)
+    zero = np.zeros(space.shape, dtype=space.dtype)
+    pick = (lambda: zero) if action == "zero" else space.sample
+    for _ in range(warmup):
+        _step(env, vector, pick())
+    steps, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
+    while True:
+        _step(env, vector, pick())
+        steps += n
+        wall = time.perf_counter() - wall0
+        if wall >= seconds:
+            break
+    cpu = time.process_time() - cpu0
+    env.close()
+    return {"steps": steps, "wall_s": wall, "cpu_s": cpu, "steps_per_s": steps / wall, "cores": cpu / wall,
+            "steps_per_core_s": steps / cpu}
+
+
+def _step(env: Any, vector: bool, a: Any) -> None:
+    if vector:
+        env.step(a)
+        return
+    _, _, term, trunc, _ = env.step(a)
+    if term or trunc:
+        env.reset()
+
+
+def profile(n: int, seconds: float, threads: int | None, obs: str = "state") -> None:
+    """Where one env step's time goes: the batch's profile (the loop's stages summed over the
+    environments, the observation rows, the parallel section) and the Python around it
+    (``IbuvsVectorEnv.step``'s wall time less the Rust call's), per env step."""
+    vec = gym.make_vec(ENV_ID, num_envs=n, profile=True, observation_mode=obs,
+                       **({} if threads is None else {"num_threads": threads}))
+    vec.reset(seed=0)
+    a = np.zeros(vec.action_space.shape, dtype=vec.action_space.dtype)
+    for _ in range(3):
+        vec.step(a)
+    b = vec.unwrapped.batch
+    b.reset_profile()
+    steps, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
+    while time.perf_counter() - wall0 < seconds:
+        vec.step(a)
+        steps += 1
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    p = b.profile()
+    env_steps = steps * n
+    us = 1e6 / env_steps
+    print(f"\nprofile: IbuvsVectorEnv N={n} ({obs}, zero actions), {b.num_threads} batch threads, {steps} vector steps, "
+          f"{p['physics_steps']} physics steps; CPU {cpu / wall:.2f} cores busy; per env step (µs; thread time summed over envs):")
+    rows = [(k, v) for k, v in p["stages"].items()]
+    stage_sum = sum(v for _, v in rows)
+    for k, v in rows:
+        print(f"  {k:54s} {v * us:9.1f}   ({v * 1e6 / max(p['physics_steps'], 1):6.2f} µs per physics step)")
+    print(f"  {'= stepping the simulations (frame_skip physics steps)':54s} {p['stepping_s'] * us:9.1f}   (stages {stage_sum * us:.1f})")
+    print(f"  {'command from action + observation/reward/info rows':54s} {p['writing_s'] * us:9.1f}")
+    print(f"  {'image observation (render, resize, copy)':54s} {p['image_s'] * us:9.1f}")
+    print(f"  {'resets (models compiled, run built)':54s} {p['reset_s'] * us:9.1f}   ({p['resets']} resets)")
+    par, call = p["parallel_s"], p["call_s"]
+    print(f"  {'wall, parallel section of BatchSimulation.step':54s} {par * 1e6 / steps / n:9.1f}   (× {b.num_threads} threads)")
+    print(f"  {'wall, rest of BatchSimulation.step (args, borrows)':54s} {(call - par) * 1e6 / steps / n:9.1f}")
+    print(f"  {'wall, Python of IbuvsVectorEnv.step around it':54s} {(wall - call) * 1e6 / steps / n:9.1f}")
+    print(f"  {'wall per env step (all of it)':54s} {wall * 1e6 / steps / n:9.1f}   CPU per env step {cpu * 1e6 / env_steps:.1f}")
+    vec.close()
+
+
+def cases(threads: int | None) -> dict[str, tuple[Callable[[], Any], bool, str]]:
+    """name → (maker, is a vector env, observation mode)."""
+    vec_kw: dict[str, Any] = {} if threads is None else {"num_threads": threads}
+    out: dict[str, tuple[Callable[[], Any], bool, str]] = {}
+    for obs in ("state", "pixels"):
+        out[f"single IbuvsEnv ({obs})"] = (lambda obs=obs: gym.make(ENV_ID, observation_mode=obs), False, obs)
+        for n in (1, 8, 64):
+            out[f"vector IbuvsVectorEnv N={n} ({obs})"] = (
+                lambda n=n, obs=obs: gym.make_vec(ENV_ID, num_envs=n, observation_mode=obs, **vec_kw),
+                True,
+                obs,
+            )
+        out[f"SyncVectorEnv N=8 over IbuvsEnv ({obs})"] = (
+            lambda obs=obs: gym.make_vec(ENV_ID, num_envs=8, vectorization_mode="sync", observation_mode=obs),
+            True,
+            obs,
+        )
+    try:
+        import mujoco  # noqa: F401
+
+        out["MuJoCo Reacher-v5 (gym.make, state)"] = (lambda: gym.make("Reacher-v5"), False, "state")
+        out["MuJoCo Reacher-v5 SyncVectorEnv N=8"] = (
+            lambda: gym.make_vec("Reacher-v5", num_envs=8, vectorization_mode="sync"),
+            True,
+            "state",
+        )
+    except ImportError as e:
+        print(f"MuJoCo not measured: {e}")
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seconds", type=float, default=3.0, help="wall seconds per measurement")
+    p.add_argument("--threads", type=int, default=None, help="the vector env's worker threads (default: rayon's)")
+    p.add_argument("--only", default=None, help="only the cases whose name contains this")
+    p.add_argument("--actions", default="zero,random", help="zero, random or both")
+    p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--profile", type=int, default=0, metavar="N",
+                   help="only the profile of one env step (IbuvsVectorEnv of N envs)")
+    p.add_argument("--obs", default="state", help="the profile's observation mode")
+    args = p.parse_args()
+    if args.profile:
+        profile(args.profile, args.seconds, args.threads, args.obs)
+        return
+    cores = len(os.sched_getaffinity(0))
+    probe = gym.make_vec(ENV_ID, num_envs=1)
+    print(
+        f"{ENV_ID}: frame_skip {probe.unwrapped.frame_skip} physics steps of {probe.unwrapped.dt * 1e3:g} ms per env step; "
+        f"{cores} cores available to this process, batch threads {probe.unwrapped.batch.num_threads if args.threads is None else args.threads}; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
+    probe.close()
+    header = f"{'case':48s} {'actions':>7s} {'steps/s':>9s} {'busy cores':>10s} {'steps/s/core':>12s} {'µs/step·core':>12s}"
+    print(header)
+    results = []
+    for name, (make, vector, _obs) in cases(args.threads).items():
+        if args.only and args.only not in name:
+            continue
+        for action in args.actions.split(","):
+            r = measure(make, vector, action, args.seconds)
+            results.append({"case": name, "actions": action, **r})
+            print(
+                f"{name:48s} {action:>7s} {r['steps_per_s']:9.0f} {r['cores']:10.2f} {r['steps_per_core_s']:12.0f}"
+                f" {1e6 / r['steps_per_core_s']:12.0f}",
+                flush=True,
+            )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"cores_available": cores, "results": results}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
