@@ -104,6 +104,8 @@ def profile(n: int, seconds: float, threads: int | None, obs: str = "state") -> 
     print(f"  {'resets (models compiled, run built)':54s} {p['reset_s'] * us:9.1f}   ({p['resets']} resets)")
     par, call = p["parallel_s"], p["call_s"]
     print(f"  {'wall, parallel section of BatchSimulation.step':54s} {par * 1e6 / steps / n:9.1f}   (× {b.num_threads} threads)")
+    work = p["stepping_s"] + p["writing_s"] + p["image_s"] + p["reset_s"]
+    print(f"  {'  of which not in an environment (hand-off, waits)':54s} {(par - work / b.num_threads) * 1e6 / steps / n:9.1f}")
     print(f"  {'wall, rest of BatchSimulation.step (args, borrows)':54s} {(call - par) * 1e6 / steps / n:9.1f}")
     print(f"  {'wall, Python of IbuvsVectorEnv.step around it':54s} {(wall - call) * 1e6 / steps / n:9.1f}")
     print(f"  {'wall per env step (all of it)':54s} {wall * 1e6 / steps / n:9.1f}   CPU per env step {cpu * 1e6 / env_steps:.1f}")

@@ -397,8 +397,8 @@ impl Env {
         let t0 = profile.then(Instant::now);
         let mut command = Vec::with_capacity(spec.n);
         let mut a_n = Vec::with_capacity(spec.n);
-        for j in 0..spec.n {
-            let a = np_clip(action[j], spec.low[j], spec.high[j]);
+        for (j, &x) in action.iter().enumerate().take(spec.n) {
+            let a = np_clip(x, spec.low[j], spec.high[j]);
             command.push(a * spec.scale[j]);
             a_n.push(a / spec.half_width[j]);
         }
@@ -537,9 +537,8 @@ impl Env {
             None => (0.0, false, false),
             Some((status, a_n)) => {
                 let err = sig.err_avg;
-                let err = if !err.is_finite() {
-                    MISSING_ERROR_PX
-                } else if MISSING_ERROR_PX < err {
+                // Python's `MISSING if not isfinite(e) else min(e, MISSING)`.
+                let err = if !err.is_finite() || MISSING_ERROR_PX < err {
                     MISSING_ERROR_PX
                 } else {
                     err
@@ -622,33 +621,36 @@ impl BatchSimulation {
             profile: self.profile,
         };
         let profile = self.profile;
+        let threads = self.num_threads();
         let envs = self
             .envs
             .get_mut()
             .map_err(|_| PyRuntimeError::new_err("poisoned batch"))?;
         let pool = self.pool.as_ref();
-        let work = || -> Vec<PyResult<Option<String>>> {
-            envs.par_iter_mut()
-                .zip(rows)
-                .enumerate()
-                .map(|(i, (env, mut rows))| match todo[i] {
-                    Todo::Skip => Ok(None),
-                    Todo::Reset(seed) => {
-                        env.reset(seed, &build)?;
-                        env.write(spec, None, &mut rows, profile)
-                    }
-                    Todo::Step => {
-                        let a = &actions.expect("actions with a step")[i * spec.n..][..spec.n];
-                        let (status, a_n) = env.step(spec, a, profile)?;
-                        env.write(spec, Some((status, &a_n)), &mut rows, profile)
-                    }
-                })
-                .collect()
+        let one = |(i, (env, mut rows)): (usize, (&mut Env, Rows<'_>))| match todo[i] {
+            Todo::Skip => Ok(None),
+            Todo::Reset(seed) => {
+                env.reset(seed, &build)?;
+                env.write(spec, None, &mut rows, profile)
+            }
+            Todo::Step => {
+                let a = &actions.expect("actions with a step")[i * spec.n..][..spec.n];
+                let (status, a_n) = env.step(spec, a, profile)?;
+                env.write(spec, Some((status, &a_n)), &mut rows, profile)
+            }
         };
         let t_par = profile.then(Instant::now);
-        let results = py.detach(|| match pool {
-            Some(p) => p.install(work),
-            None => work(),
+        let results: Vec<PyResult<Option<String>>> = py.detach(|| {
+            if num_envs == 1 || threads == 1 {
+                // One environment or one worker: on this thread, without waking a worker.
+                envs.iter_mut().zip(rows).enumerate().map(one).collect()
+            } else {
+                let work = || envs.par_iter_mut().zip(rows).enumerate().map(one).collect();
+                match pool {
+                    Some(p) => p.install(work),
+                    None => work(),
+                }
+            }
         });
         self.parallel_ns += lap(t_par);
         let results = results.into_iter().collect();

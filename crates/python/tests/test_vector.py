@@ -265,3 +265,25 @@ def test_vector_env_reset_overrides_and_threads() -> None:
     assert vec.spec is not None and vec.spec.id == "ibuvs/EyeToHand-v0"
     assert set(ACTION_MODES) >= {"normalized", "torque", "gravity_compensated"}
     vec.close()
+
+
+def test_one_worker_and_one_env_run_inline_with_the_same_results() -> None:
+    """num_threads=1 and num_envs=1 step on the calling thread: the same numbers as the pool."""
+    kwargs = {"max_duration": SHORT}
+    pooled = gym.make_vec("ibuvs/EyeToHand-v0", num_envs=3, **kwargs)
+    inline = gym.make_vec("ibuvs/EyeToHand-v0", num_envs=3, num_threads=1, **kwargs)
+    alone = [gym.make_vec("ibuvs/EyeToHand-v0", num_envs=1, **kwargs) for _ in range(3)]
+    assert inline.unwrapped.batch.num_threads == 1
+    actions = random_actions(pooled.action_space, 15, seed=4)
+    first = pooled.reset(seed=5)
+    assert same(first, inline.reset(seed=5))
+    singles = [env.reset(seed=5 + i) for i, env in enumerate(alone)]
+    for i in range(3):
+        assert_same_obs(first[0], {k: v[0] for k, v in singles[i][0].items()}, i)
+    for a in actions:
+        step = pooled.step(a)
+        assert same(step, inline.step(a))
+        for i, env in enumerate(alone):
+            obs, rew, term, trunc, _ = env.step(a[i : i + 1])
+            assert_same_obs(step[0], {k: v[0] for k, v in obs.items()}, i)
+            assert (rew[0], term[0], trunc[0]) == (step[1][i], step[2][i], step[3][i])

@@ -233,6 +233,118 @@ class Simulation:
     def resolved(self) -> dict[str, Any]:
         """The fully resolved scenario (the JSON beside a trace)."""
 
+#: The arrays :class:`BatchSimulation` writes (``out``'s keys), each of shape (num_envs, …):
+#: ``pixels`` (nf, 2) f8, ``visible`` (nf,) i1, ``desired`` (nf, 2) f8, ``q`` (n,) f8, ``dq`` (n,)
+#: f8, ``image`` (H, W, 3) u1, ``reward`` () f8, ``terminated`` () bool, ``truncated`` () bool,
+#: ``t`` () f8, ``err_avg_px`` () f8, ``true_pixels`` (nf, 2) f8.
+BatchOutputKey = Literal[
+    "pixels", "visible", "desired", "q", "dq", "image", "reward", "terminated", "truncated", "t",
+    "err_avg_px", "true_pixels",
+]
+
+class BatchSimulation:
+    """``num_envs`` runs of a scenario, each driven by an external drive (``Simulation(scenario,
+    controller="external", external=external)``, each with its own scenario seed), stepped
+    together: the Rust half of :class:`ibuvs.gym.IbuvsVectorEnv`.
+
+    :meth:`step` sets the N commands from the actions, steps the N simulations ``frame_skip``
+    physics steps each in parallel (rayon worker threads, the GIL released) and writes each
+    environment's observation, reward, termination, truncation and info into the arrays of
+    ``out`` (C-contiguous NumPy arrays the caller preallocates, written in place; any key may be
+    left out). The map from action to command, the observation, the reward and the termination
+    are :class:`ibuvs.gym.IbuvsEnv`'s, bit for bit:
+
+    - a = clip(action, action_low, action_high), command = a · action_scale, a_n = a /
+      action_half_width;
+    - reward = −e / 100 − torque_penalty · mean(a_n²), e the true average pixel error (1000 px
+      if not finite, at most 1000); terminated = stopped or e < convergence_px; truncated = not
+      terminated and (the scenario's end or t ≥ max_duration − dt / 2);
+    - ``pixels`` the measured pixels clipped to the image ((−1, −1) not visible), ``visible``,
+      ``desired`` clipped to [−W, 2W] × [−H, 2H], ``q`` (wrapped to ±4π), ``dq`` (clipped to ±10 ×
+      the velocity limits), ``image`` the true camera's image at ``image_size``
+      (:meth:`Simulation.camera_image`), ``t``, ``err_avg_px``, ``true_pixels`` (NaN hidden) of
+      ``Simulation.state()``.
+
+    Args:
+        scenario: a name or path (:class:`Simulation`'s).
+        num_envs: the number of environments.
+        overrides: :class:`Simulation` overrides, for every environment.
+        external: the drive (:class:`Simulation`'s ``external``).
+        velocity_gain: K_v of ``"joint_velocity"``.
+        frame_skip: physics steps per step (default one camera period, ``round(1 / (frame rate
+            · dt))``).
+        action_low, action_high, action_scale, action_half_width: the action → command map (n
+            values each; defaults: no clip, the command itself, a_n = a).
+        torque_penalty, convergence_px, max_duration: the reward's c_a, the convergence
+            threshold (px), the truncation time (s; ``None``: the scenario's duration).
+        image_size: (width, height) of the ``image`` rows (default the camera's).
+        num_threads: worker threads of a pool of its own (``None``: rayon's global pool).
+        profile: time the parts of each step (:meth:`profile`).
+    """
+
+    def __init__(
+        self,
+        scenario: str,
+        num_envs: int,
+        *,
+        overrides: dict[str, Any] | None = None,
+        external: ExternalDrive = "torque",
+        velocity_gain: npt.ArrayLike | None = None,
+        frame_skip: int | None = None,
+        action_low: FloatArray | None = None,
+        action_high: FloatArray | None = None,
+        action_scale: FloatArray | None = None,
+        action_half_width: FloatArray | None = None,
+        torque_penalty: float = 0.1,
+        convergence_px: float = ...,
+        max_duration: float | None = None,
+        image_size: tuple[int, int] | None = None,
+        num_threads: int | None = None,
+        profile: bool = False,
+    ) -> None: ...
+    def reset(self, seeds: list[int | None], out: dict[BatchOutputKey, np.ndarray]) -> list[str | None]:
+        """Resets environment i with scenario seed ``seeds[i]`` (``None``: left alone) as
+        :meth:`Simulation.reset` does (the command zeroed, the models compiled anew) and writes
+        its observation and info rows (reward 0, neither terminated nor truncated); each
+        environment's ``stopped_early``."""
+    def step(
+        self, actions: FloatArray, reset_seeds: npt.NDArray[np.int64], out: dict[BatchOutputKey, np.ndarray]
+    ) -> list[str | None]:
+        """One step of every environment: those with ``reset_seeds[i] ≥ 0`` are reset with that
+        scenario seed (their action ignored: the NEXT_STEP autoreset), the others stepped with
+        ``actions[i]`` (float64, (num_envs, n)); every row of ``out`` written; each
+        environment's ``stopped_early``."""
+    def camera_image(
+        self, i: int, width: int | None = None, height: int | None = None, mark_features: bool = False
+    ) -> ImageArray:
+        """Environment i's :meth:`Simulation.camera_image`."""
+    def profile(self) -> dict[str, Any]:
+        """Where the time went (with ``profile=True``), seconds summed over the environments:
+        ``stages`` (the loop's stages, ``testbed bench``'s names), ``stepping_s``, ``writing_s``,
+        ``image_s``, ``reset_s``; the calls' wall time ``call_s`` and ``parallel_s``; ``calls``,
+        ``env_steps``, ``resets``, ``physics_steps``, ``num_threads``."""
+    def reset_profile(self) -> None:
+        """Starts :meth:`profile` again from zero."""
+    def __len__(self) -> int: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def frame_skip(self) -> int: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def external(self) -> ExternalDrive: ...
+    @property
+    def image_size(self) -> tuple[int, int]: ...
+    @property
+    def seeds(self) -> list[int]:
+        """Each environment's scenario seed (its last reset's)."""
+    @property
+    def times(self) -> list[float]:
+        """Each environment's simulated time (s), NaN before its first reset."""
+    @property
+    def num_threads(self) -> int: ...
+
 class SweepPlan:
     """``testbed sweep``'s runs, prepared by the testbed's own code; picklable."""
 

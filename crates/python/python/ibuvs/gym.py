@@ -74,6 +74,28 @@ resets.
 ``render_size`` = (W, H), default the camera's resolution) with the features marked: a ring in
 each feature's colour at y_d and a white cross at each measured pixel. ``render_mode=None``:
 ``render()`` returns ``None``.
+
+**Vector environments** (:class:`IbuvsVectorEnv`, the ids' ``vector_entry_point``):
+``gym.make_vec(id, num_envs=N, **kwargs)`` (the default mode for these ids, or
+``vectorization_mode="vector_entry_point"``) makes N environments stepped together by one Rust
+batch (:class:`ibuvs.BatchSimulation`): one call per step sets the N commands, steps the N
+simulations ``frame_skip`` physics steps each in parallel on rayon's worker threads with the GIL
+released, and writes the observations, rewards, terminations, truncations and infos into
+NumPy arrays preallocated by the vector environment (no Python object per environment). Every
+action and observation mode is supported (``pixels`` and ``state+pixels`` render each
+environment's image with the single environment's renderer call, in parallel too). Environment
+i is the i-th environment of ``gym.make_vec(id, N, vectorization_mode="sync", **kwargs)``
+(Gymnasium's ``SyncVectorEnv`` over :class:`IbuvsEnv`) bit for bit: observations batched
+along axis 0 (each key of the ``Dict``), ``reset(seed=s)`` seeding environment i with s + i
+(its scenario seed drawn from its own ``np_random`` as :meth:`IbuvsEnv.reset` draws it),
+``metadata["autoreset_mode"]`` = ``AutoresetMode.NEXT_STEP`` (after a termination or
+truncation, the environment's next step resets it, ignores its action and returns its reset
+observation with reward 0, neither terminated nor truncated), ``options["reset_mask"]``, and
+infos batched with their ``_key`` masks. ``vectorization_mode="sync"`` and ``"async"`` still
+make Gymnasium's own vector environments of :class:`IbuvsEnv`. ``num_threads`` sizes a pool of
+the batch's own (default rayon's global pool: ``RAYON_NUM_THREADS``, else one thread per core);
+``copy=False`` returns the arrays the next step overwrites. ``crates/python/bench/throughput.py``
+measures the steps per second of both kinds.
 """
 
 from __future__ import annotations
