@@ -16,7 +16,9 @@ Python:
   it; the environment module is imported only when one is made);
 - :mod:`ibuvs.sweep`: ``testbed sweep``'s grid / Monte Carlo sweeps as Ray tasks;
 - :mod:`ibuvs.benchmark`: ``testbed benchmark``'s suites, scoring Rust or Python controllers and
-  Gymnasium policies on the same tasks with the same metrics (:func:`benchmark`).
+  Gymnasium policies on the same tasks with the same metrics (:func:`benchmark`);
+- :mod:`ibuvs.tune`: the gain search (``python -m ibuvs.tune``: Optuna on a scenario, a benchmark
+  suite or a Table 5 study; the ``tune`` extra, imported only by ``import ibuvs.tune``).
 """
 
 from ibuvs._ibuvs import (
