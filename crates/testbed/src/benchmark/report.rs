@@ -312,7 +312,8 @@ pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(-0.5f64..(n as f64 - 0.5), 0.0f64..1.02);
+            // Room on the right for the legend, clear of the points.
+            .build_cartesian_2d(-0.5f64..(n as f64 + 0.45), 0.0f64..1.02);
         let Ok(mut chart) = chart else {
             return svg_fallback(title);
         };
@@ -321,7 +322,7 @@ pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String
             .configure_mesh()
             .disable_x_mesh()
             .light_line_style(WHITE)
-            .x_labels(n)
+            .x_labels(4 * (n + 1))
             .x_label_formatter(&|x| {
                 let i = x.round();
                 if (x - i).abs() < 1e-6 && i >= 0.0 {
@@ -368,7 +369,7 @@ pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String
         }
         let _ = chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
+            .position(SeriesLabelPosition::UpperRight)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
             .draw();
