@@ -250,7 +250,7 @@ fn drive_of(
 #[pymethods]
 impl Simulation {
     #[new]
-    #[pyo3(signature = (scenario, overrides=None, rerun="none", rrd=None, connect_url=None, controller=None, trace_every=None, seed=None, external=None, velocity_gain=None))]
+    #[pyo3(signature = (scenario, overrides=None, rerun="none", rrd=None, connect_url=None, controller=None, trace_every=None, seed=None, external=None, velocity_gain=None, serve_port=None, serve_bind=None, serve_memory_limit=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature
     fn py_new(
         py: Python<'_>,
@@ -264,6 +264,9 @@ impl Simulation {
         seed: Option<u64>,
         external: Option<&str>,
         velocity_gain: Option<Vec<f64>>,
+        serve_port: Option<u16>,
+        serve_bind: Option<&str>,
+        serve_memory_limit: Option<String>,
     ) -> PyResult<Self> {
         let ov: Vec<Override> = overrides::parse(overrides)?;
         let root = testbed::repo_root();
@@ -271,10 +274,24 @@ impl Simulation {
         if let Some(s) = seed {
             loaded.scenario.seed = s;
         }
+        let defaults = vs_recorder::ServeOptions::default();
+        let serve = vs_recorder::ServeOptions {
+            bind: match serve_bind {
+                None => defaults.bind,
+                Some(ip) => ip.parse().map_err(|e| {
+                    pyo3::exceptions::PyValueError::new_err(format!(
+                        "serve_bind `{ip}`: an IP address such as \"0.0.0.0\" or \"127.0.0.1\" ({e})"
+                    ))
+                })?,
+            },
+            port: serve_port.unwrap_or(defaults.port),
+            memory_limit: serve_memory_limit.unwrap_or(defaults.memory_limit),
+        };
         let cli = CliRun {
             rerun: RerunMode::parse(rerun).map_err(to_py_err)?,
             connect_url: connect_url
                 .unwrap_or_else(|| "rerun+http://127.0.0.1:9876/proxy".to_string()),
+            serve,
             rrd,
             trace: None,
             trace_every: 1,
@@ -546,6 +563,13 @@ impl Simulation {
     #[getter]
     fn controller_name(&self) -> String {
         self.sim.state().controller.name().to_string()
+    }
+
+    /// The URL a viewer connects to with `rerun="serve"` (on this machine, or on one with the port
+    /// forwarded); `None` in another mode.
+    #[getter]
+    fn serve_url(&self) -> Option<String> {
+        (self.cli.rerun == RerunMode::Serve).then(|| self.cli.serve.connect_url())
     }
 
     /// The scenario's name (file stem).

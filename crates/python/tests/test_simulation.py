@@ -2,6 +2,7 @@
 
 import csv
 import json
+import socket
 
 import numpy as np
 import pytest
@@ -81,6 +82,47 @@ def test_step_state_reset_and_save(tmp_path):
     assert sim.steps == 0 and not sim.done
     s2 = sim.run()
     assert ibuvs.comparable_summary(s1) == ibuvs.comparable_summary(s2)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_hosts_rerun_grpc_server_that_resets_reuse(capfd):
+    # rerun="serve" as the CLI's --rerun serve: the guide's two lines on stderr before the run,
+    # naming the port; the server outlives the run (until the process exits) and a reset or a
+    # later Simulation on the same address streams to it instead of binding again.
+    port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    sim = ibuvs.Simulation("eth_cam2", overrides={"duration": 0.2}, rerun="serve",
+                           serve_port=port, serve_bind="127.0.0.1", serve_memory_limit="200MB")
+    err = capfd.readouterr().err.splitlines()
+    assert f"  ssh -L {port}:localhost:{port} user@server" in err, err
+    assert f"  rerun --connect {url}" in err, err
+    assert any(f"on 127.0.0.1:{port}" in line and "200MB" in line for line in err), err
+    assert sim.serve_url == url
+    assert sim.run()["complete"]
+    with socket.create_connection(("127.0.0.1", port), timeout=2):
+        pass
+    sim.reset()
+    assert sim.run()["complete"]
+    again = ibuvs.Simulation("eth_cam2", overrides={"duration": 0.1}, rerun="serve",
+                             serve_port=port, serve_bind="127.0.0.1")
+    assert again.run()["complete"]
+    assert "rerun --connect" not in capfd.readouterr().err
+    with socket.socket() as busy:
+        busy.bind(("0.0.0.0", 0))
+        busy.listen()
+        taken = busy.getsockname()[1]
+        with pytest.raises(ibuvs.IbuvsError, match=f"cannot serve the Rerun recording on 0.0.0.0:{taken}"):
+            ibuvs.Simulation("eth_cam2", rerun="serve", serve_port=taken)
+    with pytest.raises(ValueError, match="serve_bind"):
+        ibuvs.Simulation("eth_cam2", rerun="serve", serve_bind="somewhere")
+    with pytest.raises(ibuvs.IbuvsError, match="memory limit"):
+        ibuvs.Simulation("eth_cam2", rerun="serve", serve_port=_free_port(), serve_memory_limit="lots")
+    assert ibuvs.Simulation("eth_cam2").serve_url is None
 
 
 def test_kinematics_is_consistent():

@@ -78,6 +78,30 @@ pub enum RecorderError {
         source: rerun::RecordingStreamError,
     },
 
+    /// The gRPC server of [`crate::RerunSink::Serve`] cannot listen at `addr` (the port is in
+    /// use, e.g. by a viewer or another served run, or needs privileges).
+    #[error(
+        "cannot serve the Rerun recording on {addr}: {source} (choose another port: the CLI's --serve-port, Python's serve_port=; or stop what listens there)"
+    )]
+    ServeBind {
+        /// The address asked for.
+        addr: String,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+
+    /// A memory limit for the served recording that Rerun cannot read.
+    #[error(
+        "memory limit {limit:?} of the served Rerun recording: {message} (e.g. \"1GiB\", \"500MB\", \"25%\", \"unlimited\")"
+    )]
+    BadMemoryLimit {
+        /// The limit given.
+        limit: String,
+        /// Rerun's parse error.
+        message: String,
+    },
+
     /// Logging to the recording stream failed (serialisation of an archetype).
     #[error("failed to log {entity} to Rerun: {source}")]
     RerunLog {

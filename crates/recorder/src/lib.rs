@@ -3,7 +3,7 @@
 //! Two independent outputs:
 //!
 //! * [`RerunRecorder`]: a visual record of the run for the Rerun viewer (live viewer or `.rrd`
-//!   file): robot, board, camera frustum, rays, the camera's image plane and time-series plots.
+//!   file, or served from this process to a viewer elsewhere): robot, board, camera frustum, rays, the camera's image plane and time-series plots.
 //!   It is for looking at a run, not for analysis; f64 values are cast to f32 for the 3D/2D data.
 //! * [`TraceWriter`] and [`write_json_atomic`]: deterministic, bit-exact CSV/JSON traces that the
 //!   analysis and the regression tests read.
@@ -25,6 +25,7 @@ mod primitive;
 mod rerun_recorder;
 mod scene_frame;
 mod series_frame;
+mod serve;
 mod sink;
 mod static_scene;
 mod trace_writer;
@@ -40,6 +41,7 @@ pub use primitive::Primitive;
 pub use rerun_recorder::{DEFAULT_TRAIL_LENGTH, RerunRecorder, entity};
 pub use scene_frame::SceneFrame;
 pub use series_frame::SeriesFrame;
+pub use serve::{DEFAULT_SERVE_MEMORY_LIMIT, DEFAULT_SERVE_PORT, ServeOptions};
 pub use sink::RerunSink;
 pub use static_scene::StaticScene;
 pub use trace_writer::TraceWriter;

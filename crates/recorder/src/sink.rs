@@ -17,6 +17,14 @@ pub enum RerunSink {
         /// gRPC proxy URL of the viewer.
         url: String,
     },
+    /// Host Rerun's gRPC server in this process (the SDK's `serve_grpc`) and stream to it: a
+    /// viewer on this or another machine connects to it (`rerun --connect
+    /// rerun+http://127.0.0.1:PORT/proxy`, through `ssh -L PORT:localhost:PORT user@server`
+    /// from a laptop), whenever it likes: the server keeps the data (up to the memory limit) and
+    /// runs until the process exits, shared by every later recording of the process at the same
+    /// address ([`crate::ServeOptions`]). Fails, rather than falling back, when the port cannot
+    /// be bound.
+    Serve(crate::ServeOptions),
     /// Write an `.rrd` file at `path` (complete and valid once the recorder is finished or dropped).
     Save {
         /// Output `.rrd` file.

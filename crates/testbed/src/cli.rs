@@ -46,6 +46,30 @@ struct RunArgs {
     /// Viewer URL for `--rerun connect`.
     #[arg(long, default_value = "rerun+http://127.0.0.1:9876/proxy")]
     connect_url: String,
+    /// Port of the gRPC server of `--rerun serve` (Rerun's default port).
+    #[arg(long, default_value_t = vs_recorder::DEFAULT_SERVE_PORT, value_name = "PORT")]
+    serve_port: u16,
+    /// Address the server of `--rerun serve` listens on: 0.0.0.0, every interface (Rerun's
+    /// default), or 127.0.0.1, this machine only (an SSH tunnel still reaches it, the network
+    /// does not).
+    #[arg(long, default_value = "0.0.0.0", value_name = "IP")]
+    serve_bind: std::net::IpAddr,
+    /// How much of the run the server of `--rerun serve` keeps in memory for viewers that
+    /// connect late, in Rerun's syntax (1GiB, 500MB, 25% of the RAM, unlimited): past it the
+    /// oldest data is dropped, static data (robot, board, camera) last.
+    #[arg(long, default_value = vs_recorder::DEFAULT_SERVE_MEMORY_LIMIT, value_name = "SIZE")]
+    serve_memory_limit: String,
+    /// With `--rerun serve`: keep serving this many seconds after the run (Ctrl-C ends the wait;
+    /// `inf`: until Ctrl-C), so that a viewer that connects late still gets the data. The server
+    /// stops when the process exits: with 0 the process exits at once and only a viewer
+    /// connected during the run keeps what it received.
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "SECONDS",
+        allow_negative_numbers = true
+    )]
+    serve_linger: f64,
     /// `.rrd` path for `--rerun save` (and the fallback when no viewer is available).
     #[arg(long, value_name = "FILE.rrd")]
     rrd: Option<PathBuf>,
@@ -65,6 +89,9 @@ enum Viewer {
     Spawn,
     /// Connect to a running viewer.
     Connect,
+    /// Serve the recording from this process (Rerun's gRPC server, --serve-port): a viewer on
+    /// another machine connects through an SSH tunnel (the commands are printed at the start).
+    Serve,
     /// Save an .rrd file.
     Save,
     /// No Rerun output.
@@ -247,18 +274,26 @@ fn run_one(
     root: &std::path::Path,
 ) -> Result<i32> {
     check_output_paths(args)?;
+    let linger = serve_linger(args)?;
     let path = vs_scenario::resolve(name, root)?;
     let loaded = vs_scenario::load(&path, root)?;
     let world = Models::build_with(&loaded, registry)?;
     let mode = match args.rerun {
         Viewer::Spawn => RerunMode::Spawn,
         Viewer::Connect => RerunMode::Connect,
+        Viewer::Serve => RerunMode::Serve,
         Viewer::Save => RerunMode::Save,
         Viewer::None => RerunMode::None,
+    };
+    let serve = vs_recorder::ServeOptions {
+        bind: args.serve_bind,
+        port: args.serve_port,
+        memory_limit: args.serve_memory_limit.clone(),
     };
     let cli_run = CliRun {
         rerun: mode,
         connect_url: args.connect_url.clone(),
+        serve: serve.clone(),
         rrd: args.rrd.clone(),
         trace: args.trace.clone(),
         trace_every: args.trace_every,
@@ -268,7 +303,8 @@ fn run_one(
             std::env::var("ROS_PACKAGE_PATH").ok().as_deref(),
         ),
     };
-    let options = cli_run.options(&world.name, root, stop_flag())?;
+    let stop = stop_flag();
+    let options = cli_run.options(&world.name, root, stop.clone())?;
     let result = run(world, &options)?;
     let summary = &result.summary;
     print!("{}", summary.render());
@@ -278,6 +314,11 @@ fn run_one(
         }
         std::fs::write(p, serde_json::to_string_pretty(summary)?)?;
     }
+    if let Some(linger) = linger
+        && !summary.interrupted
+    {
+        linger_serving(&serve, linger, &stop);
+    }
     Ok(if summary.complete {
         0
     } else if summary.interrupted {
@@ -285,6 +326,48 @@ fn run_one(
     } else {
         EXIT_STOPPED_EARLY
     })
+}
+
+/// `--serve-linger` as a wait after the run: `None` for none (0 s, or another mode than serve),
+/// `Some(Duration::MAX)` for `inf`; refuses a negative or NaN value, and one without
+/// `--rerun serve`.
+fn serve_linger(args: &RunArgs) -> Result<Option<std::time::Duration>> {
+    let s = args.serve_linger;
+    if s.is_nan() || s < 0.0 {
+        bail!("--serve-linger: a number of seconds ≥ 0 (or inf), got {s}");
+    }
+    if s == 0.0 {
+        return Ok(None);
+    }
+    if args.rerun != Viewer::Serve {
+        bail!("--serve-linger: only with --rerun serve");
+    }
+    Ok(Some(
+        std::time::Duration::try_from_secs_f64(s).unwrap_or(std::time::Duration::MAX),
+    ))
+}
+
+/// Keeps the process, and with it the gRPC server of `--rerun serve`, alive for `linger` after the
+/// run, or until Ctrl-C sets `stop`.
+fn linger_serving(
+    serve: &vs_recorder::ServeOptions,
+    linger: std::time::Duration,
+    stop: &AtomicBool,
+) {
+    let how_long = if linger == std::time::Duration::MAX {
+        "until Ctrl-C".to_owned()
+    } else {
+        format!("for {} s more (Ctrl-C ends it)", linger.as_secs_f64())
+    };
+    eprintln!(
+        "Rerun: the run is over; serving its recording on {} {how_long}: {}",
+        serve.addr(),
+        serve.connect_command()
+    );
+    let start = std::time::Instant::now();
+    while !stop.load(Ordering::SeqCst) && start.elapsed() < linger {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }
 
 /// Refuses a `--summary-json` that is the trace itself or the resolved-scenario JSON the trace

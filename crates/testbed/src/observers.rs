@@ -242,6 +242,14 @@ impl RerunObserver {
         ))
     }
 
+    /// For a recording served by a server it started ([`RerunSink::Serve`]): where it is served
+    /// and the commands that watch it from another machine
+    /// ([`vs_recorder::ServeOptions::instructions`]).
+    pub fn serve_instructions(&self) -> Option<String> {
+        let (options, started) = self.recorder.as_ref()?.served()?;
+        started.then(|| options.instructions())
+    }
+
     fn series(&mut self, models: &Models, state: &SimState) -> Result<()> {
         let Some(rec) = self.recorder.as_mut() else {
             return Ok(());

@@ -11,7 +11,7 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Result, bail};
 use vs_control::Controller;
-use vs_recorder::RerunSink;
+use vs_recorder::{RerunSink, ServeOptions};
 
 use crate::observers::{InputRecorder, RerunObserver, SampleObserver, TraceObserver};
 pub use crate::observers::{RecordedInput, Sample, trace_columns};
@@ -92,6 +92,9 @@ pub enum RerunMode {
     Spawn,
     /// Connect to a running viewer.
     Connect,
+    /// Host Rerun's gRPC server in this process for viewers to connect to (a headless server
+    /// watched from a laptop through an SSH tunnel): [`CliRun::serve`].
+    Serve,
     /// Save an .rrd file.
     Save,
     /// No Rerun output.
@@ -99,14 +102,15 @@ pub enum RerunMode {
 }
 
 impl RerunMode {
-    /// The mode of its name: `spawn`, `connect`, `save` or `none`.
+    /// The mode of its name: `spawn`, `connect`, `serve`, `save` or `none`.
     pub fn parse(s: &str) -> Result<Self> {
         Ok(match s {
             "spawn" => Self::Spawn,
             "connect" => Self::Connect,
+            "serve" => Self::Serve,
             "save" => Self::Save,
             "none" => Self::None,
-            _ => bail!("rerun mode `{s}`: expected spawn, connect, save or none"),
+            _ => bail!("rerun mode `{s}`: expected spawn, connect, serve, save or none"),
         })
     }
 }
@@ -119,6 +123,8 @@ pub struct CliRun {
     pub rerun: RerunMode,
     /// `--connect-url`, for [`RerunMode::Connect`].
     pub connect_url: String,
+    /// `--serve-bind`, `--serve-port`, `--serve-memory-limit`, for [`RerunMode::Serve`].
+    pub serve: ServeOptions,
     /// `--rrd`: the file of [`RerunMode::Save`] and the fallback (default `out/NAME.rrd` under
     /// the repository root).
     pub rrd: Option<PathBuf>,
@@ -148,6 +154,7 @@ impl CliRun {
             RerunMode::Connect => RerunSink::Connect {
                 url: self.connect_url.clone(),
             },
+            RerunMode::Serve => RerunSink::Serve(self.serve.clone()),
             RerunMode::Save => RerunSink::Save { path: rrd.clone() },
             RerunMode::None => RerunSink::Disabled,
         };
@@ -210,6 +217,11 @@ pub fn simulation_with_controller(
     for n in notices {
         eprintln!("{n}");
         sim.note(n);
+    }
+    // Before the run starts, so that a viewer can connect from its first step (once per server:
+    // a later recording of the process on the same server says nothing).
+    if let Some(text) = rerun.serve_instructions() {
+        eprintln!("{text}");
     }
     sim.observe(rerun);
     if options.keep_samples {

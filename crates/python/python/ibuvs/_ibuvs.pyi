@@ -124,7 +124,15 @@ class Simulation:
             keys, applied by the sweep's own code) or any scenario field as a dotted path into
             the TOML (``"duration"``, ``"sensor.noise_sigma_px"``, ``"controller.scheme.k_y"``).
             The overridden scenario is validated like a file: errors name the field.
-        rerun: ``"spawn"``, ``"connect"``, ``"save"`` or ``"none"`` (the CLI's ``--rerun``).
+        rerun: ``"spawn"``, ``"connect"``, ``"serve"``, ``"save"`` or ``"none"`` (the CLI's
+            ``--rerun``). ``"serve"`` hosts Rerun's gRPC server in this process, for a viewer
+            elsewhere (a laptop, through ``ssh -L PORT:localhost:PORT user@server``, then
+            ``rerun --connect rerun+http://127.0.0.1:PORT/proxy``; both lines are printed on
+            stderr when the server starts). The server keeps the data (up to
+            ``serve_memory_limit``) for viewers that connect late and lives until the Python
+            process exits: every later Simulation and :meth:`reset` on the same port streams to
+            it (each episode a recording of its own in the viewer). To let a late viewer get a
+            run, keep the process alive after it (``time.sleep``, the CLI's ``--serve-linger``).
         rrd: the ``.rrd`` of ``"save"`` and the fallback (default ``out/NAME.rrd``).
         connect_url: the viewer of ``"connect"`` (default the CLI's).
         controller: ``None`` / ``"scenario"``: the scenario's own; ``"external"``: a command
@@ -150,13 +158,20 @@ class Simulation:
             The command starts at 0 and is set to 0 again by :meth:`reset`.
         velocity_gain: K_v of ``"joint_velocity"`` (N·m per rad/s, one per joint; default
             40, 40, 40, 10, 10, 10 for a 6-joint arm).
+        serve_port: the port of ``"serve"`` (default 9876, the CLI's ``--serve-port``); a port
+            that cannot be bound raises :class:`IbuvsError`.
+        serve_bind: the address ``"serve"`` listens on (default ``"0.0.0.0"``; ``"127.0.0.1"``:
+            this machine only, which an SSH tunnel still reaches).
+        serve_memory_limit: how much ``"serve"`` keeps for late viewers, in Rerun's syntax
+            (default ``"1GiB"``; ``"500MB"``, ``"25%"``, ``"unlimited"``); past it the oldest data
+            is dropped. The first Simulation on a port sets it.
     """
 
     def __init__(
         self,
         scenario: str,
         overrides: dict[str, Any] | None = None,
-        rerun: Literal["spawn", "connect", "save", "none"] = "none",
+        rerun: Literal["spawn", "connect", "serve", "save", "none"] = "none",
         rrd: str | PathLike[str] | None = None,
         connect_url: str | None = None,
         controller: Controller | Callable[[Kinematics], Controller] | str | None = None,
@@ -164,7 +179,14 @@ class Simulation:
         seed: int | None = None,
         external: ExternalDrive | None = None,
         velocity_gain: npt.ArrayLike | None = None,
+        serve_port: int | None = None,
+        serve_bind: str | None = None,
+        serve_memory_limit: str | None = None,
     ) -> None: ...
+    @property
+    def serve_url(self) -> str | None:
+        """The URL a viewer connects to with ``rerun="serve"`` (``rerun+http://127.0.0.1:PORT/proxy``,
+        on this machine or through the SSH tunnel); ``None`` in another mode."""
     def reset(self, seed: int | None = None) -> None:
         """Back to t = 0 (a new world; a Python controller's ``reset()`` is called if it has one)."""
     def step(self, n: int = 1) -> Status:

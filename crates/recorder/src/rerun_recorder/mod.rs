@@ -70,7 +70,8 @@ const OBSTACLE_COLOR: [u8; 4] = [200, 90, 60, 150];
 const TRUE_COLOR: [u8; 3] = [255, 255, 255];
 const HIDDEN_COLOR: [u8; 3] = [128, 128, 128];
 
-/// Records a run to Rerun: a spawned viewer, a running viewer, an `.rrd` file, or nothing.
+/// Records a run to Rerun: a spawned viewer, a running viewer, a gRPC server of this process, an
+/// `.rrd` file, or nothing.
 ///
 /// Logging errors are returned, never panicked on; with [`RerunSink::Disabled`] every method
 /// returns `Ok(())` at once without touching its argument.
@@ -86,6 +87,9 @@ struct Inner {
     sink: String,
     /// `Some` when writing a file (requested or fallback).
     rrd_path: Option<PathBuf>,
+    /// `Some` when served ([`RerunSink::Serve`]): the options, and whether this recorder started
+    /// the server (`false`: an earlier recording of the process did).
+    served: Option<(crate::ServeOptions, bool)>,
     trail_length: usize,
     /// Entity path per link (from [`StaticScene::link_shapes`], extended on demand).
     link_paths: Vec<String>,
@@ -102,7 +106,8 @@ impl RerunRecorder {
     /// The notice is `Some` when the requested live sink was unusable and the recording goes to
     /// `fallback_rrd` instead: [`RerunSink::Spawn`] when no viewer can be spawned (no `rerun`
     /// on `PATH`), [`RerunSink::Connect`] when nothing listens at the URL. Errors: a malformed
-    /// Connect URL, or an `.rrd` file that cannot be created.
+    /// Connect URL, an `.rrd` file that cannot be created, a [`RerunSink::Serve`] port that
+    /// cannot be bound or a memory limit that cannot be read.
     pub fn new(
         sink: RerunSink,
         application_id: &str,
@@ -121,11 +126,24 @@ impl RerunRecorder {
                 .enabled(true) // The sink is the switch; the `RERUN` env var must not override it.
                 .with_blueprint(crate::blueprint::default_blueprint())
         };
+        let mut served = None;
         let (rec, sink_desc, rrd_path, notice) = match sink {
             RerunSink::Disabled => unreachable!("handled above"),
             RerunSink::Save { path } => {
                 let rec = save(builder(), &path)?;
                 (rec, path.display().to_string(), Some(path), None)
+            }
+            RerunSink::Serve(options) => {
+                let (sink, started) = crate::serve::server_sink(&options)?;
+                let addr = options.addr();
+                let rec = builder().set_sinks(vec![sink]).map_err(|source| {
+                    RecorderError::RerunConnect {
+                        url: format!("rerun+http://{addr}/proxy"),
+                        source,
+                    }
+                })?;
+                served = Some((options, started));
+                (rec, format!("gRPC server on {addr}"), None, None)
             }
             RerunSink::Spawn => match spawn_viewer() {
                 Ok(url) => {
@@ -177,6 +195,7 @@ impl RerunRecorder {
             rec,
             sink: sink_desc,
             rrd_path,
+            served,
             trail_length: DEFAULT_TRAIL_LENGTH,
             link_paths: Vec::new(),
             feature_colors: Vec::new(),
@@ -209,6 +228,15 @@ impl RerunRecorder {
     /// The `.rrd` file being written (requested or fallback), if any.
     pub fn rrd_path(&self) -> Option<&Path> {
         self.inner.as_ref().and_then(|i| i.rrd_path.as_deref())
+    }
+
+    /// For [`RerunSink::Serve`]: the server's options, and `true` when this recorder started the
+    /// server (an earlier recording of the process at the same address started it otherwise, and
+    /// its instructions were given then).
+    pub fn served(&self) -> Option<(&crate::ServeOptions, bool)> {
+        self.inner
+            .as_ref()
+            .and_then(|i| i.served.as_ref().map(|(o, started)| (o, *started)))
     }
 
     /// Logs what does not move (as static data): link primitives, board, camera pinhole,
