@@ -31,7 +31,8 @@ use serde::{Deserialize, Serialize};
 use vs_robot::RobotModel;
 
 use super::{
-    FrameRecord, JointLoop, JointLoopConfig, bad_input, finish_update, stack, validate_loop,
+    FrameRecord, JointLoop, JointLoopConfig, check_jacobian_rows, estimated_jacobian_update,
+    validate_loop,
 };
 use crate::{ControlError, ControlInput, ControlOutput, Controller, Telemetry};
 
@@ -273,27 +274,23 @@ impl Controller for KalmanJacobianIbvs {
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
-        let n = self.model.dof();
-        if self.estimator.jacobian.nrows() != 2 * input.pixels.len() {
-            return Err(bad_input(Self::NAME)(
-                "initial Jacobian rows do not match the number of features".into(),
-            ));
-        }
+        check_jacobian_rows(Self::NAME, &self.estimator.jacobian, input)?;
         if input.new_frame {
             self.estimator.observe(input.pixels, input.q);
         }
-        let jac = &self.estimator.jacobian;
-        let stacked = {
-            let mut rows = |i: usize, _: [f64; 2]| Ok(jac.rows(2 * i, 2).into_owned());
-            stack(input, self.cfg.lambda, &mut rows, n).map_err(bad_input(Self::NAME))?
-        };
         let law = (
             Self::NAME,
             self.cfg.lambda,
             self.cfg.sigma_threshold,
             self.cfg.mu_max,
         );
-        let (out, telemetry) = finish_update(&self.model, &mut self.joint, input, stacked, law)?;
+        let (out, telemetry) = estimated_jacobian_update(
+            &self.model,
+            &mut self.joint,
+            input,
+            &self.estimator.jacobian,
+            law,
+        )?;
         self.telemetry = telemetry;
         Ok(out)
     }

@@ -368,6 +368,36 @@ fn finish_update(
     Ok((out, telemetry))
 }
 
+/// Refuses an estimated image Jacobian whose rows are not two per feature of `input`.
+fn check_jacobian_rows(
+    name: &str,
+    jacobian: &DMatrix<f64>,
+    input: &ControlInput<'_>,
+) -> Result<(), ControlError> {
+    if jacobian.nrows() != 2 * input.pixels.len() {
+        return Err(bad_input(name)(
+            "initial Jacobian rows do not match the number of features".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The update of a baseline with an estimated image Jacobian (Broyden's, the Kalman
+/// filter's): the visible features' rows of `jacobian` stacked, then [`finish_update`].
+fn estimated_jacobian_update(
+    model: &RobotModel,
+    joint: &mut JointLoop,
+    input: &ControlInput<'_>,
+    jacobian: &DMatrix<f64>,
+    law: (&str, f64, f64, f64),
+) -> Result<(ControlOutput, Telemetry), ControlError> {
+    let stacked = {
+        let mut rows = |i: usize, _: [f64; 2]| Ok(jacobian.rows(2 * i, 2).into_owned());
+        stack(input, law.1, &mut rows, model.dof()).map_err(bad_input(law.0))?
+    };
+    finish_update(model, joint, input, stacked, law)
+}
+
 impl Controller for CalibratedIbvs {
     fn name(&self) -> &str {
         Self::NAME
@@ -496,27 +526,18 @@ impl Controller for BroydenIbvs {
     }
 
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
-        let n = self.model.dof();
-        if self.jacobian.nrows() != 2 * input.pixels.len() {
-            return Err(bad_input(Self::NAME)(
-                "initial Jacobian rows do not match the number of features".into(),
-            ));
-        }
+        check_jacobian_rows(Self::NAME, &self.jacobian, input)?;
         if input.new_frame {
             self.broyden_update(input.pixels, input.q);
         }
-        let jac = self.jacobian.clone();
-        let stacked = {
-            let mut rows = |i: usize, _: [f64; 2]| Ok(jac.rows(2 * i, 2).into_owned());
-            stack(input, self.cfg.lambda, &mut rows, n).map_err(bad_input(Self::NAME))?
-        };
         let law = (
             Self::NAME,
             self.cfg.lambda,
             self.cfg.sigma_threshold,
             self.cfg.mu_max,
         );
-        let (out, telemetry) = finish_update(&self.model, &mut self.joint, input, stacked, law)?;
+        let (out, telemetry) =
+            estimated_jacobian_update(&self.model, &mut self.joint, input, &self.jacobian, law)?;
         self.telemetry = telemetry;
         Ok(out)
     }
