@@ -255,9 +255,13 @@ fn finish(
 ) -> Result<i32> {
     let board = leaderboard_markdown(reports);
     write(&args.out.join("leaderboard.md"), &board)?;
-    write(&args.out.join("report.html"), &html(reports, command))?;
-    for (stem, svg) in super::report::charts(reports) {
-        write(&args.out.join(format!("{stem}.svg")), &svg)?;
+    let charts = super::report::charts(reports);
+    write(
+        &args.out.join("report.html"),
+        &html(reports, &charts, command),
+    )?;
+    for c in &charts {
+        write(&args.out.join(format!("{}.svg", c.stem)), &c.svg)?;
     }
     if let Some(p) = &args.csv {
         let mut text = format!("{}\n", super::CSV_HEADER);

@@ -226,6 +226,16 @@ impl GroupStats {
         )
     }
 
+    /// "late 3, did_not_converge 2": the failures per reason, empty when none.
+    pub fn failures_text(&self) -> String {
+        let parts: Vec<String> = self
+            .failures
+            .iter()
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        parts.join(", ")
+    }
+
     /// "2.31 s [2.10, 2.52]", or "—".
     pub fn time_text(&self) -> String {
         self.median_time_s.map_or("—".into(), |[m, a, b]| {

@@ -23,8 +23,8 @@ pub use metrics::{
     BOOTSTRAP_RESAMPLES, Failure, GroupStats, TaskMetrics, bootstrap_median, median, wilson,
 };
 pub use report::{
-    Breakdown, CSV_HEADER, FactorGroup, SuiteReport, csv, csv_row, html, leaderboard_markdown,
-    rate_chart,
+    Breakdown, CSV_HEADER, Chart, FactorGroup, SuiteReport, charts, csv, csv_row, html,
+    leaderboard_markdown, rate_chart,
 };
 pub use runner::{Scored, SuiteRunOptions, run_suite, score, score_task, setup_failure};
 pub use suite::Suite;

@@ -238,9 +238,9 @@ impl SuiteReport {
             self.wall_s,
             self.threads
         );
-        let failures: Vec<String> = o.failures.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        let failures = o.failures_text();
         if !failures.is_empty() {
-            let _ = writeln!(s, "  failures: {}", failures.join(", "));
+            let _ = writeln!(s, "  failures: {failures}");
         }
         for b in &self.by_factor {
             let parts: Vec<String> = b
@@ -268,7 +268,7 @@ pub fn leaderboard_markdown(reports: &[SuiteReport]) -> String {
     );
     for r in reports {
         let o = &r.overall;
-        let failures: Vec<String> = o.failures.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        let failures = o.failures_text();
         let _ = writeln!(
             s,
             "| {} | {} v{} | {} | {} | {} | {} | {} | {:.0} s |",
@@ -280,9 +280,9 @@ pub fn leaderboard_markdown(reports: &[SuiteReport]) -> String {
             o.time_text(),
             o.final_error_text(),
             if failures.is_empty() {
-                "—".into()
+                "—"
             } else {
-                failures.join(", ")
+                &failures
             },
             r.wall_s
         );
@@ -391,8 +391,18 @@ pub const CHARTS: [(&str, &str); 3] = [
     ("setup", "set-up"),
 ];
 
-/// Every chart of [`html`] as `(file stem, SVG)`: `SUITE_FACTOR`.
-pub fn charts(reports: &[SuiteReport]) -> Vec<(String, String)> {
+/// One chart of a suite: its file stem (`SUITE_FACTOR`) and its SVG.
+pub struct Chart {
+    /// The suite it plots.
+    pub suite: String,
+    /// `SUITE_FACTOR`, the file stem.
+    pub stem: String,
+    /// The SVG.
+    pub svg: String,
+}
+
+/// Every chart of the reports, per suite in the reports' order, [`CHARTS`] each.
+pub fn charts(reports: &[SuiteReport]) -> Vec<Chart> {
     let mut suites: Vec<&str> = reports.iter().map(|r| r.suite.as_str()).collect();
     suites.dedup();
     let mut out = Vec::new();
@@ -400,37 +410,30 @@ pub fn charts(reports: &[SuiteReport]) -> Vec<(String, String)> {
         let rs: Vec<&SuiteReport> = reports.iter().filter(|r| r.suite == suite).collect();
         for (factor, what) in CHARTS {
             let title = format!("{suite}: success rate against {what}");
-            out.push((format!("{suite}_{factor}"), rate_chart(&rs, factor, &title)));
+            out.push(Chart {
+                suite: suite.to_owned(),
+                stem: format!("{suite}_{factor}"),
+                svg: rate_chart(&rs, factor, &title),
+            });
         }
     }
     out
 }
 
 /// An HTML page: the leaderboard table and the plots of success rate against noise,
-/// calibration error and set-up, per suite.
-pub fn html(reports: &[SuiteReport], command: &str) -> String {
-    let mut suites: Vec<&str> = reports.iter().map(|r| r.suite.as_str()).collect();
-    suites.dedup();
+/// calibration error and set-up ([`charts`]), per suite.
+pub fn html(reports: &[SuiteReport], charts: &[Chart], command: &str) -> String {
     let mut body = String::new();
     let _ = writeln!(
         body,
         "<h1>IBUVS testbed benchmark</h1><p>Regenerate: <code>{command}</code>. Rates with Wilson 95 % intervals (bars), medians with percentile-bootstrap 95 % intervals.</p>"
     );
     let _ = writeln!(body, "<h2>Leaderboard</h2>{}", markdown_table_html(reports));
-    for suite in suites {
-        let rs: Vec<&SuiteReport> = reports.iter().filter(|r| r.suite == suite).collect();
-        let _ = writeln!(body, "<h2>Suite <code>{suite}</code></h2>");
-        for (factor, what) in CHARTS {
-            let _ = writeln!(
-                body,
-                "<div>{}</div>",
-                rate_chart(
-                    &rs,
-                    factor,
-                    &format!("{suite}: success rate against {what}")
-                )
-            );
+    for (i, c) in charts.iter().enumerate() {
+        if i == 0 || charts[i - 1].suite != c.suite {
+            let _ = writeln!(body, "<h2>Suite <code>{}</code></h2>", c.suite);
         }
+        let _ = writeln!(body, "<div>{}</div>", c.svg);
     }
     format!(
         "<!doctype html><html><head><meta charset='utf-8'><title>IBUVS benchmark</title><style>body{{font-family:sans-serif;max-width:1000px;margin:auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:4px 8px}}</style></head><body>{body}</body></html>\n"
@@ -443,7 +446,6 @@ fn markdown_table_html(reports: &[SuiteReport]) -> String {
     );
     for r in reports {
         let o = &r.overall;
-        let failures: Vec<String> = o.failures.iter().map(|(k, n)| format!("{k} {n}")).collect();
         let _ = write!(
             s,
             "<tr><td>{}</td><td>{} v{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
@@ -454,7 +456,7 @@ fn markdown_table_html(reports: &[SuiteReport]) -> String {
             o.rate_text(),
             o.time_text(),
             o.final_error_text(),
-            failures.join(", ")
+            o.failures_text()
         );
     }
     s.push_str("</table>");
