@@ -80,9 +80,16 @@ impl Benchmark {
         to_python(py, &self.task(i)?.factors)
     }
 
-    /// Task `i` as a scenario file's text.
-    fn scenario_text(&self, i: usize) -> PyResult<String> {
-        self.task(i)?.scenario_text(&self.suite).map_err(to_py_err)
+    /// Task `i` as a scenario file's text: as drawn (its base scenario's controller), or with
+    /// controller file `controller` applied as [`Benchmark::run`] applies it.
+    #[pyo3(signature = (i, controller=None))]
+    fn scenario_text(&self, i: usize, controller: Option<&str>) -> PyResult<String> {
+        let task = self.task(i)?;
+        match controller {
+            None => task.scenario_text(&self.suite),
+            Some(_) => self.contender(controller)?.task_text(&self.suite, task),
+        }
+        .map_err(to_py_err)
     }
 
     /// Writes every task as a scenario file under `directory`; their paths.

@@ -276,7 +276,8 @@ def test_episode_reward_termination_and_seeding() -> None:
     # are reported as (−1, −1) with visible 0, inside the finite Box.
     assert -10.5 < total / steps < -0.5
     hidden = obs["visible"] == 0
-    assert (obs["pixels"][hidden] == -1.0).all() and (obs["pixels"][~hidden] >= 0).all()
+    px = obs["pixels"].reshape(-1, 2)
+    assert (px[hidden] == -1.0).all() and (px[~hidden] >= 0).all()
     # A NaN action is clipped into the Box, never refused silently: check the watchdog path.
     env.reset(seed=0)
     u.simulation.set_torque(np.full(6, np.nan))
@@ -301,9 +302,9 @@ def test_terminates_on_convergence_with_a_controller_in_the_loop() -> None:
         i = Inp()
         i.t, i.dt, i.q, i.dq = st["t"], 10 * u.dt, obs["q"], obs["dq"]
         i.visible = obs["visible"] == 1
-        i.pixels = np.where(i.visible[:, None], obs["pixels"], np.nan)
+        i.pixels = np.where(i.visible[:, None], obs["pixels"].reshape(-1, 2), np.nan)
         i.pixel_age, i.new_frame = st["t"] - st["pixel_time"], True
-        i.desired = {"y": obs["desired"], "dy": st["desired_velocity"]}
+        i.desired = {"y": obs["desired"].reshape(-1, 2), "dy": st["desired_velocity"]}
         obs, r, term, trunc, info = env.step(np.clip(ctrl.update(i), -u.effort, u.effort))
         if term or trunc:
             break

@@ -256,7 +256,7 @@ class Simulation:
         """The fully resolved scenario (the JSON beside a trace)."""
 
 #: The arrays :class:`BatchSimulation` writes (``out``'s keys), each of shape (num_envs, …):
-#: ``pixels`` (nf, 2) f8, ``visible`` (nf,) i1, ``desired`` (nf, 2) f8, ``q`` (n,) f8, ``dq`` (n,)
+#: ``pixels`` (2 nf,) f8, ``visible`` (nf,) i1, ``desired`` (2 nf,) f8, ``q`` (n,) f8, ``dq`` (n,)
 #: f8, ``image`` (H, W, 3) u1, ``reward`` () f8, ``terminated`` () bool, ``truncated`` () bool,
 #: ``t`` () f8, ``err_avg_px`` () f8, ``true_pixels`` (nf, 2) f8.
 BatchOutputKey = Literal[
@@ -419,8 +419,9 @@ class Benchmark:
     def shipped_controllers() -> list[str]: ...
     def factors(self, i: int) -> dict[str, Any]:
         """What task ``i`` drew."""
-    def scenario_text(self, i: int) -> str:
-        """Task ``i`` as a scenario file."""
+    def scenario_text(self, i: int, controller: str | None = None) -> str:
+        """Task ``i`` as a scenario file (as drawn, or with controller file ``controller``
+        applied as :meth:`run` applies it)."""
     def export(self, directory: str) -> list[str]:
         """Every task written as a scenario file; their paths."""
     def rust_controller(self, i: int, controller: str | None = None) -> RustController:

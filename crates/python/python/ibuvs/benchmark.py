@@ -23,6 +23,7 @@ the Rust run (``crates/python/tests/test_benchmark.py``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any, Callable
 
 import os
@@ -31,7 +32,7 @@ import numpy as np
 
 from ibuvs._ibuvs import Benchmark, ControlInput
 
-__all__ = ["Benchmark", "BenchmarkResult", "PolicyController", "benchmark"]
+__all__ = ["Benchmark", "BenchmarkResult", "PolicyController", "benchmark", "score_policy"]
 
 
 @dataclass
@@ -57,26 +58,33 @@ class PolicyController:
     environment's ``action_mode`` says (clipped to the Box; ``"normalized"``: × the effort
     limits, ``"torque"``: itself).
 
-    Only the environment's torque modes (``"normalized"``, ``"torque"``) and its ``"state"``
-    observation are supported here: the other action modes are drives in Rust
-    (``Simulation(external=...)``) and the image observation needs the simulation's renderer,
-    neither of which a Python controller of a benchmark task has.
+    ``"residual"`` needs ``base``, the controller the residual is added to (the task's
+    :meth:`Benchmark.rust_controller`, as :func:`score_policy` builds it): τ = τ_base +
+    a · ``residual_scale`` · τ_max, ``base`` updated at every control update and the action
+    held between frames, as the environment's residual drive does. The other action modes
+    (``"gravity_compensated"``, ``"joint_velocity"``) are drives at the physics rate in Rust
+    and the image observation needs the simulation's renderer, neither of which a Python
+    controller of a benchmark task has: only the ``"state"`` observation is supported.
 
     Args:
         policy: ``policy(observation) -> action``, e.g. ``lambda obs: model.predict(obs,
             deterministic=True)[0]`` for a Stable-Baselines3 model.
         env: the environment the policy was trained on (its observation and action spaces).
+        base: ``"residual"``'s underlying controller (an object with ``update(inp) -> tau``).
     """
 
-    def __init__(self, policy: Callable[[dict[str, np.ndarray]], Any], env: Any) -> None:
+    def __init__(self, policy: Callable[[dict[str, np.ndarray]], Any], env: Any, base: Any = None) -> None:
         self.policy = policy
         self.env = env.unwrapped if hasattr(env, "unwrapped") else env
         mode = getattr(self.env, "action_mode", "torque")
-        if mode not in ("normalized", "torque"):
+        if mode not in ("normalized", "torque", "residual"):
             raise ValueError(
                 f"PolicyController: action_mode {mode!r} is a drive in Rust; a benchmark's Python "
-                "controller takes the torque modes 'normalized' and 'torque'"
+                "controller takes the modes 'normalized', 'torque' and 'residual'"
             )
+        if (mode == "residual") != (base is not None):
+            raise ValueError("PolicyController: base (the controller under the residual) with action_mode 'residual' only")
+        self.base = base
         obs_mode = getattr(self.env, "observation_mode", "state")
         if obs_mode != "state":
             raise ValueError(f"PolicyController: observation_mode {obs_mode!r}; only 'state' is supported")
@@ -84,11 +92,14 @@ class PolicyController:
         self._tau: np.ndarray | None = None
 
     def reset(self) -> None:
-        """Forgets the held action (called between tasks)."""
+        """Forgets the held action (called between tasks) and resets ``base``."""
         self._tau = None
+        if self.base is not None and hasattr(self.base, "reset"):
+            self.base.reset()
 
     def update(self, inp: ControlInput) -> np.ndarray:
-        """The held torque, renewed from the policy at each new frame."""
+        """The held torque (plus ``base``'s), renewed from the policy at each new frame."""
+        under = None if self.base is None else np.asarray(self.base.update(inp), dtype=np.float64)
         if self._tau is None or inp.new_frame:
             st = {
                 "visible": inp.visible,
@@ -99,7 +110,33 @@ class PolicyController:
             }
             action = np.asarray(self.policy(self.env.state_observation(st)), dtype=np.float64)
             self._tau, _ = self.env.command_of(action)
-        return self._tau
+        return self._tau if under is None else under + self._tau
+
+
+def score_policy(
+    policy: Callable[[dict[str, np.ndarray]], Any],
+    env: Any,
+    suite: str,
+    indices: Sequence[int] | None = None,
+    *,
+    controller: str | None = None,
+    name: str = "policy",
+) -> BenchmarkResult:
+    """Scores a Gymnasium policy on suite ``suite``'s tasks ``indices`` (default all) through
+    :class:`PolicyController`, one task at a time, with the benchmark's metrics. In the
+    ``"residual"`` mode each task's ``base`` is controller file ``controller``'s Rust controller
+    on that task (default: the one ``env`` draws its tasks with, else the suite's), so
+    ``benchmark(suite, controller)``'s rows on the same tasks are the residual's baseline."""
+    bm = Benchmark(suite)
+    u = env.unwrapped if hasattr(env, "unwrapped") else env
+    residual = getattr(u, "action_mode", None) == "residual"
+    tasks = getattr(u, "tasks", None)
+    controller = controller or (tasks.controller if tasks is not None else None)
+    rows = []
+    for i in range(len(bm)) if indices is None else indices:
+        base = bm.rust_controller(int(i), controller) if residual else None
+        rows.append(bm.score(int(i), PolicyController(policy, u, base=base), name))
+    return BenchmarkResult(rows=rows, report=bm.report(name, rows))
 
 
 def _score_chunk(suite: str, tasks: int | None, controller: str | None, indices: list[int]) -> list[dict[str, Any]]:
@@ -132,21 +169,26 @@ def benchmark(
     backend: str = "rust",
     chunk: int = 8,
     address: str | None = None,
+    indices: Sequence[int] | None = None,
 ) -> BenchmarkResult:
     """Scores ``controller`` on suite ``suite`` (see the module doc for what ``controller`` may
     be); ``tasks`` limits the run to the first tasks, ``threads`` the Rust workers, ``name`` the
     controller's name in the rows and the report. A controller file runs on ``backend`` ``"rust"``
-    (rayon threads) or ``"ray"`` (``chunk`` tasks per Ray task, ``ray.init(address=address)``)."""
+    (rayon threads) or ``"ray"`` (``chunk`` tasks per Ray task, ``ray.init(address=address)``);
+    ``indices`` scores only those tasks (the ``"rust"`` backend and Python controllers)."""
     if backend not in ("rust", "ray"):
         raise ValueError(f"backend {backend!r}: expected 'rust' or 'ray'")
     bm = Benchmark(suite, tasks)
+    picked = None if indices is None else [int(i) for i in indices]
+    if picked is not None and backend == "ray":
+        raise ValueError("indices: with backend 'rust' (the Ray backend scores whole suites)")
     if (controller is None or isinstance(controller, str)) and backend == "ray":
         rows = _run_on_ray(bm, suite, tasks, controller, max(1, int(chunk)), address)
         label = name or (rows[0]["controller"] if rows else str(controller))
     elif controller is None or isinstance(controller, str):
-        rows = bm.run(controller, threads)
+        rows = bm.run(controller, threads, picked)
         label = name or (rows[0]["controller"] if rows else str(controller))
     else:
-        rows = [bm.score(i, controller, name) for i in range(len(bm))]
+        rows = [bm.score(i, controller, name) for i in (range(len(bm)) if picked is None else picked)]
         label = name or (rows[0]["controller"] if rows else "python")
     return BenchmarkResult(rows=rows, report=bm.report(label, rows))

@@ -39,11 +39,13 @@ the true plant or camera. ``action_mode``:
 
 - ``"state"`` (the default; ``Dict``, float64 unless said):
 
-  - ``pixels`` (nf, 2): the last measured pixel of each feature (px), clipped to the image
-    [0, width] × [0, height]; a feature not visible is reported as (−1, −1), which lies in the
-    Box but outside the image, so the Box stays finite;
+  - ``pixels`` (2 nf,): the last measured pixel of each feature (px), (u₁, v₁, u₂, v₂, …)
+    (flat, as Stable-Baselines3's checker asks of a vector; ``reshape(nf, 2)`` gives rows),
+    clipped to the image [0, width] × [0, height]; a feature not visible is reported as
+    (−1, −1), which lies in the Box but outside the image, so the Box stays finite;
   - ``visible`` (nf,) ``MultiBinary``: 1 where ``pixels`` is a measurement;
-  - ``desired`` (nf, 2): y_d(t) (px), clipped to [−width, 2 width] × [−height, 2 height];
+  - ``desired`` (2 nf,): y_d(t) (px), the same order, clipped to [−width, 2 width] ×
+    [−height, 2 height];
   - ``q`` (n,): joint positions (rad), in [−4π, 4π] (the continuous joints wrapped to it);
   - ``dq`` (n,): joint velocities (rad/s), clipped to ±10 × the URDF velocity limits;
 
@@ -68,7 +70,10 @@ criterion) or when the run was stopped (watchdog, plant failure: ``info["stopped
 **Reset**: ``reset(seed=...)`` seeds ``np_random``, from which the scenario seed (camera noise,
 frame drops, image noise) is drawn; ``options`` may hold ``{"overrides": {...}}`` for the
 simulation (``ibuvs.Simulation`` overrides, e.g. ``{"robot.initial_q": [...]}``), kept for later
-resets.
+resets. With ``suite="standard"`` (and ``suite_setup``, ``suite_controller``, ``suite_indices``:
+:class:`ibuvs.tasks.SuiteTasks`) each reset first draws a task of that benchmark suite from
+``np_random`` (its start, goal, prior, sensor and camera pose; ``info["task"]``), then the
+scenario seed; ``scenario`` is then unused.
 
 **Render**: ``render_mode="rgb_array"``: ``render()`` returns the camera image (uint8 H × W × 3,
 ``render_size`` = (W, H), default the camera's resolution) with the features marked: a ring in
@@ -100,6 +105,7 @@ measures the steps per second of both kinds.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, SupportsFloat
 
 import numpy as np
@@ -111,12 +117,10 @@ try:
 except ImportError as e:  # pragma: no cover - the message says what to install
     raise ImportError("ibuvs.gym needs gymnasium: pip install gymnasium") from e
 
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space, create_empty_array
 
 from ibuvs import GYM_ENV_IDS
-from ibuvs._ibuvs import CONVERGENCE_PX, BatchSimulation, Simulation
+from ibuvs._ibuvs import CONVERGENCE_PX, Simulation
+from ibuvs.tasks import SuiteTasks
 
 __all__ = [
     "ACTION_MODES",
@@ -179,6 +183,8 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         residual_scale: the residual's half-width as a fraction of τ_max (``"residual"``).
         velocity_gain: K_v, n gains (N·m per rad/s), of ``"joint_velocity"``.
         render_size: (width, height) of ``render()``'s image (``None``: the camera's).
+        suite, suite_setup, suite_controller, suite_indices: episodes drawn from a benchmark
+            suite's tasks (:class:`ibuvs.tasks.SuiteTasks`' arguments).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -198,7 +204,13 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         residual_scale: float = DEFAULT_RESIDUAL_SCALE,
         velocity_gain: npt.ArrayLike | None = None,
         render_size: tuple[int, int] | None = None,
+        suite: str | None = None,
+        suite_setup: str | None = None,
+        suite_controller: str | None = None,
+        suite_indices: Sequence[int] | None = None,
     ) -> None:
+        if suite is None and (suite_setup, suite_controller, suite_indices) != (None, None, None):
+            raise ValueError("suite_setup, suite_controller, suite_indices: only with suite=...")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: None or one of {self.metadata['render_modes']}")
         if action_mode not in ACTION_MODES:
@@ -219,7 +231,14 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         self.max_duration = max_duration
         self.residual_scale = float(residual_scale)
         self._velocity_gain = None if velocity_gain is None else [float(k) for k in np.ravel(velocity_gain)]
+        self.tasks = None if suite is None else SuiteTasks(suite, suite_setup, suite_controller, suite_indices)
+        #: The benchmark task of the current episode (``suite=...``), else ``None``.
+        self.task: int | None = None
+        if self.tasks is not None:
+            self.task = self.tasks.indices[0]
+            self.scenario = self.tasks.scenario_path(self.task)
         self._sim = self._make_simulation()
+        self._shape = self._shape_of(self._sim)
         rates = self._sim.rates
         self.dt: float = rates["dt"]
         self.frame_skip = int(frame_skip or max(1, round(1.0 / (rates["frame_rate_hz"] * self.dt))))
@@ -250,9 +269,9 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         self._half_width = self.effort if action_mode == "torque" else np.ones(self.n)
         state_space = spaces.Dict(
             {
-                "pixels": spaces.Box(-1.0, self._img_hi, shape=(self.nf, 2), dtype=np.float64),
+                "pixels": spaces.Box(-1.0, self._img_hi.ravel(), dtype=np.float64),
                 "visible": spaces.MultiBinary(self.nf),
-                "desired": spaces.Box(-self._img_hi, 2 * self._img_hi, shape=(self.nf, 2), dtype=np.float64),
+                "desired": spaces.Box(-self._img_hi.ravel(), 2 * self._img_hi.ravel(), dtype=np.float64),
                 "q": spaces.Box(-4 * np.pi, 4 * np.pi, shape=(self.n,), dtype=np.float64),
                 "dq": spaces.Box(-self._vmax, self._vmax, dtype=np.float64),
             }
@@ -276,6 +295,11 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
             velocity_gain=self._velocity_gain,
         )
 
+    @staticmethod
+    def _shape_of(sim: Simulation) -> tuple[Any, ...]:
+        r, k = sim.rates, sim.kinematics
+        return (r["dt"], r["frame_rate_hz"], r["feature_count"], tuple(r["image_size"]), k.dof)
+
     @property
     def simulation(self) -> Simulation:
         """The simulation behind the environment."""
@@ -296,9 +320,9 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         q = np.asarray(st["q"], dtype=np.float64)
         q = np.where(np.abs(q) > 4 * np.pi, np.remainder(q + np.pi, 2 * np.pi) - np.pi, q)
         return {
-            "pixels": px.astype(np.float64),
+            "pixels": px.astype(np.float64).reshape(-1),
             "visible": vis.astype(np.int8),
-            "desired": np.clip(st["desired_pixels"], -self._img_hi, 2 * self._img_hi).astype(np.float64),
+            "desired": np.clip(st["desired_pixels"], -self._img_hi, 2 * self._img_hi).astype(np.float64).reshape(-1),
             "q": q,
             "dq": np.clip(np.asarray(st["dq"], dtype=np.float64), -self._vmax, self._vmax),
         }
@@ -319,12 +343,15 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         return {**self.state_observation(st), "image": self.camera_image()}
 
     def _info(self, st: dict[str, Any]) -> dict[str, Any]:
-        return {
+        info = {
             "t": st["t"],
             "err_avg_px": st["err_avg_px"],
             "true_pixels": st["true_pixels"],
             "stopped_early": st["stopped_early"],
         }
+        if self.task is not None:
+            info["task"] = self.task
+        return info
 
     def command_of(self, action: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """The held command of ``action`` (clipped to the Box: N·m, or rad/s for
@@ -337,9 +364,20 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
-        if options and "overrides" in options:
-            self.overrides = dict(options["overrides"])
+        rebuild = bool(options and "overrides" in options)
+        if rebuild:
+            self.overrides = dict(options["overrides"])  # type: ignore[index]
+        if self.tasks is not None:
+            self.task = self.tasks.draw(self.np_random)
+            self.scenario = self.tasks.scenario_path(self.task)
+            rebuild = True
+        if rebuild:
             self._sim = self._make_simulation()
+            if self._shape_of(self._sim) != self._shape:
+                raise ValueError(
+                    f"{self.scenario}: its rates, cameras or arm differ from the environment's "
+                    "first (the observation and action spaces are fixed at construction)"
+                )
         scenario_seed = int(self.np_random.integers(0, 2**31 - 1))
         self._sim.reset(seed=scenario_seed)
         st = self._sim.state()
@@ -367,298 +405,9 @@ class IbuvsEnv(gym.Env[Observation, np.ndarray]):
         return None
 
 
-#: The info keys of a step or reset (``IbuvsEnv._info``'s), batched.
-INFO_KEYS: tuple[str, ...] = ("t", "err_avg_px", "true_pixels", "stopped_early")
-
-
-class IbuvsVectorEnv(VectorEnv[Observation, np.ndarray, np.ndarray]):
-    """``num_envs`` :class:`IbuvsEnv` s stepped together in Rust (:class:`ibuvs.BatchSimulation`):
-    one call per step sets the N commands, steps the N simulations ``frame_skip`` physics steps
-    each in parallel (rayon threads, the GIL released) and writes the observations, rewards,
-    terminations, truncations and infos into arrays preallocated here. ``gymnasium.make_vec(id,
-    num_envs=N)`` (or ``vectorization_mode="vector_entry_point"``) makes one.
-
-    Environment i behaves as the i-th environment of ``SyncVectorEnv([IbuvsEnv(**kwargs)] * N)``
-    in the ``NEXT_STEP`` autoreset mode, bit for bit: the same action modes, observation modes,
-    reward, termination and truncation (the single environment's, computed in Rust with NumPy's
-    floating-point operations), ``reset(seed=s)`` seeding environment i with s + i (each draws
-    its scenario seed from its own ``np_random`` as :meth:`IbuvsEnv.reset` does), and after an
-    environment terminates or truncates, its next ``step`` resets it (its action ignored) and
-    returns its reset observation with reward 0, neither terminated nor truncated. Infos are
-    ``SyncVectorEnv``'s: each key of the single info batched along axis 0, with its ``_key``
-    mask.
-
-    Args:
-        num_envs: the number of environments.
-        scenario, overrides, frame_skip, torque_penalty, convergence_px, max_duration,
-            render_mode, action_mode, observation_mode, image_size, residual_scale,
-            velocity_gain, render_size: :class:`IbuvsEnv`'s, for every environment.
-        copy: return copies of the observation arrays (as ``SyncVectorEnv(copy=True)``);
-            ``False`` returns the arrays the next step overwrites.
-        num_threads: worker threads of a pool of the batch's own (``None``: rayon's global
-            pool, ``RAYON_NUM_THREADS`` or one per core).
-        profile: time the batch's parts (:meth:`ibuvs.BatchSimulation.profile`, through
-            :attr:`batch`).
-    """
-
-    metadata: dict[str, Any] = {
-        "render_modes": ["rgb_array"],
-        "render_fps": 30,
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-    }
-
-    def __init__(
-        self,
-        num_envs: int = 1,
-        scenario: str = "eth_cam2",
-        overrides: dict[str, Any] | None = None,
-        frame_skip: int | None = None,
-        torque_penalty: float = 0.1,
-        convergence_px: float = CONVERGENCE_PX,
-        max_duration: float | None = None,
-        render_mode: str | None = None,
-        action_mode: str = "normalized",
-        observation_mode: str = "state",
-        image_size: tuple[int, int] | None = (84, 84),
-        residual_scale: float = DEFAULT_RESIDUAL_SCALE,
-        velocity_gain: npt.ArrayLike | None = None,
-        render_size: tuple[int, int] | None = None,
-        copy: bool = True,
-        num_threads: int | None = None,
-        profile: bool = False,
-    ) -> None:
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs: at least 1, got {num_envs!r}")
-        # A single environment of the same arguments: its checks, spaces and constants.
-        self._kwargs: dict[str, Any] = dict(
-            scenario=scenario,
-            overrides=overrides,
-            frame_skip=frame_skip,
-            torque_penalty=torque_penalty,
-            convergence_px=convergence_px,
-            max_duration=max_duration,
-            render_mode=render_mode,
-            action_mode=action_mode,
-            observation_mode=observation_mode,
-            image_size=image_size,
-            residual_scale=residual_scale,
-            velocity_gain=velocity_gain,
-            render_size=render_size,
-        )
-        single = IbuvsEnv(**self._kwargs)
-        self.num_envs = int(num_envs)
-        self.copy = bool(copy)
-        self.num_threads = num_threads
-        self.profile = bool(profile)
-        self.render_mode = render_mode
-        self.scenario = scenario
-        self.overrides = dict(overrides or {})
-        self.action_mode = action_mode
-        self.observation_mode = observation_mode
-        self.max_duration = max_duration
-        self.frame_skip: int = single.frame_skip
-        self.dt: float = single.dt
-        self.n: int = single.n
-        self.nf: int = single.nf
-        self.image_size = single.image_size
-        self.render_size = single.render_size
-        self.camera_size = single.camera_size
-        self._single = single
-        self.metadata = {
-            **type(self).metadata,
-            "render_fps": single.metadata["render_fps"],
-            "autoreset_mode": AutoresetMode.NEXT_STEP,
-        }
-        self.autoreset_mode = AutoresetMode.NEXT_STEP
-        self.single_action_space = single.action_space
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.single_observation_space = single.observation_space
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._batch = self._make_batch()
-        n = self.num_envs
-        # The arrays Rust writes in place, made once.
-        self._obs: Observation = create_empty_array(self.single_observation_space, n=n, fn=np.zeros)
-        self._rewards = np.zeros(n, dtype=np.float64)
-        self._terminations = np.zeros(n, dtype=np.bool_)
-        self._truncations = np.zeros(n, dtype=np.bool_)
-        self._t = np.zeros(n, dtype=np.float64)
-        self._err = np.zeros(n, dtype=np.float64)
-        self._true_pixels = np.zeros((n, self.nf, 2), dtype=np.float64)
-        obs_out = self._obs if isinstance(self._obs, dict) else {"image": self._obs}
-        self._out: dict[str, np.ndarray] = {
-            **obs_out,
-            "reward": self._rewards,
-            "terminated": self._terminations,
-            "truncated": self._truncations,
-            "t": self._t,
-            "err_avg_px": self._err,
-            "true_pixels": self._true_pixels,
-        }
-        self._autoreset_envs = np.zeros(n, dtype=np.bool_)
-        self._reset_seeds = np.full(n, -1, dtype=np.int64)
-        self._np_randoms: list[np.random.Generator | None] = [None] * n
-        self._np_random_seeds: list[int | None] = [None] * n
-
-    def _make_batch(self) -> BatchSimulation:
-        s = self._single
-        return BatchSimulation(
-            self.scenario,
-            self.num_envs,
-            overrides=self.overrides,
-            external=ACTION_MODES[self.action_mode],
-            velocity_gain=s._velocity_gain,
-            frame_skip=self.frame_skip,
-            action_low=np.asarray(s.action_space.low, dtype=np.float64),
-            action_high=np.asarray(s.action_space.high, dtype=np.float64),
-            action_scale=np.asarray(s.action_scale, dtype=np.float64),
-            action_half_width=np.asarray(s._half_width, dtype=np.float64),
-            torque_penalty=s.torque_penalty,
-            convergence_px=s.convergence_px,
-            max_duration=None if self.max_duration is None else float(self.max_duration),
-            image_size=tuple(self.image_size),
-            num_threads=self.num_threads,
-            profile=self.profile,
-        )
-
-    @property
-    def batch(self) -> BatchSimulation:
-        """The Rust batch behind the environments."""
-        return self._batch
-
-    @property
-    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
-        """Each environment's generator (its scenario seeds are drawn from it), as
-        ``SyncVectorEnv.np_random``."""
-        return tuple(self._rng(i) for i in range(self.num_envs))
-
-    @property
-    def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
-        """Each environment's ``np_random_seed``."""
-        for i in range(self.num_envs):
-            self._rng(i)
-        return tuple(int(s) for s in self._np_random_seeds)  # type: ignore[arg-type]
-
-    def _rng(self, i: int) -> np.random.Generator:
-        rng = self._np_randoms[i]
-        if rng is None:
-            rng, self._np_random_seeds[i] = seeding.np_random()
-            self._np_randoms[i] = rng
-        return rng
-
-    def _scenario_seed(self, i: int) -> int:
-        """Environment i's next scenario seed, drawn as :meth:`IbuvsEnv.reset` draws it."""
-        return int(self._rng(i).integers(0, 2**31 - 1))
-
-    def _infos(self, stopped: list[str | None], mask: np.ndarray | None = None) -> dict[str, Any]:
-        """``SyncVectorEnv``'s batched infos of the rows just written (``mask``: the
-        environments they hold; all when ``None``)."""
-        n = self.num_envs
-        m = np.ones(n, dtype=np.bool_) if mask is None else mask.copy()
-        stopped_early = np.full(n, None, dtype=object)
-        t, err, tp = np.zeros(n), np.zeros(n), np.zeros((n, self.nf, 2))
-        for i in np.flatnonzero(m):
-            stopped_early[i] = stopped[i]
-        t[m], err[m], tp[m] = self._t[m], self._err[m], self._true_pixels[m]
-        return {
-            "t": t,
-            "_t": m,
-            "err_avg_px": err,
-            "_err_avg_px": m.copy(),
-            "true_pixels": tp,
-            "_true_pixels": m.copy(),
-            "stopped_early": stopped_early,
-            "_stopped_early": m.copy(),
-        }
-
-    def _observations(self) -> Observation:
-        if not self.copy:
-            return self._obs
-        if isinstance(self._obs, dict):
-            return {k: v.copy() for k, v in self._obs.items()}
-        return self._obs.copy()
-
-    def reset(
-        self,
-        *,
-        seed: int | list[int | None] | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[Observation, dict[str, Any]]:
-        """Resets the environments (``options["reset_mask"]``: those where it is true), as
-        ``SyncVectorEnv.reset``: ``seed`` an int s seeds environment i with s + i, a list one
-        seed per environment, ``None`` keeps the generators. ``options["overrides"]``: new
-        :class:`ibuvs.Simulation` overrides for every environment (kept for later resets; not
-        with a partial ``reset_mask``)."""
-        n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(
-                f"If seeds are passed as a list the length must match num_envs={n} but got length={len(seeds)}."
-            )
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        if mask is not None:
-            if not isinstance(mask, np.ndarray):
-                raise TypeError(f"`options['reset_mask']` must be a numpy array, got {type(mask)}")
-            if mask.shape != (n,):
-                raise ValueError(f"`options['reset_mask']` must have shape `({n},)`, got {mask.shape}")
-            if mask.dtype != np.bool_:
-                raise TypeError(f"`options['reset_mask']` must have `dtype=np.bool_`, got {mask.dtype}")
-            if not np.any(mask):
-                raise ValueError(
-                    f"`options['reset_mask']` must contain a boolean array with at least one True value, got reset_mask={mask}"
-                )
-        if "overrides" in options:
-            if mask is not None and not np.all(mask):
-                raise ValueError("options['overrides'] with a reset_mask leaving environments out: not supported")
-            self.overrides = dict(options["overrides"])
-            self._batch = self._make_batch()
-        todo = np.ones(n, dtype=np.bool_) if mask is None else mask
-        scenario_seeds: list[int | None] = [None] * n
-        for i in np.flatnonzero(todo):
-            if seeds[i] is not None:
-                self._np_randoms[i], self._np_random_seeds[i] = seeding.np_random(seeds[i])
-            scenario_seeds[i] = self._scenario_seed(i)
-        stopped = self._batch.reset(scenario_seeds, self._out)
-        self._terminations[todo] = False
-        self._truncations[todo] = False
-        self._autoreset_envs[todo] = False
-        return self._observations(), self._infos(stopped, None if mask is None else todo)
-
-    def step(
-        self, actions: npt.ArrayLike
-    ) -> tuple[Observation, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """One step of every environment (an environment that terminated or truncated at the
-        previous step is reset instead, its action ignored: ``NEXT_STEP``)."""
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.n)
-        seeds = self._reset_seeds
-        seeds.fill(-1)
-        for i in np.flatnonzero(self._autoreset_envs):
-            seeds[i] = self._scenario_seed(i)
-        stopped = self._batch.step(a, seeds, self._out)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return (
-            self._observations(),
-            np.copy(self._rewards),
-            np.copy(self._terminations),
-            np.copy(self._truncations),
-            self._infos(stopped),
-        )
-
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        """``"rgb_array"``: each environment's :meth:`IbuvsEnv.render` image; else ``None``."""
-        if self.render_mode != "rgb_array":
-            return None
-        w, h = self.render_size
-        return tuple(self._batch.camera_image(i, w, h, mark_features=True) for i in range(self.num_envs))
-
-    def close_extras(self, **kwargs: Any) -> None:
-        """Drops the simulations."""
-        self._single.close()
+# The vector environment lives in its own module; imported here, after IbuvsEnv, for the ids'
+# vector entry point and for `from ibuvs.gym import IbuvsVectorEnv`.
+from ibuvs._vector import INFO_KEYS, IbuvsVectorEnv  # noqa: E402,F401
 
 
 def register_envs() -> None:

@@ -217,9 +217,9 @@ impl<'py> Outputs<'py> {
         let (nf, n) = (spec.nf, spec.n);
         let (w, h) = spec.image_size;
         Ok(Self {
-            pixels: output(out, "pixels", num_envs, &[nf, 2])?,
+            pixels: output(out, "pixels", num_envs, &[2 * nf])?,
             visible: output(out, "visible", num_envs, &[nf])?,
-            desired: output(out, "desired", num_envs, &[nf, 2])?,
+            desired: output(out, "desired", num_envs, &[2 * nf])?,
             q: output(out, "q", num_envs, &[n])?,
             dq: output(out, "dq", num_envs, &[n])?,
             image: output(out, "image", num_envs, &[h as usize, w as usize, 3])?,

@@ -133,6 +133,20 @@ impl Contender {
         dir: &Path,
     ) -> Result<Vec<PathBuf>> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        tasks
+            .iter()
+            .map(|t| {
+                let path = dir.join(t.file_name());
+                std::fs::write(&path, self.task_text(suite, t)?)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                Ok(path)
+            })
+            .collect()
+    }
+
+    /// Task `task` with this controller applied, as a scenario file's text (what
+    /// [`Self::export`] writes): the run the benchmark scores, for any loader of scenarios.
+    pub fn task_text(&self, suite: &super::Suite, task: &super::Task) -> Result<String> {
         let note = format!(
             "# The controller is benchmarks/controllers/{}'s (`{}`), applied as `testbed benchmark` applies it.\n",
             self.path
@@ -140,16 +154,8 @@ impl Contender {
                 .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
             self.name
         );
-        tasks
-            .iter()
-            .map(|t| {
-                let applied = self.apply(&t.scenario)?;
-                let path = dir.join(t.file_name());
-                std::fs::write(&path, t.text_of(suite, &applied.scenario, &note)?)
-                    .with_context(|| format!("writing {}", path.display()))?;
-                Ok(path)
-            })
-            .collect()
+        let applied = self.apply(&task.scenario)?;
+        task.text_of(suite, &applied.scenario, &note)
     }
 
     /// The task with this controller: rate, trigger and scheme replaced (the set-up's overrides
