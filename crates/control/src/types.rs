@@ -339,6 +339,35 @@ pub trait Controller: Send + Sync + ControllerClone {
     fn image_jacobian(&self) -> Option<nalgebra::DMatrix<f64>> {
         None
     }
+    /// Whether the controller has the split loop's two stages ([`Self::image_update`],
+    /// [`Self::joint_update`]); a scenario with `update_on = "split"` needs it.
+    fn splits(&self) -> bool {
+        false
+    }
+    /// Split loop, image stage (once per camera frame): the image-driven terms for `input`
+    /// (IBUVS: q̇_r of (33), q̈_r, −Q̂ᵀK_y sig(Δy)^α1 of (36), one step of (45)-(46) over
+    /// `input.dt`, the time since the last image stage), kept for the joint stages until the
+    /// next frame. Gives its warnings. A controller without the split refuses it.
+    fn image_update(
+        &mut self,
+        _input: &ControlInput<'_>,
+    ) -> Result<Vec<crate::Warning>, ControlError> {
+        Err(self.no_split())
+    }
+    /// Split loop, joint stage (every physics step, on the encoders): the torque from the joint
+    /// positions and velocities of `input` with the image stage's outputs held (IBUVS: Y_d θ̂_d
+    /// with one step of (44) over `input.dt`, −K_s sig(s_q)^α2, s_q = q̇ − q̇_r). A controller
+    /// without the split refuses it.
+    fn joint_update(&mut self, _input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        Err(self.no_split())
+    }
+    /// The error of a split-loop call to a controller without one.
+    fn no_split(&self) -> ControlError {
+        ControlError::BadConfig {
+            field: "controller.update_on".into(),
+            reason: format!("\"split\": controller `{}` has no split loop", self.name()),
+        }
+    }
 }
 
 /// Cloning a boxed controller: implemented for every `Controller + Clone`, so a controller only

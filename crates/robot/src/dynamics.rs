@@ -326,6 +326,7 @@ impl RobotModel {
         dq: &[f64],
         dq_r: &[f64],
         ddq_r: &[f64],
+        gravity: bool,
     ) -> Result<(ChainState, Vec<Wrench6x10>), RobotModelError> {
         self.check_len("dq", dq.len())?;
         self.check_len("dq_r", dq_r.len())?;
@@ -334,7 +335,7 @@ impl RobotModel {
         let s = self.chain_state(q)?;
         // The three passes (q̈_r with gravity: H q̈_r and g share one pass, being linear in the
         // accelerations; q̇ ± q̇_r) side by side, one link at a time.
-        let mut acc = self.base_motion(true);
+        let mut acc = self.base_motion(gravity);
         let mut plus = self.base_motion(false);
         let mut minus = plus;
         let mut prev_origin = Vector3::zeros();
@@ -397,7 +398,7 @@ impl RobotModel {
         ddq_r: &[f64],
     ) -> Result<DMatrix<f64>, RobotModelError> {
         let n = self.dof();
-        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r)?;
+        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r, true)?;
         let mut y = DMatrix::zeros(n, PARAMS_PER_LINK * n);
         for (l, w) in w.iter().enumerate() {
             let wf = w.fixed_rows::<3>(0);
@@ -429,10 +430,23 @@ impl RobotModel {
         theta: &DVector<f64>,
         s_vec: &[f64],
     ) -> Result<(DVector<f64>, DVector<f64>), RobotModelError> {
+        self.slotine_li_products_with(q, (dq, dq_r, ddq_r), theta, s_vec, true)
+    }
+
+    /// [`Self::slotine_li_products`] with the gravity term g in Y_d (`gravity`) or without it
+    /// (Y_d θ = H q̈_r + C(q, q̇) q̇_r: for a controller whose arm's base compensates gravity).
+    pub fn slotine_li_products_with(
+        &self,
+        q: &[f64],
+        (dq, dq_r, ddq_r): (&[f64], &[f64], &[f64]),
+        theta: &DVector<f64>,
+        s_vec: &[f64],
+        gravity: bool,
+    ) -> Result<(DVector<f64>, DVector<f64>), RobotModelError> {
         self.check_theta(theta)?;
         self.check_len("s", s_vec.len())?;
         let n = self.dof();
-        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r)?;
+        let (s, w) = self.slotine_li_wrenches(q, dq, dq_r, ddq_r, gravity)?;
         let mut f = Vec::with_capacity(n);
         let mut m = Vec::with_capacity(n);
         let mut grad = DVector::zeros(PARAMS_PER_LINK * n);

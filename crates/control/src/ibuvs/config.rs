@@ -229,6 +229,11 @@ pub struct IbuvsConfig {
     /// [`crate::Telemetry::image_error`] and the Lyapunov value use the filtered pixel; the
     /// adaptive laws (45)-(46) keep the measured one, and λ of (66) the measured ‖Δy‖∞.
     pub pixel_filter: Option<PixelFilter>,
+    /// Whether Y_d θ̂_d of (36) holds the gravity term g (the paper's Y_d θ_d = H q̈_r +
+    /// (½Ḣ + C) q̇_r + g, default true). False where the arm's base compensates gravity itself
+    /// (`[controller.driver] gravity_compensation`, the MICO's torque mode): Y_d θ = H q̈_r +
+    /// (½Ḣ + C) q̇_r, else the base's g and the controller's add up to 2g.
+    pub regressor_gravity: bool,
     /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
     /// says it by writing `"prior"` or a number).
     pub units: ImageUnits,

@@ -96,6 +96,8 @@ pub struct Ibuvs {
     last_y: Vec<Option<[f64; 2]>>,
     prev_dq_r: Option<DVector<f64>>,
     ddq_r: DVector<f64>,
+    /// The last image stage's outputs, held by the joint stages until the next frame.
+    image: Option<ImageStage>,
     telemetry: Telemetry,
     /// Last image error per feature in controller units (0 for hidden ones), for V.
     error_units: Vec<[f64; 2]>,
@@ -111,6 +113,16 @@ pub struct Ibuvs {
     parts: regressor::JacobianParts,
     rhs: DVector<f64>,
     err_stack: DVector<f64>,
+}
+
+/// What the image stage of the split loop leaves the joint stage (with q̈_r, kept in
+/// [`Ibuvs`]'s filter state): held between camera frames.
+#[derive(Clone, Debug)]
+struct ImageStage {
+    /// q̇_r of (33).
+    dq_r: DVector<f64>,
+    /// Q̂ᵀ K_y sig(Δy)^α1, the image term of (36) (subtracted from the torque).
+    image_tau: DVector<f64>,
 }
 
 /// One visible feature in an update: measured (optionally extrapolated) pixel, error, the
@@ -232,6 +244,7 @@ impl Ibuvs {
             theta_d: init.theta_d,
             prev_dq_r: None,
             ddq_r: DVector::zeros(dof),
+            image: None,
             telemetry: Telemetry::default(),
             error_units: vec![[0.0; 2]; n_features],
             visible: vec![false; n_features],
@@ -367,5 +380,32 @@ impl Controller for Ibuvs {
 
     fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
         self.control_step(input)
+    }
+
+    fn splits(&self) -> bool {
+        true
+    }
+
+    /// The image stage alone (see [`Controller::image_update`]): q̇_r (33), q̈_r, the image
+    /// term of (36) and (45)-(46) over `input.dt`, held until the next image stage.
+    fn image_update(
+        &mut self,
+        input: &ControlInput<'_>,
+    ) -> Result<Vec<crate::Warning>, ControlError> {
+        self.check_input(input)?;
+        let mut warnings = Vec::new();
+        self.image_stage(input, &mut warnings)?;
+        Ok(warnings)
+    }
+
+    /// The joint stage alone (see [`Controller::joint_update`]): Y_d θ̂_d with (44) over
+    /// `input.dt` and −K_s sig(s_q)^α2 on the encoders, the image terms held.
+    fn joint_update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        self.check_input(input)?;
+        let tau = self.joint_stage(input)?;
+        Ok(ControlOutput {
+            tau,
+            warnings: Vec::new(),
+        })
     }
 }

@@ -58,7 +58,7 @@ impl Ibuvs {
     }
 
     /// Refuses an input whose sizes do not match the robot and the features, or a bad dt.
-    fn check_input(&self, input: &ControlInput<'_>) -> Result<(), ControlError> {
+    pub(super) fn check_input(&self, input: &ControlInput<'_>) -> Result<(), ControlError> {
         let n = self.model.dof();
         let nf = self.n_features;
         if input.q.len() != n || input.dq.len() != n {
@@ -75,17 +75,30 @@ impl Ibuvs {
         Ok(())
     }
 
-    /// One control update: τ of (36) for `input`, and one step of the adaptive laws (44)-(46).
+    /// One control update: τ of (36) for `input`, and one step of the adaptive laws (44)-(46):
+    /// the image stage and the joint stage of the split loop in one call, on the same input.
     pub(super) fn control_step(
         &mut self,
         input: &ControlInput<'_>,
     ) -> Result<ControlOutput, ControlError> {
         self.check_input(input)?;
+        let mut warnings = Vec::new();
+        self.image_stage(input, &mut warnings)?;
+        let tau = self.joint_stage(input)?;
+        Ok(ControlOutput { tau, warnings })
+    }
+
+    /// The image stage: ẑ (28), Q̂ (32), ẏ_r (31), q̇_r (33)-(34), q̈_r (its filtered finite
+    /// difference over `input.dt`), the image torque Q̂ᵀK_y sig(Δy)^α1 of (36) and one step of
+    /// (45)-(46), kept in [`super::ImageStage`] for the joint stage.
+    pub(super) fn image_stage(
+        &mut self,
+        input: &ControlInput<'_>,
+        warnings: &mut Vec<Warning>,
+    ) -> Result<(), ControlError> {
         let n = self.model.dof();
         let a1 = self.cfg.alpha1;
-        let a2 = self.cfg.alpha2();
         let dt = input.dt;
-        let mut warnings = Vec::new();
         self.adapt_elapsed += dt;
 
         let t_q = self
@@ -115,15 +128,7 @@ impl Ibuvs {
                 [input.pixel_age, self.cfg.max_pixel_age, 0.0],
             ));
         }
-        self.feature_rows(
-            input,
-            &pose,
-            lambda,
-            stale,
-            &mut rows,
-            &mut parts,
-            &mut warnings,
-        );
+        self.feature_rows(input, &pose, lambda, stale, &mut rows, &mut parts, warnings);
         if self.cfg.law == LawMode::Square {
             self.select_square_law(&mut rows);
         }
@@ -133,45 +138,25 @@ impl Ibuvs {
         let mut err_stack = std::mem::take(&mut self.err_stack);
         stack_law_rows(&rows, n, &mut q_stack, &mut rhs, &mut err_stack);
         let m = q_stack.nrows();
-        let (dq_r, rho) = self.reference_velocity(input.t, &q_stack, &rhs, &mut warnings)?;
+        let (dq_r, rho) = self.reference_velocity(input.t, &q_stack, &rhs, warnings)?;
         let residual = if m == 0 { 0.0 } else { rho.norm() };
         self.filter_ddq_r(&dq_r, dt);
 
-        let dq = DVector::from_column_slice(input.dq);
-        let s_q = &dq - &dq_r;
-        // Y_d θ̂_d for (36) and Y_dᵀ s_q for (44), without forming Y_d.
-        let (y_d_theta, y_d_t_s) = self
-            .model
-            .slotine_li_products(
-                input.q,
-                input.dq,
-                dq_r.as_slice(),
-                self.ddq_r.as_slice(),
-                &self.theta_d,
-                s_q.as_slice(),
-            )
-            .map_err(|e| self.bad_input(e.to_string()))?;
-
         let sig_e = DVector::from_vec(sig(err_stack.as_slice(), a1));
-        let tau = self.torque(input.t, y_d_theta, &q_stack, &err_stack, &sig_e, &s_q, a2)?;
-
-        self.adapt(input, &rows, &pose, &sig_e, &s_q, y_d_t_s);
-        let estimates_finite = self.theta_d.iter().all(|v| v.is_finite())
-            && self.theta_k.iter().all(|t| t.iter().all(|v| v.is_finite()))
+        // Q̂ᵀ K_y sig(Δy)^α1 of (36), subtracted from the torque by the joint stage.
+        let image_tau = if m > 0 {
+            q_stack.transpose() * (&sig_e * self.cfg.k_y)
+        } else {
+            DVector::zeros(n)
+        };
+        self.adapt_image(input, &rows, &pose, &sig_e);
+        let estimates_finite = self.theta_k.iter().all(|t| t.iter().all(|v| v.is_finite()))
             && self.theta_z.iter().all(|t| t.iter().all(|v| v.is_finite()));
         if !estimates_finite {
             return Err(self.fail(input.t, "θ̂", "an adaptive law diverged".into()));
         }
 
-        self.write_telemetry(
-            &rows,
-            &pose.depth_row,
-            &s_q,
-            &dq_r,
-            (residual, lambda),
-            &rho,
-            &sig_e,
-        );
+        self.write_telemetry(&rows, &pose.depth_row, (residual, lambda), &rho, &sig_e);
         self.last_q.clear();
         self.last_q.extend_from_slice(input.q);
         self.last_q_stack = q_stack;
@@ -179,10 +164,57 @@ impl Ibuvs {
         self.err_stack = err_stack;
         self.rows = rows;
         self.parts = parts;
-        Ok(ControlOutput {
-            tau: tau.iter().copied().collect(),
-            warnings,
-        })
+        self.image = Some(super::ImageStage { dq_r, image_tau });
+        Ok(())
+    }
+
+    /// The joint stage on the encoders of `input` with the last image stage's outputs held:
+    /// s_q = q̇ − q̇_r, τ = Y_d(q, q̇, q̇_r, q̈_r) θ̂_d − Q̂ᵀK_y sig(Δy)^α1 − K_s sig(s_q)^α2 (36)
+    /// and one step of (44) over `input.dt`.
+    pub(super) fn joint_stage(
+        &mut self,
+        input: &ControlInput<'_>,
+    ) -> Result<Vec<f64>, ControlError> {
+        let Some(image) = self.image.take() else {
+            return Err(self.bad_input("the joint stage ran before any image stage".into()));
+        };
+        let dq = DVector::from_column_slice(input.dq);
+        let s_q = &dq - &image.dq_r;
+        // Y_d θ̂_d for (36) and Y_dᵀ s_q for (44), without forming Y_d.
+        let products = self
+            .model
+            .slotine_li_products_with(
+                input.q,
+                (input.dq, image.dq_r.as_slice(), self.ddq_r.as_slice()),
+                &self.theta_d,
+                s_q.as_slice(),
+                self.cfg.regressor_gravity,
+            )
+            .map_err(|e| self.bad_input(e.to_string()));
+        let torque = products.and_then(|(y_d_theta, y_d_t_s)| {
+            let tau = self.torque(input.t, y_d_theta, &image.image_tau, &s_q)?;
+            Ok((tau, y_d_t_s))
+        });
+        let (tau, y_d_t_s) = match torque {
+            Ok(v) => v,
+            Err(e) => {
+                self.image = Some(image);
+                return Err(e);
+            }
+        };
+        self.adapt_dynamics(input.dt, &s_q, y_d_t_s);
+        if !self.theta_d.iter().all(|v| v.is_finite()) {
+            self.image = Some(image);
+            return Err(self.fail(input.t, "θ̂", "an adaptive law diverged".into()));
+        }
+        let tel = &mut self.telemetry;
+        tel.theta_d_norm = Some(self.theta_d.norm());
+        tel.s_q.clear();
+        tel.s_q.extend(s_q.iter());
+        tel.dq_r.clear();
+        tel.dq_r.extend(image.dq_r.iter());
+        self.image = Some(image);
+        Ok(tau.iter().copied().collect())
     }
 
     /// The [`Row`] of every visible feature (none when the pixels are stale): ẑ (28), the pixel
@@ -433,23 +465,19 @@ impl Ibuvs {
         self.prev_dq_r = Some(dq_r.clone());
     }
 
-    /// (36): τ = Y_d θ̂_d − Q̂ᵀ K_y sig(Δy)^α1 − K_s sig(s_q)^α2, refused if not finite.
-    #[allow(clippy::too_many_arguments)]
+    /// (36): τ = Y_d θ̂_d − Q̂ᵀ K_y sig(Δy)^α1 − K_s sig(s_q)^α2 (the image term `image_tau`
+    /// from the image stage), refused if not finite.
     fn torque(
         &self,
         t: f64,
         y_d_theta: DVector<f64>,
-        q_stack: &DMatrix<f64>,
-        err_stack: &DVector<f64>,
-        sig_e: &DVector<f64>,
+        image_tau: &DVector<f64>,
         s_q: &DVector<f64>,
-        a2: f64,
     ) -> Result<DVector<f64>, ControlError> {
         let n = self.model.dof();
+        let a2 = self.cfg.alpha2();
         let mut tau = y_d_theta;
-        if q_stack.nrows() > 0 {
-            tau -= q_stack.transpose() * (sig_e * self.cfg.k_y);
-        }
+        tau -= image_tau;
         for j in 0..n {
             tau[j] -= self.cfg.k_s[j] * sig_scalar(s_q[j], a2);
         }
@@ -459,29 +487,19 @@ impl Ibuvs {
                 "τ",
                 format!(
                     "joint {j}; ‖Δy‖ = {:.3e}, ‖s_q‖ = {:.3e}, ‖θ̂_d‖ = {:.3e}, 1/cond(Q̂) = {:.3e}",
-                    err_stack.norm(),
+                    self.err_stack.norm(),
                     s_q.norm(),
                     self.theta_d.norm(),
-                    inverse_condition(q_stack)
+                    inverse_condition(&self.last_q_stack)
                 ),
             ));
         }
         Ok(tau)
     }
 
-    /// Adaptive laws (44)-(46), explicit Euler over the control period; the robust
-    /// modifications (leakage from the estimate before the step, projection after it) only
-    /// when configured.
-    fn adapt(
-        &mut self,
-        input: &ControlInput<'_>,
-        rows: &[Row],
-        pose: &Pose,
-        sig_e: &DVector<f64>,
-        s_q: &DVector<f64>,
-        y_d_t_s: DVector<f64>,
-    ) {
-        let dt = input.dt;
+    /// The dynamics law (44), explicit Euler over `dt` (the joint stage's period); the robust
+    /// leakage from the estimate before the step only when configured.
+    fn adapt_dynamics(&mut self, dt: f64, s_q: &DVector<f64>, y_d_t_s: DVector<f64>) {
         let robust = &self.cfg.robust;
         if self.cfg.psi_d_inv > 0.0 {
             let leak = robust.leak_d().then(|| {
@@ -493,8 +511,19 @@ impl Ibuvs {
                 self.theta_d -= l;
             }
         }
+    }
+
+    /// The image laws (45)-(46), explicit Euler over the image stage's period (or, with
+    /// [`AdaptOn::Frames`], the time since the last frame).
+    fn adapt_image(
+        &mut self,
+        input: &ControlInput<'_>,
+        rows: &[Row],
+        pose: &Pose,
+        sig_e: &DVector<f64>,
+    ) {
         let h_image = match self.cfg.adapt_on {
-            AdaptOn::EveryUpdate => Some(dt),
+            AdaptOn::EveryUpdate => Some(input.dt),
             AdaptOn::Frames if input.new_frame => {
                 Some(self.adapt_elapsed.min(self.cfg.max_pixel_age))
             }
@@ -565,15 +594,12 @@ impl Ibuvs {
         }
     }
 
-    /// Telemetry in place: its buffers keep their allocations between updates.
-    /// `residual_lambda` is ‖ρ‖ and λ of the update.
-    #[allow(clippy::too_many_arguments)]
+    /// The image stage's telemetry in place (the joint stage writes s_q, q̇_r and ‖θ̂_d‖): its
+    /// buffers keep their allocations between updates. `residual_lambda` is ‖ρ‖ and λ.
     fn write_telemetry(
         &mut self,
         rows: &[Row],
         depth_row: &RowSVector<f64, P2>,
-        s_q: &DVector<f64>,
-        dq_r: &DVector<f64>,
         (residual, lambda): (f64, f64),
         rho: &DVector<f64>,
         sig_e: &DVector<f64>,
@@ -596,13 +622,8 @@ impl Ibuvs {
             }
         }
         let norm = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>().sqrt();
-        tel.theta_d_norm = Some(self.theta_d.norm());
         tel.theta_k_norm = Some(norm(&mut self.theta_k.iter().map(|t| t.norm_squared())));
         tel.theta_z_norm = Some(norm(&mut self.theta_z.iter().map(|t| t.norm_squared())));
-        tel.s_q.clear();
-        tel.s_q.extend(s_q.iter());
-        tel.dq_r.clear();
-        tel.dq_r.extend(dq_r.iter());
         tel.jacobian_inverse_condition = f64::NAN;
         tel.residual = residual;
         tel.lambda = lambda;

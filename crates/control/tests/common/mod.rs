@@ -82,6 +82,7 @@ pub fn base_config() -> IbuvsConfig {
         adapt_on: vs_control::AdaptOn::EveryUpdate,
         pixel_filter: None,
         units: vs_control::ImageUnits::default(),
+        regressor_gravity: true,
     }
 }
 
