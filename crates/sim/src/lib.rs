@@ -10,6 +10,7 @@
 pub mod compile;
 pub mod controllers;
 pub mod faults;
+pub mod period2;
 pub mod rendered;
 pub mod setup;
 pub mod sim;

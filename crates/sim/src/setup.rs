@@ -433,7 +433,19 @@ impl Models {
             steps_per_control: steps_per_control as u64,
             continuous_camera: continuous,
             control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
+            split_loop: sc.controller.update_on == vs_scenario::UpdateOn::Split,
         };
+        if rates.split_loop && !controller.splits() {
+            return Err(vs_scenario::ScenarioError::Invalid {
+                file: loaded.path.clone(),
+                field: "controller.update_on".into(),
+                reason: format!(
+                    "\"split\" needs a controller with an image and a joint stage (the `ibuvs` scheme); `{}` has none",
+                    sc.controller.scheme.kind
+                ),
+            }
+            .into());
+        }
         crate::faults::check(&sc.faults, n, rig.feature_count()).with_context(|| file.clone())?;
 
         let mut resolved = resolved_json(
@@ -467,6 +479,7 @@ impl Models {
             faults: sc.faults.clone(),
             watchdog: sc.watchdog.clone(),
             recording: sc.recording.clone(),
+            driver: sc.controller.driver.clone(),
             resolved,
             notes,
         })

@@ -83,6 +83,16 @@ pub struct Summary {
     /// What the controller's numerical safeguards did: the telemetry kinds of `warnings` with
     /// their fractions of the updates, and the damping settings.
     pub telemetry: RunTelemetry,
+    /// Period-2 torque cycles of the commands ([`crate::period2`]), per joint and sampling.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub period2_cycles: Vec<crate::period2::Period2Cycle>,
+    /// Physics steps at which `[controller.driver].command_timeout` dropped the command.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub command_timeout_steps: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Summary {
@@ -339,6 +349,15 @@ impl Summary {
             );
         }
         s += &self.render_warnings();
+        for c in &self.period2_cycles {
+            s += &format!("  warning: {}\n", c.render());
+        }
+        if self.command_timeout_steps > 0 {
+            s += &format!(
+                "  warning: the driver's command timeout dropped the command on {} physics steps\n",
+                self.command_timeout_steps
+            );
+        }
         s += &self.limits.render();
         for f in &self.faults {
             s += &format!("  fault {}: {}\n", f.index, f.render());

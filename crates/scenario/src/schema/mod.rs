@@ -337,15 +337,68 @@ pub struct ControllerSpec {
     /// Control rate (Hz); torques are held between updates. With `update_on = "frame"` it must
     /// equal the sensor's frame rate (the nominal rate the controller is designed for).
     pub rate_hz: f64,
-    /// What triggers an update: the control clock (`"clock"`, every 1 / rate_hz) or the arrival
+    /// What triggers an update: the control clock (`"clock"`, every 1 / rate_hz), the arrival
     /// of a camera frame (`"frame"`: one torque per frame, held by the plant between frames, as
-    /// the paper's 30 Hz loop; also at t = 0, before the first frame arrives).
+    /// the paper's 30 Hz loop; also at t = 0, before the first frame arrives), or the split loop
+    /// (`"split"`: the image-driven terms once per frame, the joint-level terms every physics
+    /// step; [`UpdateOn::Split`]).
     #[serde(default, skip_serializing_if = "UpdateOn::is_clock")]
     pub update_on: UpdateOn,
     /// Scheme and gains.
     pub scheme: SchemeSpec,
     /// The controller's prior knowledge of the unknowns.
     pub prior: PriorSpec,
+    /// `[controller.driver]`: what the arm's driver and base do with the commands (the MICO's
+    /// gravity compensation, the command timeout); absent: nothing, the plant gets the
+    /// controller's torque as it is.
+    #[serde(default, skip_serializing_if = "DriverSpec::is_off")]
+    pub driver: DriverSpec,
+}
+
+/// `[controller.driver]`: the arm as the paper ran it, between the controller and the joints.
+/// Source: kinova-ros (`kinova_driver`, the MICO in torque mode): the driver sends the
+/// controller's torque commands at the control rate; the base can add its own gravity
+/// compensation at the firmware's rate (every physics step here); the torques drop to zero when
+/// no command has come for 250 ms. Every option defaults to off.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriverSpec {
+    /// The base's gravity compensation: `"off"` (default), or `"prior"`: g(q) of the
+    /// controller's declared gravity model, the prior θ̂_d(0) = `controller.prior.dynamics_scale`
+    /// × θ_d of the URDF (never the plant's true parameters), added to the commanded torque at
+    /// every physics step on the encoders' q.
+    #[serde(default, skip_serializing_if = "BaseGravity::is_off")]
+    pub gravity_compensation: BaseGravity,
+    /// Seconds without a controller command after which the applied command drops to zero (the
+    /// base's gravity compensation, if on, stays); kinova-ros's driver uses 0.25 s. Absent:
+    /// off (the last command is held for ever).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_timeout: Option<f64>,
+}
+
+impl DriverSpec {
+    /// Whether every option is off (the plant gets the controller's torque as it is).
+    pub fn is_off(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// The gravity model the arm's base compensates with ([`DriverSpec::gravity_compensation`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BaseGravity {
+    /// No compensation.
+    #[default]
+    Off,
+    /// g(q) of the controller's prior θ̂_d(0).
+    Prior,
+}
+
+impl BaseGravity {
+    /// Whether this is the default.
+    pub fn is_off(&self) -> bool {
+        *self == BaseGravity::Off
+    }
 }
 
 /// What triggers a control update ([`ControllerSpec::update_on`]).
@@ -357,6 +410,13 @@ pub enum UpdateOn {
     Clock,
     /// When a camera frame is delivered (and once at t = 0).
     Frame,
+    /// The split loop of the MICO's torque mode (kinova-ros: the joint loop on the encoders at
+    /// the firmware rate, the camera at its frame rate): the image-driven terms (q̇_r of (33),
+    /// q̈_r, −Q̂ᵀK_y sig(Δy)^α1 of (36), the laws (45)-(46)) once per delivered frame (and at
+    /// t = 0), held in between; the joint-level terms (Y_d θ̂_d with (44), −K_s sig(s_q)^α2 with
+    /// s_q = q̇ − q̇_r) at every physics step. `rate_hz` must equal the frame rate; only a
+    /// controller with a joint stage (the `ibuvs` scheme) takes it.
+    Split,
 }
 
 impl UpdateOn {

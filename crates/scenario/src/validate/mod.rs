@@ -367,22 +367,29 @@ fn controller_rate(v: &V<'_>, sc: &crate::Scenario) -> Result<(), ScenarioError>
             ),
         ));
     }
-    if c.update_on == crate::UpdateOn::Frame {
+    if c.update_on != crate::UpdateOn::Clock {
+        let mode = match c.update_on {
+            crate::UpdateOn::Split => "split",
+            _ => "frame",
+        };
         if sc.sensor.continuous {
             return Err(v.err(
                 "controller.update_on",
-                "\"frame\" needs frames: sensor.continuous must be false".to_string(),
+                format!("\"{mode}\" needs frames: sensor.continuous must be false"),
             ));
         }
         if (c.rate_hz - se.frame_rate_hz).abs() > 1e-9 * se.frame_rate_hz {
             return Err(v.err(
                 "controller.rate_hz",
                 format!(
-                    "with update_on = \"frame\" it must equal sensor.frame_rate_hz ({} Hz), got {}",
+                    "with update_on = \"{mode}\" it must equal sensor.frame_rate_hz ({} Hz), got {}",
                     se.frame_rate_hz, c.rate_hz
                 ),
             ));
         }
+    }
+    if let Some(timeout) = c.driver.command_timeout {
+        v.positive("controller.driver.command_timeout", timeout)?;
     }
     let steps_per_update = 1.0 / (c.rate_hz * sc.plant.dt);
     if c.update_on == crate::UpdateOn::Clock

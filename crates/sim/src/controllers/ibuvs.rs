@@ -138,6 +138,17 @@ pub struct IbuvsFile {
     /// `[controller.scheme.pixel_filter]` (issue 21); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pixel_filter: Option<PixelFilter>,
+    /// [`IbuvsConfig::regressor_gravity`]; absent: true (the paper's Y_d, with g).
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    regressor_gravity: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// Where one number of the controller comes from, for the resolved-scenario JSON.
@@ -239,6 +250,7 @@ impl IbuvsScheme {
             robust: f.robust,
             adapt_on: f.adapt_on,
             pixel_filter: f.pixel_filter,
+            regressor_gravity: f.regressor_gravity,
             units: ImageUnits {
                 image_scale: image_src,
                 error_unit_px: error_src,
@@ -322,6 +334,7 @@ impl IbuvsScheme {
             robust: c.robust,
             adapt_on: c.adapt_on,
             pixel_filter: c.pixel_filter,
+            regressor_gravity: c.regressor_gravity,
         }
     }
 }

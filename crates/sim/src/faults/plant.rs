@@ -110,6 +110,11 @@ impl FaultedPlant {
         }
     }
 
+    /// The torque the joints hold (N·m): the last command the plant got, after clamping.
+    pub fn applied_torque(&self) -> &[f64] {
+        self.plant.applied_torque()
+    }
+
     /// The plant's true θ_d now (with the payloads picked up).
     pub fn theta_d(&self) -> &DVector<f64> {
         &self.theta_d

@@ -14,6 +14,9 @@ pub struct Rates {
     pub continuous_camera: bool,
     /// The controller updates when a frame is delivered (and at t = 0), not on the clock.
     pub control_on_frames: bool,
+    /// The split loop (`update_on = "split"`): the image stage when a frame is delivered (and
+    /// at t = 0), the joint stage at every physics step.
+    pub split_loop: bool,
 }
 
 impl Rates {
@@ -22,7 +25,22 @@ impl Rates {
     /// at t into `signals`: the controller's `dt` (on the clock, the period; on frames, the
     /// time since the last update, the period at t = 0), the pixels' age and whether they are
     /// new.
+    ///
+    /// The split loop commands at every step (its joint stage, told the physics step as its
+    /// `dt`); its image stage is due on a delivered frame and at t = 0
+    /// ([`Signals::image_due`]), told the time since the last image stage.
     pub fn control_tick(&self, step: u64, delivered: bool, t: f64, signals: &mut Signals) -> bool {
+        if self.split_loop {
+            signals.image_due = step == 0 || delivered;
+            if signals.image_due {
+                signals.image_dt = signals.last_update_t.map_or(self.period(), |t0| t - t0);
+                signals.last_update_t = Some(t);
+                signals.control_pixel_age = t - signals.pixel_time;
+                signals.control_new_frame = signals.new_frame;
+            }
+            signals.control_dt = self.dt;
+            return true;
+        }
         let due = if self.control_on_frames {
             step == 0 || delivered
         } else {

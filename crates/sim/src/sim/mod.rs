@@ -62,6 +62,7 @@
 //! assert!((s.simulated_s - 0.5).abs() < 1e-9 && s.final_error_px.is_finite());
 //! ```
 
+mod driver;
 mod hold;
 mod observe;
 mod profile;
@@ -76,7 +77,7 @@ use anyhow::Result;
 
 pub use observe::{Observer, StepEvent};
 pub use profile::{PLANT_STAGE, STAGES, Stage, StageTimes};
-pub use state::{LyapunovTrack, Metrics, Models, Rates, Signals, SimState};
+pub use state::{DriverState, LyapunovTrack, Metrics, Models, Rates, Signals, SimState};
 
 use crate::summary::{LimitSummary, RunTelemetry, Summary};
 use profile::StageClock;
@@ -157,6 +158,13 @@ impl Simulation {
         options: SimOptions,
     ) -> Result<Self> {
         let models = models.into();
+        if models.rates.split_loop && !controller.splits() {
+            anyhow::bail!(
+                "{}: field `controller.update_on`: \"split\" needs a controller with an image and a joint stage; `{}` has none",
+                models.scenario_file.display(),
+                controller.name()
+            );
+        }
         let state = SimState::initial(&models, controller)?;
         Ok(Self::resume(models, state, options))
     }
@@ -389,6 +397,8 @@ impl Simulation {
             trace: None,
             rrd: None,
             notes: self.notes.clone(),
+            period2_cycles: m.period2.iter().flat_map(|d| d.cycles().cloned()).collect(),
+            command_timeout_steps: st.driver.timed_out_steps,
             telemetry: RunTelemetry::of(&m.warnings, m.updates, st.controller.telemetry().pinv),
         }
     }

@@ -82,12 +82,19 @@ pub(super) fn step(
         truth(m, &mut st.signals, t)?;
         clock.lap(Stage::Truth, true);
     }
-    let out = control_due.then(|| control(&mut st.controller, &mut st.signals, t));
+    let split = m.rates.split_loop;
+    let out = control_due.then(|| control(&mut st.controller, &mut st.signals, t, split));
     clock.lap(Stage::Control, control_due);
     let command = check(m, st, delivered, out, t)?;
     clock.lap(Stage::Check, true);
     if let Some(out) = &command {
         count_warnings(&mut st.metrics, out);
+        let frame = !split || st.signals.image_due;
+        for d in &mut st.metrics.period2 {
+            if frame || d.sampled() == "update" {
+                d.push(t, &out.tau);
+            }
+        }
         if let Some(every) = eval.lyapunov_every
             && st.metrics.updates.is_multiple_of(every)
         {
@@ -160,14 +167,17 @@ fn truth(m: &Models, sig: &mut Signals, t: f64) -> Result<()> {
 }
 
 /// Control: the controller's update on what a real controller sees: the encoders (as they
-/// report, encoder faults included), the held pixels, their age and y_d.
+/// report, encoder faults included), the held pixels, their age and y_d. In the split loop
+/// (`split`): the image stage when one is due ([`Signals::image_due`], its `dt` the time since
+/// the last), then the joint stage (its `dt` the physics step), their warnings together.
 fn control(
     controller: &mut Box<dyn Controller>,
     sig: &mut Signals,
     t: f64,
+    split: bool,
 ) -> Result<ControlOutput, ControlError> {
     sig.control_q.clone_from(&sig.reported_q);
-    let input = ControlInput {
+    let mut input = ControlInput {
         t,
         dt: sig.control_dt,
         q: &sig.control_q,
@@ -177,8 +187,26 @@ fn control(
         new_frame: sig.new_frame,
         desired: &sig.desired,
     };
-    let out = controller.update(&input);
-    sig.new_frame = false;
+    if !split {
+        let out = controller.update(&input);
+        sig.new_frame = false;
+        return out;
+    }
+    let mut warnings = Vec::new();
+    if sig.image_due {
+        input.dt = sig.image_dt;
+        warnings = controller.image_update(&input)?;
+        input.dt = sig.control_dt;
+    }
+    input.new_frame = false;
+    let mut out = controller.joint_update(&input);
+    if sig.image_due {
+        sig.new_frame = false;
+    }
+    if let Ok(o) = &mut out {
+        warnings.append(&mut o.warnings);
+        o.warnings = warnings;
+    }
     out
 }
 
@@ -233,7 +261,19 @@ fn actuate(
     t: f64,
 ) -> Result<(), Stop> {
     let (q, dq) = (&st.signals.q[..], &st.signals.dq[..]);
-    let tau = command.map(|o| &o.tau[..]);
+    let mut tau = command.map(|o| &o.tau[..]);
+    // The driver and base of `[controller.driver]`, on the encoders' q (off: the command as is).
+    let driven = if m.driver.is_off() {
+        None
+    } else {
+        let at = (t, &st.signals.reported_q[..]);
+        st.driver
+            .torque(&m.driver, &m.prior, at, tau)
+            .map_err(Stop::Other)?
+    };
+    if driven.is_some() {
+        tau = driven.as_deref();
+    }
     let report = st
         .plant
         .actuate(t, tau, &m.model, (q, dq))

@@ -9,12 +9,14 @@ use anyhow::Result;
 use vs_control::{Controller, DesiredSample};
 use vs_plant::Plant;
 use vs_robot::RobotModel;
-use vs_scenario::{FaultSpec, RecordingSpec, WatchdogSpec};
+use vs_scenario::{DriverSpec, FaultSpec, RecordingSpec, WatchdogSpec};
 use vs_vision::{BoxObstacle, CameraSensor, OcclusionScene, Rig, Visibility};
 
+pub use super::driver::DriverState;
 pub use super::hold::Rates;
 use crate::controllers::Scheme;
 use crate::faults::{EnergyLedger, FaultLog, FaultedCamera, FaultedPlant};
+use crate::period2::Period2Detector;
 use crate::rendered::RenderedCamera;
 use crate::setup::{ControllerPrior, Truth};
 use crate::trajectory::CircleTrajectory;
@@ -73,6 +75,8 @@ pub struct Models {
     pub watchdog: WatchdogSpec,
     /// Logging rates of the viewer.
     pub recording: RecordingSpec,
+    /// The arm's driver and base (`[controller.driver]`: gravity compensation, timeout).
+    pub driver: DriverSpec,
     /// The fully resolved scenario, for the trace's JSON.
     pub resolved: serde_json::Value,
     /// Things done to the input worth saying (re-orthonormalised rotations).
@@ -138,8 +142,12 @@ pub struct Signals {
     pub control_pixel_age: f64,
     /// Whether the last update's pixels were new.
     pub control_new_frame: bool,
-    /// Time of the last control update (s).
+    /// Time of the last control update (s); in the split loop, of its last image stage.
     pub last_update_t: Option<f64>,
+    /// Split loop: whether this step runs the image stage (a frame delivered, or t = 0).
+    pub image_due: bool,
+    /// Split loop: the image stage's `dt` at its last run (the time since the one before).
+    pub image_dt: f64,
     /// V of (52) at this step's update, if evaluated.
     pub lyapunov: Option<f64>,
 }
@@ -198,6 +206,9 @@ pub struct Metrics {
     pub interrupted: bool,
     /// The watchdog's diagnosis.
     pub watchdog: Option<WatchdogTrip>,
+    /// Period-2 cycles of the commands ([`crate::period2`]): at every command, and (split loop)
+    /// at every image stage.
+    pub period2: Vec<Period2Detector>,
 }
 
 /// Everything that changes in a run: clone it to fork or checkpoint.
@@ -220,6 +231,8 @@ pub struct SimState {
     pub signals: Signals,
     /// The summary's running measures.
     pub metrics: Metrics,
+    /// The arm's driver: the last command and when it came (`[controller.driver]`).
+    pub driver: DriverState,
 }
 
 impl SimState {
@@ -277,8 +290,13 @@ impl SimState {
             },
             metrics: Metrics {
                 peak_torque: vec![0.0; n],
+                period2: std::iter::once("update")
+                    .chain(models.rates.split_loop.then_some("frame"))
+                    .map(|s| Period2Detector::new(n, s))
+                    .collect(),
                 ..Metrics::default()
             },
+            driver: DriverState::default(),
         })
     }
 
