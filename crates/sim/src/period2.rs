@@ -6,7 +6,7 @@
 //! update-to-update change; where at least [`ALTERNATING_FRACTION`] of them alternate, the
 //! joint is in a cycle of amplitude A = |Σ_k (−1)^k τ_k| / N (the window's component at half
 //! the sampling rate: for τ_k = c + A(−1)^k it is A, half the peak-to-peak of the alternating
-//! part; a linear trend adds nothing over an even window).
+//! part; a linear trend adds nothing over an even window), reported from [`MIN_AMPLITUDE_NM`].
 
 use std::collections::VecDeque;
 
@@ -17,6 +17,11 @@ pub const WINDOW: usize = 32;
 
 /// Share of the window's consecutive changes that must alternate in sign for a cycle.
 pub const ALTERNATING_FRACTION: f64 = 0.9;
+
+/// Smallest amplitude reported (N·m): below it an alternation is rounding in the law's
+/// arithmetic (1e-11-1e-10 N·m measured on IBUVS-AAG's converged commands), not a cycle of the
+/// loop; the MICO's effort limits are 20-80 N·m.
+pub const MIN_AMPLITUDE_NM: f64 = 1e-6;
 
 /// (share of consecutive changes that alternate in sign, amplitude A) of `values` (a window,
 /// oldest first): A over the last even number of values. (0, 0) for fewer than 3 values.
@@ -107,7 +112,7 @@ impl Period2Detector {
             self.buf.clear();
             self.buf.extend(w.iter());
             let (share, amplitude) = alternation(&self.buf);
-            if share >= ALTERNATING_FRACTION && amplitude > 0.0 {
+            if share >= ALTERNATING_FRACTION && amplitude >= MIN_AMPLITUDE_NM {
                 if c.samples == 0 {
                     c.first_t = t;
                 }

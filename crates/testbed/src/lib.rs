@@ -14,7 +14,7 @@ pub mod run;
 pub mod study;
 
 pub use vs_sim::{
-    compile, controllers, faults, rendered, setup, sim, summary, trajectory, watchdog,
+    compile, controllers, faults, period2, rendered, setup, sim, summary, trajectory, watchdog,
 };
 
 use std::path::{Path, PathBuf};

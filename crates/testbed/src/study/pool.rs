@@ -167,12 +167,14 @@ impl FiniteGuard {
     }
 }
 
-impl Controller for FiniteGuard {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-
-    fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+impl FiniteGuard {
+    /// `step` of the inner controller on `input`, with the inputs, the torque and the
+    /// estimates checked.
+    fn guarded(
+        &mut self,
+        input: &ControlInput<'_>,
+        step: impl FnOnce(&mut dyn Controller, &ControlInput<'_>) -> Result<ControlOutput, ControlError>,
+    ) -> Result<ControlOutput, ControlError> {
         let fail = |quantity: &'static str, t: f64, name: &str| ControlError::NotFinite {
             controller: name.to_string(),
             t,
@@ -183,7 +185,7 @@ impl Controller for FiniteGuard {
         if !finite(input.q) || !finite(input.dq) {
             return Err(fail("q or q̇ (plant state)", input.t, self.inner.name()));
         }
-        let out = self.inner.update(input)?;
+        let out = step(self.inner.as_mut(), input)?;
         if !finite(&out.tau) {
             return Err(fail("τ", input.t, self.inner.name()));
         }
@@ -192,6 +194,39 @@ impl Controller for FiniteGuard {
             return Err(fail("θ̂ (estimates)", input.t, self.inner.name()));
         }
         Ok(out)
+    }
+}
+
+impl Controller for FiniteGuard {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        self.guarded(input, |c, i| c.update(i))
+    }
+
+    fn splits(&self) -> bool {
+        self.inner.splits()
+    }
+
+    fn image_update(
+        &mut self,
+        input: &ControlInput<'_>,
+    ) -> Result<Vec<vs_control::Warning>, ControlError> {
+        let mut warnings = Vec::new();
+        self.guarded(input, |c, i| {
+            warnings = c.image_update(i)?;
+            Ok(ControlOutput {
+                tau: Vec::new(),
+                warnings: Vec::new(),
+            })
+        })?;
+        Ok(warnings)
+    }
+
+    fn joint_update(&mut self, input: &ControlInput<'_>) -> Result<ControlOutput, ControlError> {
+        self.guarded(input, |c, i| c.joint_update(i))
     }
 
     fn telemetry(&self) -> vs_control::Telemetry {

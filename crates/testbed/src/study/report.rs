@@ -67,6 +67,29 @@ pub(super) fn csv_warnings(summary: Option<&Summary>) -> String {
     }))
 }
 
+/// The period-2 torque cycles of a run, as a CSV field: `jJ@SAMPLED=FINAL/MAX` (N·m; FINAL `-`
+/// when the cycle was gone by the end), `;`-separated, empty when none.
+pub(super) fn csv_period2(summary: Option<&Summary>) -> String {
+    csv_text(&summary.map_or(String::new(), period2_text))
+}
+
+/// [`csv_period2`]'s text of a summary.
+pub(super) fn period2_text(s: &Summary) -> String {
+    s.period2_cycles
+        .iter()
+        .map(|c| {
+            let last = c
+                .final_amplitude_nm
+                .map_or("-".to_string(), |a| format!("{a:.3e}"));
+            format!(
+                "j{}@{}={last}/{:.3e}",
+                c.joint, c.sampled, c.max_amplitude_nm
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(";")
+}
+
 /// Why a run stopped early, as a CSV field (empty if it did not, or without a summary).
 pub(super) fn csv_stopped_early(summary: Option<&Summary>) -> String {
     csv_text(

@@ -48,7 +48,7 @@ pub struct Table5 {
 }
 
 /// The fields compared by [`template_drift`], in the order of the scheme table.
-const DRIFT_FIELDS: [&str; 14] = [
+const DRIFT_FIELDS: [&str; 15] = [
     "k_y",
     "k_s",
     "psi_d_inv",
@@ -63,6 +63,7 @@ const DRIFT_FIELDS: [&str; 14] = [
     "predict_pixels",
     "residual_warning",
     "max_pixel_age",
+    "regressor_gravity",
 ];
 
 /// A value of the scheme's data as the study file writes it (`(default)` when absent).

@@ -410,10 +410,34 @@ impl Table5Report {
         s
     }
 
+    /// The period-2 torque cycles of the runs ([`crate::period2`]): one line per run that has
+    /// one (`jJ@SAMPLED=FINAL/MAX` N·m), empty when none has.
+    pub fn render_period2(&self) -> String {
+        let mut s = String::new();
+        for (i, row) in self.rows.iter().enumerate() {
+            for (k, scheme) in Table5Scheme::ALL.iter().enumerate() {
+                let Some(sm) = row[k].outcome.result.as_ref().ok().map(|r| &r.summary) else {
+                    continue;
+                };
+                let text = super::report::period2_text(sm);
+                if !text.is_empty() {
+                    let _ = writeln!(s, "  group {} {}: {text}", i + 1, scheme.name());
+                }
+            }
+        }
+        if !s.is_empty() {
+            s.insert_str(
+                0,
+                "period-2 torque cycles (joint@sampling = amplitude at the end / largest, N·m):\n",
+            );
+        }
+        s
+    }
+
     /// One CSV row per group × scheme.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s\n",
+            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s,period2\n",
         );
         for (i, (row, g)) in self.rows.iter().zip(&self.study.groups).enumerate() {
             for (k, scheme) in Table5Scheme::ALL.iter().enumerate() {
@@ -447,7 +471,7 @@ impl Table5Report {
         let sm = r.map(|r| &r.summary);
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             i + 1,
             scheme.name(),
             csv_num(lam),
@@ -469,6 +493,7 @@ impl Table5Report {
             csv_stopped_early(sm),
             csv_error(&cell.outcome),
             csv_num(sm.map(|s| s.wall_s)),
+            super::report::csv_period2(sm),
         );
     }
 
