@@ -140,9 +140,10 @@ struct StudyArgs {
     )),
 )]
 struct Table5Args {
-    /// Study file: scenarios/NAME.toml or a path; repeat for several (default: both protocols,
-    /// table5 = the paper's 30 Hz loop with the torque held between frames, then table5_1khz =
-    /// the 1 kHz loop on extrapolated pixels).
+    /// Study file: scenarios/NAME.toml or a path; repeat for several (default: three protocols,
+    /// table5 = the paper's 30 Hz loop with the torque held between frames, table5_split = the
+    /// image terms per frame and the joint terms at 1 kHz with the base's gravity compensation,
+    /// then table5_1khz = the 1 kHz loop on extrapolated pixels).
     #[arg(long = "study", value_name = "NAME")]
     studies: Vec<String>,
     #[command(flatten)]
@@ -430,8 +431,10 @@ impl StudyArgs {
     }
 }
 
-/// The studies `testbed table5` runs without `--study`: the paper's protocol, then the 1 kHz one.
-const DEFAULT_TABLE5_STUDIES: [&str; 2] = ["table5", "table5_1khz"];
+/// The studies `testbed table5` runs without `--study`: the paper's protocol (30 Hz, torque
+/// held), the split protocol (image terms at 30 Hz, joint terms at 1 kHz, the base's gravity
+/// compensation), then the 1 kHz one.
+const DEFAULT_TABLE5_STUDIES: [&str; 3] = ["table5", "table5_split", "table5_1khz"];
 
 /// The CSV of study `stem` (`index` of `count`): `--csv FILE` for one study, FILE with
 /// `_STEM` before its extension for several, else `out/STEM.csv`.
@@ -508,6 +511,7 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
         print!("{}", report.render_table());
         println!();
         print!("{}", report.render_claims());
+        print!("{}", report.render_period2());
         let csv = table5_csv_path(common.csv.as_deref(), root, &stem, studies.len());
         write_file(&csv, &report.csv())?;
         println!(
