@@ -42,6 +42,7 @@ fn config() -> IbuvsConfig {
         adapt_on: vs_control::AdaptOn::EveryUpdate,
         pixel_filter: None,
         units: vs_control::ImageUnits::default(),
+        regressor_gravity: true,
     }
 }
 
