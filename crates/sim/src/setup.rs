@@ -20,6 +20,7 @@ pub use crate::controllers::{ControllerPrior, prior_image_jacobian};
 use crate::rendered::RenderedCamera;
 use crate::sim::{Models, Rates};
 use crate::trajectory::CircleTrajectory;
+use vs_control::Controller;
 use vs_control::baselines::Calibration;
 
 /// The plant-side truth an evaluator needs (Lyapunov function, depth plots); never given to the
@@ -395,7 +396,6 @@ impl Models {
         let true_model = as_built_model(sc, &model, &file)?;
         let plant = initial_plant(sc, &true_model, &file)?;
 
-        let continuous = sc.sensor.continuous;
         let sensor_cfg = sensor_config(sc);
         let sensor = CameraSensor::new(sensor_cfg, sc.seed)
             .with_context(|| format!("{file}: field `sensor`"))?;
@@ -427,25 +427,7 @@ impl Models {
         };
         let (scheme, controller) = registry.compile(loaded, (n, board.features.len()), &build)?;
         let scheme: Arc<dyn Scheme> = scheme.into();
-        let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
-        let rates = Rates {
-            dt: sc.plant.dt,
-            steps_per_control: steps_per_control as u64,
-            continuous_camera: continuous,
-            control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
-            split_loop: sc.controller.update_on == vs_scenario::UpdateOn::Split,
-        };
-        if rates.split_loop && !controller.splits() {
-            return Err(vs_scenario::ScenarioError::Invalid {
-                file: loaded.path.clone(),
-                field: "controller.update_on".into(),
-                reason: format!(
-                    "\"split\" needs a controller with an image and a joint stage (the `ibuvs` scheme); `{}` has none",
-                    sc.controller.scheme.kind
-                ),
-            }
-            .into());
-        }
+        let (rates, steps_per_control) = rates_of(loaded, controller.as_ref())?;
         crate::faults::check(&sc.faults, n, rig.feature_count()).with_context(|| file.clone())?;
 
         let mut resolved = resolved_json(
@@ -490,6 +472,32 @@ impl Models {
         let path = vs_scenario::resolve(name_or_path, root)?;
         Self::build(&vs_scenario::load(&path, root)?)
     }
+}
+
+/// The time base of `loaded` (and its physics steps per control update); a split loop
+/// (`update_on = "split"`) refused for a controller without the image and joint stages.
+fn rates_of(loaded: &LoadedScenario, controller: &dyn Controller) -> Result<(Rates, usize)> {
+    let sc = &loaded.scenario;
+    let steps_per_control = (1.0 / (sc.controller.rate_hz * sc.plant.dt)).round() as usize;
+    let rates = Rates {
+        dt: sc.plant.dt,
+        steps_per_control: steps_per_control as u64,
+        continuous_camera: sc.sensor.continuous,
+        control_on_frames: sc.controller.update_on == vs_scenario::UpdateOn::Frame,
+        split_loop: sc.controller.update_on == vs_scenario::UpdateOn::Split,
+    };
+    if rates.split_loop && !controller.splits() {
+        return Err(vs_scenario::ScenarioError::Invalid {
+            file: loaded.path.clone(),
+            field: "controller.update_on".into(),
+            reason: format!(
+                "\"split\" needs a controller with an image and a joint stage (the `ibuvs` scheme); `{}` has none",
+                sc.controller.scheme.kind
+            ),
+        }
+        .into());
+    }
+    Ok((rates, steps_per_control))
 }
 
 /// The fully resolved scenario (every default filled in, the files' contents, the controller's
