@@ -64,10 +64,10 @@ impl Period2Cycle {
     pub fn render(&self) -> String {
         let last = self.final_amplitude_nm.map_or_else(
             || "gone by the end".to_string(),
-            |a| format!("{a:.3e} N·m at the end"),
+            |a| format!("amplitude {a:.3e} N·m at the end"),
         );
         format!(
-            "period-2 torque cycle on joint {} ({} samples): amplitude {last}, largest {:.3e} N·m, from t = {:.2} s over {} samples",
+            "period-2 torque cycle on joint {} ({} samples): {last}, largest {:.3e} N·m, first at t = {:.2} s, on {} samples",
             self.joint, self.sampled, self.max_amplitude_nm, self.first_t, self.samples
         )
     }

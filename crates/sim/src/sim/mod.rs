@@ -399,7 +399,16 @@ impl Simulation {
             notes: self.notes.clone(),
             period2_cycles: m.period2.iter().flat_map(|d| d.cycles().cloned()).collect(),
             command_timeout_steps: st.driver.timed_out_steps,
-            telemetry: RunTelemetry::of(&m.warnings, m.updates, st.controller.telemetry().pinv),
+            // The controller's warnings come with its updates, in the split loop its image stages.
+            telemetry: RunTelemetry::of(
+                &m.warnings,
+                if self.models.rates.split_loop {
+                    m.image_stages
+                } else {
+                    m.updates
+                },
+                st.controller.telemetry().pinv,
+            ),
         }
     }
 

@@ -90,6 +90,7 @@ pub(super) fn step(
     if let Some(out) = &command {
         count_warnings(&mut st.metrics, out);
         let frame = !split || st.signals.image_due;
+        st.metrics.image_stages += u64::from(split && st.signals.image_due);
         for d in &mut st.metrics.period2 {
             if frame || d.sampled() == "update" {
                 d.push(t, &out.tau);

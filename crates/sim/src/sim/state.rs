@@ -196,8 +196,10 @@ pub struct Metrics {
     pub frames: u64,
     /// Control updates with each warning kind.
     pub warnings: BTreeMap<String, u64>,
-    /// Control updates so far.
+    /// Control updates so far (in the split loop, every joint stage).
     pub updates: u64,
+    /// Split loop: image stages so far (where the controller's warnings come from).
+    pub image_stages: u64,
     /// The Lyapunov check.
     pub lyapunov: LyapunovTrack,
     /// Why the run stopped before its end.
