@@ -104,6 +104,7 @@ fn sweep_rows(threads: usize) -> Vec<String> {
             progress: false,
             stop: Arc::new(AtomicBool::new(false)),
             run_timeout: None,
+            ..ParallelOptions::default()
         },
     )
     .unwrap();

@@ -36,8 +36,9 @@ mod units;
 
 pub use error::ControlError;
 pub use ibuvs::{
-    AdaptOn, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, InitialEstimates, LawMode,
-    LyapunovTruth, PixelFilter, RobustAdaptation, default_max_pixel_age,
+    AdaptOn, GainArgument, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, InitialEstimates,
+    JointSpeedUnit, LawMode, LyapunovTruth, PixelFilter, ReferenceForm, RobustAdaptation,
+    default_max_pixel_age,
 };
 pub use linalg::{
     DampedPseudoInverse, DampedSolve, DampedSolver, JacobianAngles, damped_least_squares,

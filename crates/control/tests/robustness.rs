@@ -43,6 +43,9 @@ fn config() -> IbuvsConfig {
         pixel_filter: None,
         units: vs_control::ImageUnits::default(),
         regressor_gravity: true,
+        reference: Default::default(),
+        joint_speed_unit: Default::default(),
+        gain_argument: Default::default(),
     }
 }
 

@@ -146,6 +146,14 @@ struct Table5Args {
     /// then table5_1khz = the 1 kHz loop on extrapolated pixels).
     #[arg(long = "study", value_name = "NAME")]
     studies: Vec<String>,
+    /// Stop each run at its convergent time (for searches: the times are the same, the
+    /// summary's figures are those at that time)
+    #[arg(long)]
+    stop_at_convergence: bool,
+    /// Cap each run at F × the paper's time of its cell (for searches: a run not converged by
+    /// then is at least F − 1 off the paper)
+    #[arg(long, value_name = "F")]
+    cap: Option<f64>,
     #[command(flatten)]
     common: StudyArgs,
 }
@@ -464,6 +472,11 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
     use crate::study::{ParallelOptions, Table5, Table5Report, run_parallel, write_file};
     let common = &args.common;
     common.check()?;
+    if let Some(c) = args.cap
+        && !(c.is_finite() && c > 0.0)
+    {
+        bail!("--cap: must be a positive number, got {c}");
+    }
     let names: Vec<String> = if args.studies.is_empty() {
         DEFAULT_TABLE5_STUDIES
             .iter()
@@ -488,7 +501,7 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
         for n in &t.notes {
             eprintln!("note ({stem}): {n}");
         }
-        let jobs = t.jobs();
+        let jobs = t.capped_jobs(args.cap);
         let opts = ParallelOptions {
             threads: common.jobs,
             duration: Some(duration),
@@ -496,6 +509,8 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
             progress: true,
             stop: stop.clone(),
             run_timeout: common.run_timeout(duration)?,
+            criterion: t.study.criterion,
+            stop_at_convergence: args.stop_at_convergence,
         };
         eprintln!(
             "table5 {stem}: {} runs of {duration} s on {} threads ({} from {})",

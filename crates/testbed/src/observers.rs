@@ -425,6 +425,8 @@ pub struct Sample {
     pub t: f64,
     /// Average true pixel error (px).
     pub err_avg_px: f64,
+    /// Largest true pixel error of a feature (px; NaN when one is behind the camera).
+    pub err_max_px: f64,
     /// Joint positions.
     pub q: Vec<f64>,
     /// Camera position in the base frame.
@@ -433,6 +435,21 @@ pub struct Sample {
     pub tool_position: Point3<f64>,
     /// V of (52), if evaluated.
     pub lyapunov: Option<f64>,
+}
+
+/// The largest feature error (px), NaN when a feature has no projection (as the average is).
+fn largest_error(true_px: &[Option<[f64; 2]>], desired: &[[f64; 2]]) -> f64 {
+    true_px
+        .iter()
+        .zip(desired)
+        .map(|(p, d)| p.map_or(f64::NAN, |p| (p[0] - d[0]).hypot(p[1] - d[1])))
+        .fold(0.0, |m, e| {
+            if e.is_nan() || m.is_nan() {
+                f64::NAN
+            } else {
+                m.max(e)
+            }
+        })
 }
 
 /// Keeps a [`Sample`] at every control update.
@@ -454,6 +471,7 @@ impl Observer for SampleObserver {
         self.samples.push(Sample {
             t: sig.t,
             err_avg_px: sig.err_avg,
+            err_max_px: largest_error(&sig.true_px, &sig.desired.y),
             q: sig.q.clone(),
             camera_position: Point3::from(cam.translation.vector),
             tool_position: Point3::from(tool.translation.vector),

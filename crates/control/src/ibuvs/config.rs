@@ -48,7 +48,28 @@ impl GainSchedule {
                     return lambda_inf;
                 }
                 let b = slope_zero / a;
+                // −b·e/unit in this order: the recorded torques (golden_tau) depend on it.
                 a * (-b * err_inf_px / error_unit_px).exp() + lambda_inf
+            }
+        }
+    }
+
+    /// λ of (66) at x itself (no unit applied); the constant λ for a constant gain.
+    pub fn lambda_of_x(&self, x: f64) -> f64 {
+        match *self {
+            Self::Constant { lambda } => lambda,
+            Self::Adaptive {
+                lambda_inf,
+                lambda_zero,
+                slope_zero,
+                ..
+            } => {
+                let a = lambda_zero - lambda_inf;
+                if a.abs() < 1e-15 {
+                    return lambda_inf;
+                }
+                let b = slope_zero / a;
+                a * (-b * x).exp() + lambda_inf
             }
         }
     }
@@ -88,6 +109,58 @@ pub enum AdaptOn {
     /// the extrapolation, which is an observer the paper does not have. The dynamics law (44)
     /// runs on encoders and keeps integrating at every update.
     Frames,
+}
+
+/// Which reference velocity ẏ_r the law uses: readings of (31) the paper's text admits (issue
+/// 20). The paper prints (31) as ẏ_r = ẏ_d − λΔy and calls the scheme finite-time through α1
+/// of (36) alone; the finite-time literature's reference puts the fraction in ẏ_r too.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferenceForm {
+    /// ẏ_r = ẏ_d − λΔy, (31) as printed.
+    #[default]
+    Printed,
+    /// ẏ_r = ẏ_d − λ sig(Δy)^α1 (in the controller's image unit): the fractional reference of
+    /// the finite-time literature (the same as printed for α1 = 1).
+    Fractional,
+}
+
+/// The unit of s_q in K_s sig(s_q)^α2 of (36) (issue 20). The paper writes sig(s_q)^α2 with no
+/// unit; for α2 < 1 the unit changes the law (as the image unit does for α1), and the MICO's API
+/// (kinova-ros `JointVelocity`) reports joint speeds in degrees per second.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum JointSpeedUnit {
+    /// rad/s (SI; K_s in N·m per (rad/s)^α2).
+    #[default]
+    #[serde(rename = "rad/s")]
+    RadPerS,
+    /// deg/s, as the MICO's API reports joint speeds (K_s in N·m per (deg/s)^α2).
+    #[serde(rename = "deg/s")]
+    DegPerS,
+}
+
+impl JointSpeedUnit {
+    /// The unit's value of 1 rad/s.
+    pub fn per_rad_s(self) -> f64 {
+        match self {
+            Self::RadPerS => 1.0,
+            Self::DegPerS => 180.0 / std::f64::consts::PI,
+        }
+    }
+}
+
+/// What x of the adaptive gain (66) measures (issue 20). The paper: "x is the infinity norm of
+/// the image error"; ViSP's `vpAdaptiveGain`, which (66) is, is evaluated in `vpServo` at the
+/// velocity the law would command, ‖L⁺e‖∞.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GainArgument {
+    /// x = ‖Δy‖∞ / `error_unit_px` (the paper's sentence).
+    #[default]
+    ImageError,
+    /// x = ‖Q̂⁺ẐΔy‖∞ (rad): ViSP's ‖L⁺e‖∞ with the law's own pseudo-inverse (34) and Ẑ (33);
+    /// `error_unit_px` is then unused.
+    JointReference,
 }
 
 /// Robust modifications of the adaptive laws (44)-(46) for the stacked case, where the paper's
@@ -234,6 +307,12 @@ pub struct IbuvsConfig {
     /// (`[controller.driver] gravity_compensation`, the MICO's torque mode): Y_d θ = H q̈_r +
     /// (½Ḣ + C) q̇_r, else the base's g and the controller's add up to 2g.
     pub regressor_gravity: bool,
+    /// Which ẏ_r of (31) the law uses (default: as printed).
+    pub reference: ReferenceForm,
+    /// The unit of s_q in K_s sig(s_q)^α2 of (36) (default rad/s).
+    pub joint_speed_unit: JointSpeedUnit,
+    /// What x of (66) measures (default ‖Δy‖∞); only with an adaptive gain.
+    pub gain_argument: GainArgument,
     /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
     /// says it by writing `"prior"` or a number).
     pub units: ImageUnits,
@@ -376,6 +455,15 @@ impl IbuvsConfig {
             ));
         }
         self.check_gain()?;
+        if self.gain_argument == GainArgument::JointReference
+            && matches!(self.gain, GainSchedule::Constant { .. })
+        {
+            return Err(Rules::bad(
+                "gain_argument",
+                "\"joint_reference\" is x of the adaptive gain (66): needs gain.kind = \"adaptive\""
+                    .into(),
+            ));
+        }
         self.check_options(dof, limits.n_features)
     }
 

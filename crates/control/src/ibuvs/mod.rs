@@ -28,8 +28,8 @@ mod pixel_filter;
 mod update;
 
 pub use config::{
-    AdaptOn, GainSchedule, IbuvsConfig, IbuvsLimits, LawMode, RobustAdaptation,
-    default_max_pixel_age,
+    AdaptOn, GainArgument, GainSchedule, IbuvsConfig, IbuvsLimits, JointSpeedUnit, LawMode,
+    ReferenceForm, RobustAdaptation, default_max_pixel_age,
 };
 pub use pixel_filter::PixelFilter;
 

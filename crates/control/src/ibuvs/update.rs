@@ -5,7 +5,10 @@ use nalgebra::{DMatrix, DVector, Matrix3, RowSVector, SMatrix, Vector3};
 use vs_robot::PoseDerivatives;
 
 use super::config::project_ball;
-use super::{AdaptOn, AdaptPixel, Ibuvs, LawMode, MAX_DOF, Row, inverse_condition};
+use super::{
+    AdaptOn, AdaptPixel, GainArgument, Ibuvs, LawMode, MAX_DOF, ReferenceForm, Row,
+    inverse_condition,
+};
 use crate::regressor::{self, P2};
 use crate::{
     ControlError, ControlInput, ControlOutput, PinvDamping, Warning, WarningKind, sig, sig_scalar,
@@ -34,6 +37,15 @@ fn image_velocity(
         dv += (pj[1] - y[1] * pj[2]) * w;
     }
     [du / z_hat, dv / z_hat]
+}
+
+/// The Δy term of (31) for an error in controller units: Δy as printed, sig(Δy)^α1 for the
+/// fractional reading ([`ReferenceForm`]).
+fn reference_term(form: ReferenceForm, a1: f64, err: [f64; 2]) -> [f64; 2] {
+    match form {
+        ReferenceForm::Printed => err,
+        ReferenceForm::Fractional => [sig_scalar(err[0], a1), sig_scalar(err[1], a1)],
+    }
 }
 
 /// ‖Δy‖∞ in pixels over the features that have a pixel, the argument of the gain (66).
@@ -119,7 +131,13 @@ impl Ibuvs {
         let mut rows = std::mem::take(&mut self.rows);
         rows.clear();
         let mut parts = std::mem::take(&mut self.parts);
-        let lambda = self.cfg.gain.lambda(largest_pixel_error(input));
+        // λ of (31) or (66); x = ‖Q̂⁺ẐΔy‖∞ needs Q̂, so that reading sets λ after the rows.
+        let joint_x = self.cfg.gain_argument == GainArgument::JointReference;
+        let mut lambda = if joint_x {
+            0.0
+        } else {
+            self.cfg.gain.lambda(largest_pixel_error(input))
+        };
         let stale = input.pixel_age > self.cfg.max_pixel_age;
         if stale {
             warnings.push(Warning::with_values(
@@ -137,6 +155,10 @@ impl Ibuvs {
         let mut rhs = std::mem::take(&mut self.rhs);
         let mut err_stack = std::mem::take(&mut self.err_stack);
         stack_law_rows(&rows, n, &mut q_stack, &mut rhs, &mut err_stack);
+        if joint_x && q_stack.nrows() > 0 {
+            lambda = self.joint_reference_lambda(input.t, &rows, &q_stack, &mut rhs)?;
+            self.apply_lambda(&mut rows, lambda);
+        }
         let m = q_stack.nrows();
         let (dq_r, rho) = self.reference_velocity(input.t, &q_stack, &rhs, warnings)?;
         let residual = if m == 0 { 0.0 } else { rho.norm() };
@@ -217,6 +239,48 @@ impl Ibuvs {
         Ok(tau.iter().copied().collect())
     }
 
+    /// [`reference_term`] with this controller's reading and α1.
+    fn reference_term(&self, err: [f64; 2]) -> [f64; 2] {
+        reference_term(self.cfg.reference, self.cfg.alpha1, err)
+    }
+
+    /// λ of (66) at x = ‖Q̂⁺ẐΔy‖∞ ([`GainArgument::JointReference`], ViSP's ‖L⁺e‖∞), with the
+    /// law's damped solve (34); `rhs` (built with λ = 0, Ẑẏ_d) gets −λẐ·(Δy term) added.
+    fn joint_reference_lambda(
+        &mut self,
+        t: f64,
+        rows: &[Row],
+        q_stack: &DMatrix<f64>,
+        rhs: &mut DVector<f64>,
+    ) -> Result<f64, ControlError> {
+        let mut z_err = DVector::zeros(rhs.len());
+        for (k, r) in rows.iter().filter(|r| r.in_law).enumerate() {
+            let e = self.reference_term(r.err);
+            z_err[2 * k] = r.z_hat * e[0];
+            z_err[2 * k + 1] = r.z_hat * e[1];
+        }
+        let sol = self
+            .solver
+            .solve(q_stack, &z_err, self.cfg.sigma_threshold, self.cfg.mu_max)
+            .ok_or_else(|| self.fail(t, "Q̂", "eigen decomposition failed (66)".into()))?;
+        let x = sol.x.amax();
+        let lambda = self.cfg.gain.lambda_of_x(x);
+        rhs.axpy(-lambda, &z_err, 1.0);
+        Ok(lambda)
+    }
+
+    /// Subtracts λ·(Δy term) from every row's ẏ_r (the rows were built with λ = 0).
+    fn apply_lambda(&self, rows: &mut [Row], lambda: f64) {
+        for r in rows.iter_mut() {
+            let e = self.reference_term(r.err);
+            r.dy_r = [r.dy_r[0] - lambda * e[0], r.dy_r[1] - lambda * e[1]];
+            if let Some(a) = &mut r.adapt {
+                let e = self.reference_term(a.err);
+                a.dy_r = [a.dy_r[0] - lambda * e[0], a.dy_r[1] - lambda * e[1]];
+            }
+        }
+    }
+
     /// The [`Row`] of every visible feature (none when the pixels are stale): ẑ (28), the pixel
     /// (extrapolated with (22) when predicting), Δy, ẏ_r (31) and Q̂ (32). Hidden features
     /// leave the law.
@@ -233,6 +297,7 @@ impl Ibuvs {
     ) {
         let s = self.cfg.image_scale;
         let a1 = self.cfg.alpha1;
+        let form = self.cfg.reference;
         for i in 0..self.n_features {
             let pixel = if stale { None } else { input.pixels[i] };
             let Some(p) = pixel else {
@@ -262,9 +327,10 @@ impl Ibuvs {
             let dyd = input.desired.dy[i];
             let error_of = |y: [f64; 2]| {
                 let err = [y[0] - yd[0] / s, y[1] - yd[1] / s];
+                let e = reference_term(form, a1, err);
                 (
                     err,
-                    [dyd[0] / s - lambda * err[0], dyd[1] / s - lambda * err[1]],
+                    [dyd[0] / s - lambda * e[0], dyd[1] / s - lambda * e[1]],
                 )
             };
             // With the pixel filter the law sees the filtered pixel, (45)-(46) the measured one.
@@ -476,10 +542,12 @@ impl Ibuvs {
     ) -> Result<DVector<f64>, ControlError> {
         let n = self.model.dof();
         let a2 = self.cfg.alpha2();
+        let speed_unit = self.cfg.joint_speed_unit.per_rad_s();
         let mut tau = y_d_theta;
         tau -= image_tau;
         for j in 0..n {
-            tau[j] -= self.cfg.k_s[j] * sig_scalar(s_q[j], a2);
+            // s_q in the declared unit ([`JointSpeedUnit`]): for α2 < 1 it changes the law.
+            tau[j] -= self.cfg.k_s[j] * sig_scalar(s_q[j] * speed_unit, a2);
         }
         if let Some(j) = tau.iter().position(|v| !v.is_finite()) {
             return Err(self.fail(

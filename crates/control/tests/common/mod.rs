@@ -83,6 +83,9 @@ pub fn base_config() -> IbuvsConfig {
         pixel_filter: None,
         units: vs_control::ImageUnits::default(),
         regressor_gravity: true,
+        reference: Default::default(),
+        joint_speed_unit: Default::default(),
+        gain_argument: Default::default(),
     }
 }
 

@@ -1039,8 +1039,12 @@ def _run_ray(s: _Settings, study: optuna.Study, n_trials: int, workers: int, out
     search._ot_study.pruner = study.pruner  # OptunaSearch makes its study with a NopPruner
     if not ray.is_initialized():
         env = {"IBUVS_ROOT": os.environ.get("IBUVS_ROOT", repo_root())}
-        ray.init(num_cpus=max(1, workers), runtime_env={"env_vars": env}, log_to_driver=False,
-                 include_dashboard=False)
+        if os.environ.get("RAY_ADDRESS"):
+            # A running cluster (`ray start --head`, then RAY_ADDRESS=auto): its own CPUs.
+            ray.init(address=os.environ["RAY_ADDRESS"], runtime_env={"env_vars": env}, log_to_driver=False)
+        else:
+            ray.init(num_cpus=max(1, workers), runtime_env={"env_vars": env}, log_to_driver=False,
+                     include_dashboard=False)
     tuner = rtune.Tuner(
         rtune.with_resources(rtune.with_parameters(_ray_trainable, settings=s), {"cpu": 1}),
         tune_config=rtune.TuneConfig(search_alg=search, scheduler=Pruning(search), num_samples=n_trials,

@@ -2,6 +2,23 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Which error a convergence threshold applies to (issue 20). The paper, Section V-C: "the
+/// convergent time is the time at which the average error of the 4 features is less than 10
+/// pixels"; a reader of "all feature errors converge" takes the largest.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Criterion {
+    /// The average of the features' errors (the default).
+    #[default]
+    Average,
+    /// The largest feature error.
+    Largest,
+}
+
+fn is_average(c: &Criterion) -> bool {
+    *c == Criterion::Average
+}
+
 /// A study: the same base scenario run with several controllers (Table 5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -16,6 +33,9 @@ pub struct Table5Study {
     pub duration: f64,
     /// Convergence threshold on the average pixel error (px).
     pub threshold_px: f64,
+    /// Which error the threshold applies to (default: the average, the paper's sentence).
+    #[serde(default, skip_serializing_if = "is_average")]
+    pub criterion: Criterion,
     /// IBUVS-A gains template, the keys of an `ibuvs` scheme (λ is set per group).
     pub ibuvs_a: toml::Table,
     /// IBUVS-AAG template (the adaptive gain is set per group).

@@ -7,8 +7,9 @@ use serde::de::{self, Deserializer, Unexpected, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 use serde_json::json;
 use vs_control::{
-    AdaptOn, Controller, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, ImageUnits,
-    InitialEstimates, LawMode, PixelFilter, RobustAdaptation, UnitSource,
+    AdaptOn, Controller, GainArgument, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, ImageUnits,
+    InitialEstimates, JointSpeedUnit, LawMode, PixelFilter, ReferenceForm, RobustAdaptation,
+    UnitSource,
 };
 use vs_scenario::{LoadedScenario, PriorSpec, ScenarioError};
 
@@ -141,6 +142,16 @@ pub struct IbuvsFile {
     /// [`IbuvsConfig::regressor_gravity`]; absent: true (the paper's Y_d, with g).
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     regressor_gravity: bool,
+    /// [`IbuvsConfig::reference`] (issue 20): `"printed"` (default) or `"fractional"`.
+    #[serde(default, skip_serializing_if = "is_default")]
+    reference: ReferenceForm,
+    /// [`IbuvsConfig::joint_speed_unit`] (issue 20): `"rad/s"` (default) or `"deg/s"`.
+    #[serde(default, skip_serializing_if = "is_default")]
+    joint_speed_unit: JointSpeedUnit,
+    /// [`IbuvsConfig::gain_argument`] (issue 20): `"image_error"` (default) or
+    /// `"joint_reference"`.
+    #[serde(default, skip_serializing_if = "is_default")]
+    gain_argument: GainArgument,
 }
 
 fn yes() -> bool {
@@ -251,6 +262,9 @@ impl IbuvsScheme {
             adapt_on: f.adapt_on,
             pixel_filter: f.pixel_filter,
             regressor_gravity: f.regressor_gravity,
+            reference: f.reference,
+            joint_speed_unit: f.joint_speed_unit,
+            gain_argument: f.gain_argument,
             units: ImageUnits {
                 image_scale: image_src,
                 error_unit_px: error_src,
@@ -335,6 +349,9 @@ impl IbuvsScheme {
             adapt_on: c.adapt_on,
             pixel_filter: c.pixel_filter,
             regressor_gravity: c.regressor_gravity,
+            reference: c.reference,
+            joint_speed_unit: c.joint_speed_unit,
+            gain_argument: c.gain_argument,
         }
     }
 }

@@ -21,8 +21,8 @@ mod table5_report;
 
 pub use plan::{PreparedSweep, SweepRequest, run_timeout};
 pub use pool::{
-    Batch, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check, convergence,
-    run_one, run_parallel, thread_count,
+    Batch, Criterion, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check,
+    convergence, convergence_by, run_one, run_parallel, thread_count,
 };
 pub(crate) use report::{csv_num, csv_text};
 pub use report::{

@@ -23,7 +23,12 @@ pub struct Job {
     pub label: String,
     /// The scenario, with the study's changes applied.
     pub scenario: LoadedScenario,
+    /// A cap on this run's duration (s) below the study's (a search's pruning: `testbed table5
+    /// --cap`); `None`: none.
+    pub duration_cap: Option<f64>,
 }
+
+pub use vs_scenario::Criterion;
 
 /// How [`run_parallel`] runs its jobs.
 #[derive(Clone, Debug)]
@@ -43,6 +48,11 @@ pub struct ParallelOptions {
     /// one update) is abandoned as an error, its thread left running until the process exits.
     /// `None`: no limit.
     pub run_timeout: Option<Duration>,
+    /// Which error `threshold_px` applies to.
+    pub criterion: Criterion,
+    /// Stop each run at its convergent time (a search needs no more; the summary's figures are
+    /// then those at that time).
+    pub stop_at_convergence: bool,
 }
 
 /// How long a run past its timeout gets to return after being asked to stop.
@@ -57,6 +67,8 @@ impl Default for ParallelOptions {
             progress: false,
             stop: Arc::new(AtomicBool::new(false)),
             run_timeout: None,
+            criterion: Criterion::Average,
+            stop_at_convergence: false,
         }
     }
 }
@@ -136,12 +148,30 @@ pub fn check(scenario: &LoadedScenario) -> Result<()> {
     Ok(())
 }
 
-/// First time `err < threshold`, and the start of the final stretch below it.
+/// First time the average error is below `threshold_px`, and the start of the final stretch
+/// below it.
 pub fn convergence(samples: &[Sample], threshold_px: f64) -> (Option<f64>, Option<f64>) {
+    convergence_by(samples, threshold_px, Criterion::Average)
+}
+
+/// A sample's error as `criterion` reads it.
+fn criterion_error(s: &Sample, criterion: Criterion) -> f64 {
+    match criterion {
+        Criterion::Average => s.err_avg_px,
+        Criterion::Largest => s.err_max_px,
+    }
+}
+
+/// [`convergence`] on the error `criterion` reads.
+pub fn convergence_by(
+    samples: &[Sample],
+    threshold_px: f64,
+    criterion: Criterion,
+) -> (Option<f64>, Option<f64>) {
     let mut first = None;
     let mut since = None;
     for s in samples {
-        if s.err_avg_px < threshold_px {
+        if criterion_error(s, criterion) < threshold_px {
             first.get_or_insert(s.t);
             since.get_or_insert(s.t);
         } else {
@@ -250,18 +280,60 @@ fn simulate(job: Job, opts: &ParallelOptions, stop: Arc<AtomicBool>) -> Result<R
         trace_every: 1,
         rerun: vs_recorder::RerunSink::Disabled,
         rerun_fallback: std::env::temp_dir().join("ibuvs_study_unused.rrd"),
-        duration: opts.duration,
+        duration: match (opts.duration, job.duration_cap) {
+            (d, None) => d,
+            (d, Some(cap)) => Some(d.unwrap_or(job.scenario.scenario.duration).min(cap)),
+        },
         stop,
         lyapunov: false,
         ..RunOptions::default()
     };
-    let result = run_with_controller(models, controller, &options)?;
-    let (c, s) = convergence(&result.samples, opts.threshold_px);
+    let result = if opts.stop_at_convergence {
+        run_to_convergence(models, controller, &options, opts)?
+    } else {
+        run_with_controller(models, controller, &options)?
+    };
+    let (c, s) = convergence_by(&result.samples, opts.threshold_px, opts.criterion);
     Ok(RunStats {
         summary: result.summary,
         convergent_time_s: c,
         settled_time_s: s,
         threshold_px: opts.threshold_px,
+    })
+}
+
+/// Runs in slices of 0.1 s simulated until a sample meets the criterion (the run then stops
+/// there: its convergent time is the same as a full run's) or the end.
+fn run_to_convergence(
+    models: Models,
+    controller: Box<dyn Controller>,
+    options: &RunOptions,
+    opts: &ParallelOptions,
+) -> Result<crate::run::RunResult> {
+    let mut sim = crate::run::simulation_with_controller(models, controller, options)?;
+    let mut seen = 0;
+    while !sim.done() {
+        let t = sim.state().signals.t + 0.1;
+        sim.run_until(t)?;
+        let samples = sim
+            .observer::<crate::observers::SampleObserver>()
+            .map_or(&[][..], |o| &o.samples[..]);
+        let met = samples[seen..]
+            .iter()
+            .any(|s| criterion_error(s, opts.criterion) < opts.threshold_px);
+        seen = samples.len();
+        if met {
+            break;
+        }
+    }
+    let summary = sim.finish()?;
+    Ok(crate::run::RunResult {
+        summary,
+        samples: sim
+            .take_observer::<crate::observers::SampleObserver>()
+            .map_or_else(Vec::new, |o| o.samples),
+        stages: sim.stage_times(),
+        inputs: Vec::new(),
     })
 }
 

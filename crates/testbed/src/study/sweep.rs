@@ -481,7 +481,14 @@ impl SweepSpec {
             params: params.to_vec(),
             perturbation,
         };
-        Ok((run, Job { label, scenario: s }))
+        Ok((
+            run,
+            Job {
+                label,
+                scenario: s,
+                duration_cap: None,
+            },
+        ))
     }
 }
 

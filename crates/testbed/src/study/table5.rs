@@ -293,12 +293,20 @@ impl Table5 {
 
     /// The 3 × groups jobs, group-major, schemes in column order.
     pub fn jobs(&self) -> Vec<Job> {
+        self.capped_jobs(None)
+    }
+
+    /// [`Self::jobs`], each run's duration capped at `cap` × the paper's time of its cell (a
+    /// search's pruning: a run still above the threshold there is at least `cap − 1` off the
+    /// paper, whatever it would do later).
+    pub fn capped_jobs(&self, cap: Option<f64>) -> Vec<Job> {
         let mut jobs = Vec::new();
-        for g in 0..self.study.groups.len() {
-            for scheme in Table5Scheme::ALL {
+        for (g, grp) in self.study.groups.iter().enumerate() {
+            for (k, scheme) in Table5Scheme::ALL.into_iter().enumerate() {
                 jobs.push(Job {
                     label: format!("group {} {}", g + 1, scheme.name()),
                     scenario: self.scenario(g, scheme),
+                    duration_cap: cap.map(|c| c * grp.paper_s[k]),
                 });
             }
         }

@@ -72,6 +72,24 @@ fn cell_text(c: &Table5Cell) -> String {
     }
 }
 
+/// The fraction of the run's control updates on which Q̂⁺ damped (issue 20: the damping is
+/// part of what the comparison measures).
+pub fn damped_fraction(s: &vs_sim::Summary) -> f64 {
+    s.telemetry
+        .counts
+        .get(vs_control::WarningKind::NearSingularJacobian.name())
+        .map_or(0.0, |c| c.fraction)
+}
+
+/// The largest |q̇| over the joints as a fraction of each joint's URDF velocity limit.
+pub fn peak_speed_ratio(s: &vs_sim::Summary) -> f64 {
+    s.limits
+        .joints
+        .iter()
+        .map(|j| j.max_abs_velocity / j.velocity_limit)
+        .fold(0.0, f64::max)
+}
+
 /// Tolerance of claim (d): |t / (ln(e0/threshold)/λ) − 1| within this in every group.
 pub const LOG_LAW_TOLERANCE: f64 = 0.25;
 
@@ -437,7 +455,7 @@ impl Table5Report {
     /// One CSV row per group × scheme.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s,period2\n",
+            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s,period2,pinv_damped_fraction,peak_speed_ratio\n",
         );
         for (i, (row, g)) in self.rows.iter().zip(&self.study.groups).enumerate() {
             for (k, scheme) in Table5Scheme::ALL.iter().enumerate() {
@@ -471,7 +489,7 @@ impl Table5Report {
         let sm = r.map(|r| &r.summary);
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             i + 1,
             scheme.name(),
             csv_num(lam),
@@ -494,6 +512,8 @@ impl Table5Report {
             csv_error(&cell.outcome),
             csv_num(sm.map(|s| s.wall_s)),
             super::report::csv_period2(sm),
+            csv_num(sm.map(damped_fraction)),
+            csv_num(sm.map(peak_speed_ratio)),
         );
     }
 

@@ -1,0 +1,595 @@
+"""Issue 20's searches of Table 5: ``python -m ibuvs.table5_search``.
+
+Three searches per protocol (``hold``: scenarios/table5.toml, the paper's 30 Hz loop with the
+torque held; ``split``: table5_split.toml; ``1khz``: table5_1khz.toml), each with Optuna's TPE
+sampler (seeded), the same stopping rule and the same trial cap:
+
+- **shared** (a): one set of gains, units, safeguards and readings for all three schemes, only
+  λ (the paper's per group; (66) for AAG) and F's α1 differing between them, as the paper's
+  Table 5 implies. Objective: the largest ``|t / t_paper − 1|`` over the fit groups' 12 cells,
+  under the constraints every search holds its runs to (no early stop, the peak joint speed
+  within the URDF limit on every joint; :func:`fit_value`).
+- **per_scheme** (b): each scheme its own gains (three Optuna studies asked and told in lockstep,
+  one study file per trial holding the three candidates, so a trial costs what a shared one
+  does). Each study's objective is the largest deviation over its own scheme's 4 fit cells; the
+  search's objective is the largest of the three bests.
+- **race** (c): each scheme tuned for its own fastest convergence from Table 5's start, λ free,
+  under the same constraints for all: no early stop (watchdog, failure), peak joint speed at most
+  the URDF limit on every joint, final error at most the threshold at the end of the run. Three
+  lockstep studies again; a trial runs one group. The tuned gains are then compared on Table
+  5's start and on eth_cam2 (the same start tracking a circle) under the same protocol.
+
+Every search fits groups 1, 3, 5, 7 (:data:`FIT_GROUPS`); :func:`held_out` runs the best
+parameters on all seven and reports groups 2, 4, 6. A search stops once it has run at least
+``min_trials`` trials and its best objective has not improved over the last third of them, or at
+``max_trials`` (the summary says which).
+
+The runs go through ``testbed table5 --stop-at-convergence --cap CAP`` as a local process
+(``IBUVS_TESTBED`` names the binary; ``cargo build --release --bin testbed`` for speed): a run
+stops at its convergent time, or at ``CAP`` × the paper's time of its cell, where it is at least
+``CAP − 1`` off the paper whatever it would do later; such a cell counts ``CAP − 1`` plus the
+fraction of the way (in log error) it still had to go, so that the sampler can tell two trials
+apart. Calibration-free: the searched image unit is a number the search chooses (never the true
+camera's), as K_y is.
+
+Outputs (``--out``, default ``docs/table5``): ``PROTOCOL_SEARCH_trials.csv`` (every trial: its
+number, value, params and figures; per_scheme and race: one row per scheme's trial),
+``PROTOCOL_SEARCH_progress.png`` (best value against trials), ``PROTOCOL_SEARCH.json`` (best
+params, best value, trials, stop reason, wall time; held-out and race comparisons).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ibuvs._ibuvs import repo_root
+from ibuvs.tune import toml_dumps
+
+#: Protocol: (Table 5 study, eth_cam2 under the same loop).
+PROTOCOLS: dict[str, tuple[str, str]] = {
+    "hold": ("table5", "race/eth_cam2_hold"),
+    "split": ("table5_split", "race/eth_cam2_split"),
+    "1khz": ("table5_1khz", "eth_cam2"),
+}
+SCHEMES = ("ibuvs_a", "ibuvs_aag", "ibuvs_f")
+NAMES = {"ibuvs_a": "IBUVS-A", "ibuvs_aag": "IBUVS-AAG", "ibuvs_f": "IBUVS-F"}
+#: The groups every search fits (1-based) and those it holds out.
+FIT_GROUPS = (1, 3, 5, 7)
+HELD_OUT = (2, 4, 6)
+#: The race's run: Table 5's start for this long (s).
+RACE_DURATION = 20.0
+
+
+def _testbed() -> list[str]:
+    if os.environ.get("IBUVS_TESTBED"):
+        return [os.environ["IBUVS_TESTBED"]]
+    root = Path(repo_root())
+    for profile in ("release", "debug"):
+        built = root / "target" / profile / "testbed"
+        if built.exists():
+            return [str(built)]
+    return ["cargo", "run", "--quiet", "--release", "--bin", "testbed", "--"]
+
+
+# --------------------------------------------------------------------------------------------
+# The search space: what the paper leaves unstated (issue 20, items 3 and 4)
+# --------------------------------------------------------------------------------------------
+
+
+def suggest_gains(trial: Any, scheme: str | None) -> dict[str, Any]:
+    """The gains, units, safeguards and readings of one candidate (``scheme`` None: shared).
+
+    Ranges (log-uniform unless noted), each around the shipped studies' values:
+    ``k_y`` 1e-3-30 (controller units; the studies use 0.01-14.8); ``k_s_scale`` 0.05-20 × the
+    protocol's K_s vector (its per-joint shape kept); Ψ_d⁻¹ 1e-5-0.1 (on: the issue asks for
+    dynamics adaptation wherever the protocol allows it), Ψ_k⁻¹ 1e-3-1, Ψ_z⁻¹ 1e-4-0.1;
+    ``image_scale`` 100-5000 px per unit (the prior's 700 inside); Q̂⁺ damping
+    ``sigma_threshold`` 1e-5-0.05 and ``mu_max`` 1e-5-0.1; F's α1 0.3-0.95 (uniform); the
+    readings: ``reference`` (printed / fractional ẏ_r), ``joint_speed_unit`` (rad/s / deg/s),
+    ``gain_argument`` ((66)'s x: ‖Δy‖∞ / ViSP's ‖L⁺e‖∞)."""
+    v: dict[str, Any] = {
+        "k_y": trial.suggest_float("k_y", 1e-3, 30.0, log=True),
+        "k_s_scale": trial.suggest_float("k_s_scale", 0.05, 20.0, log=True),
+        "psi_d_inv": trial.suggest_float("psi_d_inv", 1e-5, 0.1, log=True),
+        "psi_k_inv": trial.suggest_float("psi_k_inv", 1e-3, 1.0, log=True),
+        "psi_z_inv": trial.suggest_float("psi_z_inv", 1e-4, 0.1, log=True),
+        "image_scale": trial.suggest_float("image_scale", 100.0, 5000.0, log=True),
+        "sigma_threshold": trial.suggest_float("sigma_threshold", 1e-5, 0.05, log=True),
+        "mu_max": trial.suggest_float("mu_max", 1e-5, 0.1, log=True),
+    }
+    if scheme in (None, "ibuvs_f"):
+        v["alpha1"] = trial.suggest_float("alpha1", 0.3, 0.95)
+        v["reference"] = trial.suggest_categorical("reference", ["printed", "fractional"])
+        v["joint_speed_unit"] = trial.suggest_categorical("joint_speed_unit", ["rad/s", "deg/s"])
+    if scheme in (None, "ibuvs_aag"):
+        v["gain_argument"] = trial.suggest_categorical("gain_argument", ["image_error", "joint_reference"])
+    if scheme is None:
+        v["criterion"] = trial.suggest_categorical("criterion", ["average", "largest"])
+    return v
+
+
+def suggest_lambdas(trial: Any, scheme: str) -> dict[str, float]:
+    """The race's λ: A and F a constant λ 0.02-5 /s; AAG λ(∞) 0.02-5, λ(0) = λ(∞) × 1-20,
+    λ'(0) 0.1-100 (log-uniform each)."""
+    if scheme == "ibuvs_aag":
+        inf = trial.suggest_float("lambda_inf", 0.02, 5.0, log=True)
+        return {"lambda_inf": inf, "lambda_zero": inf * trial.suggest_float("lambda_ratio", 1.0, 20.0, log=True),
+                "slope_zero": trial.suggest_float("slope_zero", 0.1, 100.0, log=True)}
+    return {"lambda": trial.suggest_float("lambda", 0.02, 5.0, log=True)}
+
+
+def _apply(template: dict[str, Any], gains: Mapping[str, Any], scheme: str) -> None:
+    """Writes ``gains`` into one scheme section of a study (keys that do not apply are left)."""
+    for k, x in gains.items():
+        if k == "k_s_scale":
+            template["k_s"] = [float(x) * float(k_s) for k_s in template["k_s"]]
+        elif k in ("criterion",):
+            continue
+        elif k == "alpha1":
+            if scheme == "ibuvs_f":
+                template["alpha1"] = x
+        elif k == "gain_argument":
+            if scheme == "ibuvs_aag":
+                template["gain_argument"] = x
+        else:
+            template[k] = x
+
+
+def study_text(study: str, gains: Mapping[str, Mapping[str, Any]], groups: tuple[int, ...],
+               criterion: str = "average", base: str | None = None,
+               lambdas: Mapping[str, Mapping[str, float]] | None = None) -> str:
+    """The study file ``study`` with each scheme's ``gains`` (keys: SCHEMES), only ``groups``
+    (1-based), the convergence ``criterion``, optionally another ``base`` scenario and, for the
+    race, each scheme's λ (one group)."""
+    root = Path(repo_root())
+    data = tomllib.loads((root / "scenarios" / f"{study}.toml").read_text())
+    data["base"] = str(root / "scenarios" / f"{base or data['base']}.toml")
+    data["criterion"] = criterion
+    for s in SCHEMES:
+        _apply(data[s], gains.get(s, {}), s)
+    data["groups"] = [g for i, g in enumerate(data["groups"], 1) if i in groups]
+    if lambdas is not None:
+        g = data["groups"][0]
+        g["a_lambda"] = lambdas["ibuvs_a"]["lambda"]
+        g["f_lambda"] = lambdas["ibuvs_f"]["lambda"]
+        aag = lambdas["ibuvs_aag"]
+        g["aag"] = [aag["lambda_inf"], aag["lambda_zero"], aag["slope_zero"]]
+    return toml_dumps(data)
+
+
+@dataclass
+class Cell:
+    """One run of a study: its group (1-based, as in the full study), scheme and figures."""
+
+    group: int
+    scheme: str
+    paper_s: float
+    t: float | None
+    initial_px: float
+    final_px: float
+    stopped: bool
+    damped: float
+    speed: float
+
+    def deviation(self, cap: float | None, threshold: float) -> float:
+        """``|t / t_paper − 1|``; a run that did not converge by the cap: ``cap − 1`` plus the
+        log-error fraction still to go (1 + that without a cap)."""
+        if self.t is not None and not self.stopped:
+            return abs(self.t / self.paper_s - 1.0)
+        e0, e = max(self.initial_px, threshold * 1.0001), self.final_px
+        left = 1.0 if not math.isfinite(e) else min(1.0, max(0.0, math.log(max(e, threshold) / threshold)
+                                                          / math.log(e0 / threshold)))
+        return (cap - 1.0 if cap else 1.0) + left
+
+
+def run_study(text: str, cap: float | None, stop_at_convergence: bool = True,
+              duration: float | None = None, groups: tuple[int, ...] = FIT_GROUPS) -> list[Cell]:
+    """Runs a study text through ``testbed table5``; the cells with their full-study group."""
+    with tempfile.TemporaryDirectory(prefix="ibuvs_t5s_") as d:
+        path, out = Path(d) / "study.toml", Path(d) / "t5.csv"
+        path.write_text(text)
+        cmd = [*_testbed(), "table5", "--study", str(path), "--csv", str(out), "--jobs", "2"]
+        if stop_at_convergence:
+            cmd.append("--stop-at-convergence")
+        if cap is not None:
+            cmd += ["--cap", str(cap)]
+        if duration is not None:
+            cmd += ["--duration", str(duration)]
+        proc = subprocess.run(cmd, cwd=repo_root(), capture_output=True, text=True)
+        if proc.returncode != 0 or not out.exists():
+            raise RuntimeError(f"testbed table5 failed ({proc.returncode}): {proc.stderr.strip()[-1500:]}")
+        rows = list(csv.DictReader(out.open()))
+    num = lambda r, k: float(r[k]) if r.get(k, "").strip() else math.nan  # noqa: E731
+    by_name = {v: k for k, v in NAMES.items()}
+    return [Cell(group=groups[int(r["group"]) - 1], scheme=by_name[r["scheme"]], paper_s=float(r["paper_s"]),
+                 t=float(r["convergent_time_s"]) if r["convergent_time_s"].strip() else None,
+                 initial_px=num(r, "initial_error_px"), final_px=num(r, "final_error_px"),
+                 stopped=bool(r["stopped_early"].strip() or r["error"].strip()),
+                 damped=num(r, "pinv_damped_fraction"), speed=num(r, "peak_speed_ratio"))
+            for r in rows]
+
+
+# --------------------------------------------------------------------------------------------
+# The searches
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SearchLog:
+    """What a search ran: per study (shared: one, else one per scheme) its values in order."""
+
+    values: dict[str, list[float]] = field(default_factory=dict)
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+    def best_curve(self, key: str) -> list[float]:
+        out, best = [], math.inf
+        for v in self.values[key]:
+            best = min(best, v)
+            out.append(best)
+        return out
+
+    def converged(self, min_trials: int) -> bool:
+        """At least ``min_trials`` and no study's best improved over the last third."""
+        for vals in self.values.values():
+            n = len(vals)
+            if n < min_trials:
+                return False
+            best_at = min(range(n), key=lambda i: (vals[i], i))
+            if best_at >= n - n // 3:
+                return False
+        return True
+
+
+def shipped(study: str, scheme: str | None, race: bool) -> dict[str, Any]:
+    """The study file's own values as a first trial (the search starts from the shipped
+    configuration): its template's gains (scheme None: IBUVS-A's, shared by all three there),
+    ``k_s_scale`` 1, the image unit of ``"prior"`` (the base's prior focal length √(fx·fy)),
+    Ψ's below the range's floor raised to it, the paper's readings; for the race, group 1's λ."""
+    root = Path(repo_root())
+    data = tomllib.loads((root / "scenarios" / f"{study}.toml").read_text())
+    base = tomllib.loads((root / "scenarios" / f"{data['base']}.toml").read_text())
+    fx, fy = base["controller"]["prior"]["intrinsics"][:2]
+    t = data[scheme or "ibuvs_a"]
+    unit = t["image_scale"]
+    v: dict[str, Any] = {"k_y": t["k_y"], "k_s_scale": 1.0, "psi_d_inv": max(t["psi_d_inv"], 1e-5),
+                         "psi_k_inv": max(t["psi_k_inv"], 1e-3), "psi_z_inv": max(t["psi_z_inv"], 1e-4),
+                         "image_scale": math.sqrt(fx * fy) if unit == "prior" else unit,
+                         "sigma_threshold": t["sigma_threshold"], "mu_max": max(t["mu_max"], 1e-5)}
+    if scheme in (None, "ibuvs_f"):
+        v.update(alpha1=data["ibuvs_f"]["alpha1"], reference="printed", joint_speed_unit="rad/s")
+    if scheme in (None, "ibuvs_aag"):
+        v["gain_argument"] = "image_error"
+    if scheme is None:
+        v["criterion"] = "average"
+    if race:
+        g = data["groups"][0]
+        if scheme == "ibuvs_aag":
+            v.update(lambda_inf=g["aag"][0], lambda_ratio=g["aag"][1] / g["aag"][0], slope_zero=g["aag"][2])
+        else:
+            v["lambda"] = g["a_lambda"] if scheme == "ibuvs_a" else g["f_lambda"]
+    return v
+
+
+def _threshold(study: str) -> float:
+    return float(tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())["threshold_px"])
+
+
+def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float) -> dict[str, Any]:
+    """Runs one search (module doc); returns its summary (and the trials in ``["log"]``)."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study, eth = PROTOCOLS[protocol]
+    thr = _threshold(study)
+    keys = ["shared"] if kind == "shared" else list(SCHEMES)
+    studies = {k: optuna.create_study(direction="minimize", study_name=f"{protocol}_{kind}_{k}",
+                                      sampler=optuna.samplers.TPESampler(seed=seed + i, n_startup_trials=20))
+               for i, k in enumerate(keys)}
+    for k, st in studies.items():
+        st.enqueue_trial(shipped(study, None if k == "shared" else k, kind == "race"))
+    log = SearchLog({k: [] for k in keys})
+    start = time.time()
+    stop_reason = f"max_trials ({max_trials}) reached before the best stopped improving"
+    for n in range(max_trials):
+        trials = {k: s.ask() for k, s in studies.items()}
+        if kind == "shared":
+            g = suggest_gains(trials["shared"], None)
+            gains, crit, lambdas = {s: g for s in SCHEMES}, g["criterion"], None
+        else:
+            gains = {s: suggest_gains(trials[s], s) for s in SCHEMES}
+            crit = "average"
+            lambdas = {s: suggest_lambdas(trials[s], s) for s in SCHEMES} if kind == "race" else None
+        t0 = time.time()
+        if kind == "race":
+            text = study_text(study, gains, (1,), crit, lambdas=lambdas)
+            cells = run_study(text, None, stop_at_convergence=False, duration=RACE_DURATION, groups=(1,))
+        else:
+            cells = run_study(study_text(study, gains, FIT_GROUPS, crit), cap)
+        wall = time.time() - t0
+        for k in keys:
+            mine = [c for c in cells if k == "shared" or c.scheme == k]
+            if kind == "race":
+                value, figs = race_value(mine[0], thr)
+            else:
+                value, figs = fit_value(mine, cap, thr)
+            figs["damped_fraction_max"] = max(c.damped for c in mine)
+            studies[k].tell(trials[k], value)
+            log.values[k].append(value)
+            log.rows.append({"trial": n, "study": k, "value": value, "wall_s": round(wall, 3),
+                             **{f"params_{p}": x for p, x in trials[k].params.items()}, **figs})
+        best = {k: min(v) for k, v in log.values.items()}
+        print(f"[{protocol}/{kind}] trial {n}: {json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s)",
+              file=sys.stderr, flush=True)
+        if log.converged(min_trials):
+            stop_reason = f"best not improved over the last third of {n + 1} trials (at least {min_trials})"
+            break
+    out: dict[str, Any] = {"protocol": protocol, "search": kind, "study": study, "seed": seed, "cap": cap,
+                           "trials": len(log.values[keys[0]]), "stop": stop_reason,
+                           "wall_s": round(time.time() - start, 1), "best": {}}
+    for k, s in studies.items():
+        out["best"][k] = {"value": s.best_value, "params": s.best_params, "trial": s.best_trial.number}
+    out["objective"] = max(b["value"] for b in out["best"].values())
+    out["log"] = log
+    return out
+
+
+def _violations(cells: list[Cell]) -> dict[str, float]:
+    """The constraints every search holds its runs to (≤ 0 feasible): no early stop (watchdog,
+    failure), the peak joint speed at most the URDF limit on every joint."""
+    speeds = [c.speed for c in cells]
+    speed = max(speeds) - 1.0 if all(math.isfinite(x) for x in speeds) else 1.0
+    return {"stopped": float(sum(c.stopped for c in cells)), "speed": speed}
+
+
+def fit_value(cells: list[Cell], cap: float, threshold: float) -> tuple[float, dict[str, Any]]:
+    """The fit's value: the largest deviation over ``cells``, plus Σ log(1 + violation) of the
+    constraints (:func:`_violations`): a fit whose arm exceeds its speed limits or trips the
+    watchdog is not a reproduction of the paper's experiment."""
+    devs = [c.deviation(cap, threshold) for c in cells]
+    worst = cells[devs.index(max(devs))]
+    cons = _violations(cells)
+    value = max(devs) + sum(math.log1p(max(0.0, x)) for x in cons.values())
+    return value, {"max_deviation": max(devs), "worst_cell": f"{NAMES[worst.scheme]} group {worst.group}",
+                   "within_25": sum(d <= 0.25 for d in devs), "cells": len(devs),
+                   "feasible": all(x <= 0 for x in cons.values()),
+                   "peak_speed_ratio": max(c.speed for c in cells), "stopped_runs": cons["stopped"]}
+
+
+def race_value(c: Cell, threshold: float) -> tuple[float, dict[str, Any]]:
+    """The race's value of a run: its convergent time, or the duration plus the log-error
+    fraction still to go times the duration; plus the duration × Σ log(1 + violation) of the
+    constraints (early stop, peak speed over the limit, final error over the threshold)."""
+    d = RACE_DURATION
+    if c.t is not None and not c.stopped:
+        value = c.t
+    else:
+        value = d + d * (c.deviation(None, threshold) - 1.0)
+    cons = {"stopped": 1.0 if c.stopped else 0.0, "speed": c.speed - 1.0 if math.isfinite(c.speed) else 1.0,
+            "final_error": c.final_px / threshold - 1.0 if math.isfinite(c.final_px) else 1.0}
+    value += d * sum(math.log1p(max(0.0, x)) for x in cons.values())
+    feasible = all(x <= 0 for x in cons.values())
+    return value, {"convergent_time_s": c.t, "feasible": feasible, "peak_speed_ratio": c.speed,
+                   "final_error_px": c.final_px}
+
+
+def gains_of(best: Mapping[str, Any], kind: str) -> dict[str, dict[str, Any]]:
+    """Each scheme's gains from a search's best params (``k_s_scale`` etc. as suggested)."""
+    lam = ("lambda", "lambda_inf", "lambda_ratio", "slope_zero")
+    if kind == "shared":
+        p = dict(best["shared"]["params"])
+        return {s: p for s in SCHEMES}
+    return {s: {k: x for k, x in best[s]["params"].items() if k not in lam} for s in SCHEMES}
+
+
+def held_out(result: Mapping[str, Any]) -> dict[str, Any]:
+    """The best parameters on all seven groups (no cap, full duration): every cell's deviation,
+    the fit and held-out groups' worst."""
+    study = result["study"]
+    gains = gains_of(result["best"], result["search"])
+    crit = result["best"].get("shared", {}).get("params", {}).get("criterion", "average")
+    cells = run_study(study_text(study, gains, tuple(range(1, 8)), crit), None, groups=tuple(range(1, 8)))
+    thr = _threshold(study)
+    rows = [{"group": c.group, "scheme": NAMES[c.scheme], "paper_s": c.paper_s, "t": c.t, "initial_px": c.initial_px,
+             "deviation": c.deviation(None, thr), "damped_fraction": c.damped, "peak_speed_ratio": c.speed}
+            for c in cells]
+    def worst(gs: tuple[int, ...]) -> float:
+        return max(r["deviation"] for r in rows if r["group"] in gs)
+    within = {NAMES[s]: sum(r["deviation"] <= 0.25 for r in rows if r["scheme"] == NAMES[s]) for s in SCHEMES}
+    cons = _violations(cells)
+    return {"cells": rows, "worst_fit": worst(FIT_GROUPS), "worst_held_out": worst(HELD_OUT),
+            "within_25_of_7": within, "feasible": all(x <= 0 for x in cons.values()),
+            "peak_speed_ratio": max(c.speed for c in cells), "stopped_runs": cons["stopped"]}
+
+
+def race_compare(result: Mapping[str, Any]) -> dict[str, Any]:
+    """Each scheme's tuned race gains on Table 5's start and on eth_cam2 (same protocol)."""
+    study, eth = PROTOCOLS[result["protocol"]]
+    thr = _threshold(study)
+    best = result["best"]
+    gains = gains_of(best, "race")
+    lambdas = {}
+    for s in SCHEMES:
+        p = best[s]["params"]
+        lambdas[s] = ({"lambda_inf": p["lambda_inf"], "lambda_zero": p["lambda_inf"] * p["lambda_ratio"],
+                       "slope_zero": p["slope_zero"]} if s == "ibuvs_aag" else {"lambda": p["lambda"]})
+    out: dict[str, Any] = {}
+    for name, base, dur in (("table5_start", None, RACE_DURATION), ("eth_cam2", eth, None)):
+        cells = run_study(study_text(study, gains, (1,), "average", base=base, lambdas=lambdas), None,
+                          stop_at_convergence=False, duration=dur, groups=(1,))
+        rows = {NAMES[c.scheme]: {"convergent_time_s": c.t, "final_error_px": c.final_px,
+                                  "peak_speed_ratio": c.speed, "stopped_early": c.stopped,
+                                  "feasible": race_value(c, thr)[1]["feasible"], "damped_fraction": c.damped}
+                for c in cells}
+        ok = {k: r for k, r in rows.items() if r["feasible"] and r["convergent_time_s"] is not None}
+        out[name] = {"runs": rows, "winner": min(ok, key=lambda k: ok[k]["convergent_time_s"]) if ok else None}
+    return out
+
+
+def write_outputs(result: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    """The trial CSV, the progress plot and the JSON summary of a search."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = f"{result['protocol']}_{result['search']}"
+    log: SearchLog = result.pop("log")
+    cols: list[str] = []
+    for r in log.rows:
+        cols += [c for c in r if c not in cols]
+    with open(out_dir / f"{stem}_trials.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(log.rows)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for k, vals in log.values.items():
+        ax.plot(vals, ".", alpha=0.35, label=f"{k} trials")
+        ax.plot(log.best_curve(k), "-", label=f"{k} best")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("objective (s)" if result["search"] == "race" else "max |t/t_paper − 1|")
+    ax.set_yscale("log")
+    ax.set_title(f"{stem}: {result['trials']} trials")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out_dir / f"{stem}_progress.png", dpi=110)
+    plt.close(fig)
+    (out_dir / f"{stem}.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
+    return result
+
+
+def claims(cells: list[Mapping[str, Any]], study: str) -> dict[str, str]:
+    """Claims (a)-(d) of the paper on a full study's cells, as ``testbed table5`` states them:
+    (a) F faster than A in every group, (b) AAG faster than A in every group, (c) F faster than
+    AAG in groups 3-7, (d) t_A within 25 % of ln(e0/threshold)/λ_A in every group."""
+    data = tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())
+    thr = float(data["threshold_px"])
+    t = {(c["group"], c["scheme"]): c["t"] for c in cells}
+    e0 = {c["group"]: c.get("initial_px") for c in cells if c["scheme"] == "IBUVS-A"}
+
+    def faster(x: str, y: str, groups: range) -> str:
+        n = sum(t[(g, x)] is not None and (t[(g, y)] is None or t[(g, x)] < t[(g, y)]) for g in groups)
+        return f"{n}/{len(groups)}"
+
+    law: int | str = 0
+    for g in range(1, 8):
+        if e0.get(g) is None:
+            law = "—"
+            break
+        pred = math.log(e0[g] / thr) / data["groups"][g - 1]["a_lambda"]
+        law += t[(g, "IBUVS-A")] is not None and abs(t[(g, "IBUVS-A")] / pred - 1.0) <= 0.25
+    return {"a": faster("IBUVS-F", "IBUVS-A", range(1, 8)), "b": faster("IBUVS-AAG", "IBUVS-A", range(1, 8)),
+            "c": faster("IBUVS-F", "IBUVS-AAG", range(3, 8)), "d": f"{law}/7" if law != "—" else "—"}
+
+
+def _fmt(x: Any, nd: int = 3) -> str:
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
+
+
+def report(out_dir: Path) -> str:
+    """The Markdown summary of every search in ``out_dir`` (``README.md`` there)."""
+    lines = ["# Table 5 searches (issue 20)", "",
+             "Written by `python -m ibuvs.table5_search --report`; every figure from the JSON and "
+             "trial CSV files beside it. Fit groups 1, 3, 5, 7; held out 2, 4, 6; (a)-(d) the paper's "
+             "claims on all seven groups under the best parameters (paper: (a) 6/7, (b) 7/7, (c) 5/5).", "",
+             "## Fits (a) shared and (b) per scheme", "",
+             "| protocol | search | trials | stop rule met | best objective | worst fit cell | worst held-out | "
+             "within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    races = []
+    for proto in PROTOCOLS:
+        for kind in ("shared", "per_scheme", "race"):
+            f = out_dir / f"{proto}_{kind}.json"
+            if not f.exists():
+                continue
+            r = json.loads(f.read_text())
+            met = "yes" if r["stop"].startswith("best not improved") else "no (cap)"
+            if kind == "race":
+                races.append(r)
+                continue
+            h = r["held_out"]
+            w = h["within_25_of_7"]
+            c = claims(h["cells"], r["study"])
+            lines.append(f"| {proto} | {kind} | {r['trials']} | {met} | {_fmt(r['objective'])} | "
+                         f"{_fmt(h['worst_fit'])} | {_fmt(h['worst_held_out'])} | "
+                         f"{w['IBUVS-A']}/{w['IBUVS-AAG']}/{w['IBUVS-F']} | {h['feasible']} | "
+                         f"{_fmt(h['peak_speed_ratio'])} | {c['a']}, {c['b']}, {c['c']}, {c['d']} |")
+    lines += ["", "## (c) the fair race: each scheme tuned for its own fastest convergence", "",
+              "| protocol | trials | stop rule met | start | IBUVS-A t (speed, final px) | "
+              "IBUVS-AAG t (speed, final px) | IBUVS-F t (speed, final px) | winner |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in races:
+        met = "yes" if r["stop"].startswith("best not improved") else "no (cap)"
+        for start, v in r["compare"].items():
+            cells = []
+            for n in NAMES.values():
+                x = v["runs"][n]
+                flag = "" if x["feasible"] else " infeasible"
+                cells.append(f"{_fmt(x['convergent_time_s'])} s ({_fmt(x['peak_speed_ratio'], 2)}, "
+                             f"{_fmt(x['final_error_px'], 2)}){flag}")
+            lines.append(f"| {r['protocol']} | {r['trials']} | {met} | {start} | " + " | ".join(cells)
+                         + f" | {v['winner'] or 'none feasible'} |")
+    lines += ["", "## Best parameters", ""]
+    for proto in PROTOCOLS:
+        for kind in ("shared", "per_scheme", "race"):
+            f = out_dir / f"{proto}_{kind}.json"
+            if f.exists():
+                r = json.loads(f.read_text())
+                for k, b in r["best"].items():
+                    ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
+                    lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {ps}")
+    text = "\n".join(lines) + "\n"
+    (out_dir / "README.md").write_text(text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ibuvs.table5_search", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--protocol", choices=sorted(PROTOCOLS), action="append", default=[])
+    ap.add_argument("--search", choices=["shared", "per_scheme", "race"], action="append", default=[])
+    ap.add_argument("--report", action="store_true", help="write OUT/README.md from the searches in OUT")
+    ap.add_argument("--rerun-best", action="store_true",
+                    help="rerun the held-out runs and race comparisons of the searches in OUT with this testbed")
+    ap.add_argument("--seed", type=int, default=20)
+    ap.add_argument("--min-trials", type=int, default=100)
+    ap.add_argument("--max-trials", type=int, default=300)
+    ap.add_argument("--cap", type=float, default=2.0, help="testbed table5 --cap (default 2)")
+    ap.add_argument("--out", type=Path, default=Path(repo_root()) / "docs" / "table5")
+    a = ap.parse_args(argv)
+    for protocol in a.protocol:
+        for kind in a.search:
+            r = search(protocol, kind, a.seed, a.min_trials, a.max_trials, a.cap)
+            if kind == "race":
+                r["compare"] = race_compare(r)
+            else:
+                r["held_out"] = held_out(r)
+            write_outputs(r, a.out)
+            print(json.dumps({k: r[k] for k in ("protocol", "search", "trials", "objective", "stop", "wall_s")}))
+    if a.rerun_best:
+        for f in sorted(a.out.glob("*.json")):
+            r = json.loads(f.read_text())
+            if r.get("search") == "race":
+                r["compare"] = race_compare(r)
+            elif "search" in r:
+                r["held_out"] = held_out(r)
+            f.write_text(json.dumps(r, indent=1, default=str) + "\n")
+    if a.report:
+        print(report(a.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,81 @@
+"""Issue 20's Table 5 searches (``python -m ibuvs.table5_search``): the study a candidate
+writes (its gains in every scheme section or one, the fit groups only, the readings), the first
+trial being the shipped configuration, the deviation of an unconverged cell, the stopping rule,
+and a two-trial race through the testbed binary that writes its trial CSV, plot and summary."""
+
+import csv
+import json
+import math
+import os
+import tomllib
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("optuna")
+pytest.importorskip("matplotlib")
+
+from ibuvs import table5_search as ts  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def test_a_shared_candidate_writes_every_scheme_and_the_fit_groups_only():
+    g = {"k_y": 0.2, "k_s_scale": 2.0, "image_scale": 900.0, "alpha1": 0.7, "reference": "fractional",
+         "joint_speed_unit": "deg/s", "gain_argument": "joint_reference", "criterion": "largest"}
+    base = tomllib.loads((ROOT / "scenarios" / "table5.toml").read_text())
+    study = tomllib.loads(ts.study_text("table5", {s: g for s in ts.SCHEMES}, ts.FIT_GROUPS, "largest"))
+    assert study["criterion"] == "largest"
+    assert [x["paper_s"] for x in study["groups"]] == [base["groups"][i - 1]["paper_s"] for i in ts.FIT_GROUPS]
+    for s in ts.SCHEMES:
+        assert study[s]["k_y"] == 0.2 and study[s]["image_scale"] == 900.0
+        assert study[s]["k_s"] == [2.0 * k for k in base[s]["k_s"]]
+        assert study[s]["reference"] == "fractional" and study[s]["joint_speed_unit"] == "deg/s"
+    # α1 is F's alone; (66)'s argument is AAG's alone (refused on a constant gain).
+    assert study["ibuvs_a"]["alpha1"] == 1.0 and study["ibuvs_f"]["alpha1"] == 0.7
+    assert study["ibuvs_aag"]["gain_argument"] == "joint_reference"
+    assert "gain_argument" not in study["ibuvs_a"] and "gain_argument" not in study["ibuvs_f"]
+
+
+def test_the_first_trial_is_the_shipped_configuration():
+    v = ts.shipped("table5", None, race=False)
+    study = tomllib.loads((ROOT / "scenarios" / "table5.toml").read_text())
+    a = study["ibuvs_a"]
+    assert v["k_y"] == a["k_y"] and v["k_s_scale"] == 1.0 and v["sigma_threshold"] == a["sigma_threshold"]
+    assert v["image_scale"] == 700.0  # "prior": √(fx·fy) of table5_base's prior, never the C920's
+    assert (v["reference"], v["joint_speed_unit"], v["gain_argument"], v["criterion"]) == \
+        ("printed", "rad/s", "image_error", "average")
+    r = ts.shipped("table5", "ibuvs_aag", race=True)
+    g = study["groups"][0]["aag"]
+    assert r["lambda_inf"] == g[0] and r["lambda_inf"] * r["lambda_ratio"] == pytest.approx(g[1])
+
+
+def test_an_unconverged_cell_counts_the_cap_and_the_way_left():
+    c = ts.Cell(group=1, scheme="ibuvs_f", paper_s=4.0, t=None, initial_px=100.0, final_px=10.0 * math.sqrt(10.0),
+                stopped=False, damped=1.0, speed=0.1)
+    assert c.deviation(2.0, 10.0) == pytest.approx(1.5)  # cap − 1 + half the log-way from 100 to 10 px
+    c.t = 6.0
+    assert c.deviation(2.0, 10.0) == pytest.approx(0.5)
+
+
+def test_the_stopping_rule_needs_the_minimum_and_a_stale_last_third():
+    log = ts.SearchLog({"a": [3.0, 2.0, 1.0] + [1.5] * 3})
+    assert not log.converged(10) and log.converged(6)
+    log.values["a"].append(0.5)  # a new best in the last third
+    assert not log.converged(6)
+
+
+def test_a_two_trial_race_writes_its_files(tmp_path):
+    if not (os.environ.get("IBUVS_TESTBED") or (ROOT / "target" / "debug" / "testbed").exists()
+            or (ROOT / "target" / "release" / "testbed").exists()):
+        pytest.skip("no testbed binary built (cargo build --bin testbed)")
+    assert ts.main(["--protocol", "hold", "--search", "race", "--min-trials", "2", "--max-trials", "2",
+                    "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader((tmp_path / "hold_race_trials.csv").open()))
+    assert len(rows) == 6 and {r["study"] for r in rows} == set(ts.SCHEMES)
+    summary = json.loads((tmp_path / "hold_race.json").read_text())
+    assert summary["trials"] == 2 and set(summary["compare"]) == {"table5_start", "eth_cam2"}
+    # Trial 0 is the shipped configuration: IBUVS-A group 1 converges under the paper's protocol.
+    a0 = next(r for r in rows if r["study"] == "ibuvs_a" and r["trial"] == "0")
+    assert float(a0["convergent_time_s"]) < ts.RACE_DURATION and a0["feasible"] == "True"
+    assert (tmp_path / "hold_race_progress.png").stat().st_size > 0
