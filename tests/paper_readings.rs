@@ -16,6 +16,13 @@ fn group1(scheme: Table5Scheme, edit: impl FnOnce(&mut toml::Table)) -> LoadedSc
     s
 }
 
+/// An edit setting one option of the scheme table.
+fn option(key: &'static str, value: &'static str) -> impl Fn(&mut toml::Table) + Copy {
+    move |t: &mut toml::Table| {
+        t.insert(key.into(), value.into());
+    }
+}
+
 /// The joint positions every step for `steps` steps.
 fn joint_path(s: &LoadedScenario, steps: usize) -> Vec<Vec<f64>> {
     let models = Models::build(s).unwrap();
@@ -41,9 +48,7 @@ fn largest_gap(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
 
 #[test]
 fn the_fractional_reference_is_the_printed_one_for_alpha1_one_and_not_below() {
-    let fractional = |t: &mut toml::Table| {
-        t.insert("reference".into(), "fractional".into());
-    };
+    let fractional = option("reference", "fractional");
     // α1 = 1 (IBUVS-A): sig(Δy)^1 = Δy, the same law bit for bit.
     let a = joint_path(&group1(Table5Scheme::A, |_| {}), 600);
     let a_frac = joint_path(&group1(Table5Scheme::A, fractional), 600);
@@ -79,9 +84,7 @@ fn deg_per_s_with_k_s_rescaled_is_the_rad_per_s_law() {
     assert!(gap < 1e-9, "deg/s with K_s/c^α2 differs by {gap:e} rad");
     // Without the rescale the unit changes the law (K_s effectively × c^α2 ≈ 20.9).
     let deg_plain = joint_path(
-        &group1(Table5Scheme::F, |t| {
-            t.insert("joint_speed_unit".into(), "deg/s".into());
-        }),
+        &group1(Table5Scheme::F, option("joint_speed_unit", "deg/s")),
         600,
     );
     assert!(largest_gap(&rad, &deg_plain) > 1e-6);
@@ -89,9 +92,7 @@ fn deg_per_s_with_k_s_rescaled_is_the_rad_per_s_law() {
 
 #[test]
 fn visp_gain_argument_changes_aag_and_is_refused_on_a_constant_gain() {
-    let joint = |t: &mut toml::Table| {
-        t.insert("gain_argument".into(), "joint_reference".into());
-    };
+    let joint = option("gain_argument", "joint_reference");
     let image = joint_path(&group1(Table5Scheme::Aag, |_| {}), 600);
     let visp = joint_path(&group1(Table5Scheme::Aag, joint), 600);
     assert!(largest_gap(&image, &visp) > 1e-6);

@@ -248,6 +248,12 @@ pub fn run_with_controller(
 ) -> Result<RunResult> {
     let mut sim = simulation_with_controller(models, controller, options)?;
     sim.run_to_end()?;
+    finish_run(&mut sim)
+}
+
+/// Ends a run built by [`simulation_with_controller`], wherever it stopped: its summary and
+/// what the recording observers kept.
+pub fn finish_run(sim: &mut Simulation) -> Result<RunResult> {
     let summary = sim.finish()?;
     Ok(RunResult {
         summary,

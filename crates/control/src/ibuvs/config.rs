@@ -35,27 +35,21 @@ pub enum GainSchedule {
 impl GainSchedule {
     /// λ for an image error of infinity norm `err_inf_px` (pixels), (31) or (66).
     pub fn lambda(&self, err_inf_px: f64) -> f64 {
-        match *self {
-            Self::Constant { lambda } => lambda,
-            Self::Adaptive {
-                lambda_inf,
-                lambda_zero,
-                slope_zero,
-                error_unit_px,
-            } => {
-                let a = lambda_zero - lambda_inf;
-                if a.abs() < 1e-15 {
-                    return lambda_inf;
-                }
-                let b = slope_zero / a;
-                // −b·e/unit in this order: the recorded torques (golden_tau) depend on it.
-                a * (-b * err_inf_px / error_unit_px).exp() + lambda_inf
-            }
-        }
+        let unit = match *self {
+            Self::Adaptive { error_unit_px, .. } => error_unit_px,
+            Self::Constant { .. } => 1.0,
+        };
+        // −b·e/unit in this order: the recorded torques (golden_tau) depend on it.
+        self.schedule(|b| -b * err_inf_px / unit)
     }
 
     /// λ of (66) at x itself (no unit applied); the constant λ for a constant gain.
     pub fn lambda_of_x(&self, x: f64) -> f64 {
+        self.schedule(|b| -b * x)
+    }
+
+    /// (66) with its exponent −b·x given by `exponent(b)`, b = λ'(0)/a.
+    fn schedule(&self, exponent: impl FnOnce(f64) -> f64) -> f64 {
         match *self {
             Self::Constant { lambda } => lambda,
             Self::Adaptive {
@@ -68,8 +62,7 @@ impl GainSchedule {
                 if a.abs() < 1e-15 {
                     return lambda_inf;
                 }
-                let b = slope_zero / a;
-                a * (-b * x).exp() + lambda_inf
+                a * exponent(slope_zero / a).exp() + lambda_inf
             }
         }
     }

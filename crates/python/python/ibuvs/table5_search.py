@@ -44,7 +44,6 @@ import argparse
 import csv
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -56,6 +55,7 @@ from pathlib import Path
 from typing import Any
 
 from ibuvs._ibuvs import repo_root
+from ibuvs.tune import _testbed as tune_testbed
 from ibuvs.tune import toml_dumps
 
 #: Protocol: (Table 5 study, eth_cam2 under the same loop).
@@ -74,14 +74,8 @@ RACE_DURATION = 20.0
 
 
 def _testbed() -> list[str]:
-    if os.environ.get("IBUVS_TESTBED"):
-        return [os.environ["IBUVS_TESTBED"]]
-    root = Path(repo_root())
-    for profile in ("release", "debug"):
-        built = root / "target" / profile / "testbed"
-        if built.exists():
-            return [str(built)]
-    return ["cargo", "run", "--quiet", "--release", "--bin", "testbed", "--"]
+    """:func:`ibuvs.tune._testbed`, a release build first (the searches run thousands of runs)."""
+    return tune_testbed(("release", "debug"))
 
 
 # --------------------------------------------------------------------------------------------

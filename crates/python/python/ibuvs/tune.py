@@ -668,16 +668,18 @@ class BenchmarkObjective(Objective):
         raise AssertionError("unreachable")
 
 
-def _testbed() -> list[str]:
-    """The testbed binary: $IBUVS_TESTBED, else target/debug/testbed, else ``cargo run``."""
+def _testbed(profiles: Sequence[str] = ("debug", "release")) -> list[str]:
+    """The testbed binary: $IBUVS_TESTBED, else the first of target/PROFILE/testbed that exists
+    for ``profiles`` in order, else ``cargo run`` in the first profile."""
     if os.environ.get("IBUVS_TESTBED"):
         return [os.environ["IBUVS_TESTBED"]]
     root = Path(repo_root())
-    for profile in ("debug", "release"):
+    for profile in profiles:
         built = root / "target" / profile / "testbed"
         if built.exists():
             return [str(built)]
-    return ["cargo", "run", "--quiet", "--bin", "testbed", "--"]
+    release = ["--release"] if profiles[0] == "release" else []
+    return ["cargo", "run", "--quiet", *release, "--bin", "testbed", "--"]
 
 
 #: The scheme sections of a Table 5 study file (one per column).

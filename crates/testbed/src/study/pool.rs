@@ -326,15 +326,7 @@ fn run_to_convergence(
             break;
         }
     }
-    let summary = sim.finish()?;
-    Ok(crate::run::RunResult {
-        summary,
-        samples: sim
-            .take_observer::<crate::observers::SampleObserver>()
-            .map_or_else(Vec::new, |o| o.samples),
-        stages: sim.stage_times(),
-        inputs: Vec::new(),
-    })
+    crate::run::finish_run(&mut sim)
 }
 
 fn catch(label: &str, work: impl FnOnce() -> Result<RunStats>) -> Result<RunStats, String> {
