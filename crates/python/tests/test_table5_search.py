@@ -60,9 +60,11 @@ def test_an_unconverged_cell_counts_the_cap_and_the_way_left():
 
 def test_the_stopping_rule_needs_the_minimum_and_a_stale_last_third():
     log = ts.SearchLog({"a": [3.0, 2.0, 1.0] + [1.5] * 3})
-    assert not log.converged(10) and log.converged(6)
+    assert not log.converged(10) and log.converged(6) and log.last_improvement() == 2
     log.values["a"].append(0.5)  # a new best in the last third
-    assert not log.converged(6)
+    assert not log.converged(6) and log.last_improvement() == 6
+    log.values["b"] = [1.0] * 7  # every study must be stale
+    assert not log.converged(6) and log.last_improvement() == 6
 
 
 def test_a_two_trial_race_writes_its_files(tmp_path):
@@ -79,3 +81,44 @@ def test_a_two_trial_race_writes_its_files(tmp_path):
     a0 = next(r for r in rows if r["study"] == "ibuvs_a" and r["trial"] == "0")
     assert float(a0["convergent_time_s"]) < ts.RACE_DURATION and a0["feasible"] == "True"
     assert (tmp_path / "hold_race_progress.png").stat().st_size > 0
+    assert set(summary["importance"]) == set(ts.SCHEMES)
+
+
+def _fake_runs(calls):
+    """A stand-in for ``testbed table5``: each scheme's group-1 run converges in 1/λ s."""
+
+    def run(text, cap, stop_at_convergence=True, duration=None, groups=ts.FIT_GROUPS):
+        calls.append(text)
+        study = tomllib.loads(text)
+        g = study["groups"][0]
+        lam = {"ibuvs_a": g["a_lambda"], "ibuvs_aag": g["aag"][0], "ibuvs_f": g["f_lambda"]}
+        return [ts.Cell(group=1, scheme=s, paper_s=g["paper_s"], t=1.0 / lam[s], initial_px=100.0, final_px=1.0,
+                        stopped=False, damped=0.5, speed=0.5) for s in ts.SCHEMES]
+
+    return run
+
+
+def test_a_search_in_a_storage_resumes_where_it_stopped(tmp_path, monkeypatch):
+    calls: list[str] = []
+    monkeypatch.setattr(ts, "run_study", _fake_runs(calls))
+    url = f"sqlite:///{tmp_path / 'hold_race.db'}"
+    first = ts.search("hold", "race", 20, min_trials=100, max_trials=3, cap=2.0, storage=url)
+    assert first["trials"] == 3 and first["resumed_at"] == 0 and first["stop"].startswith("max_trials")
+    again = ts.search("hold", "race", 20, min_trials=100, max_trials=5, cap=2.0, storage=url)
+    assert again["resumed_at"] == 3 and again["trials"] == 5 and len(calls) == 5
+    rows, before = again["log"].rows, first["log"].rows
+    assert [r["trial"] for r in rows] == [n for n in range(5) for _ in ts.SCHEMES]
+    # The stored trials come back with their values, parameters and figures.
+    assert rows[:9] == before
+    assert all(r["feasible"] is True and r["convergent_time_s"] == r["value"] for r in rows)
+    # Trial 0 is still the shipped configuration, enqueued once.
+    shipped = ts.shipped("table5", "ibuvs_a", race=True)
+    assert rows[0]["params_lambda"] == shipped["lambda"]
+    # A storage that already holds max_trials runs nothing more, and reports the same bests.
+    done = ts.search("hold", "race", 20, min_trials=100, max_trials=5, cap=2.0, storage=url)
+    assert len(calls) == 5 and done["trials"] == 5 and done["best"] == again["best"]
+    assert done["search_wall_s"] >= again["search_wall_s"] >= first["search_wall_s"] > 0.0
+    # Importances over the stored trials: one per searched parameter, normalised.
+    imp = done["importance"]["ibuvs_a"]
+    assert set(imp) == {k[len("params_"):] for k in rows[0] if k.startswith("params_")}
+    assert min(imp.values()) >= 0.0 and sum(imp.values()) == pytest.approx(1.0, abs=1e-3)

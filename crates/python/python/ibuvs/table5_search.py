@@ -34,8 +34,12 @@ camera's), as K_y is.
 
 Outputs (``--out``, default ``docs/table5``): ``PROTOCOL_SEARCH_trials.csv`` (every trial: its
 number, value, params and figures; per_scheme and race: one row per scheme's trial),
-``PROTOCOL_SEARCH_progress.png`` (best value against trials), ``PROTOCOL_SEARCH.json`` (best
-params, best value, trials, stop reason, wall time; held-out and race comparisons).
+``PROTOCOL_SEARCH_progress.png`` (best value against trials), ``PROTOCOL_SEARCH_importance.png``
+(each study's parameter importances, PED-ANOVA), ``PROTOCOL_SEARCH.json`` (best params, best value,
+trials, stop reason, wall time (``search_wall_s``: over every session of a resumed search),
+importances; held-out and race comparisons). With ``--storage
+DIR`` every trial is also kept in ``DIR/PROTOCOL_SEARCH.db`` (Optuna SQLite), and a search that
+finds its file resumes from it.
 """
 
 from __future__ import annotations
@@ -239,12 +243,14 @@ class SearchLog:
         """At least ``min_trials`` and no study's best improved over the last third."""
         for vals in self.values.values():
             n = len(vals)
-            if n < min_trials:
-                return False
-            best_at = min(range(n), key=lambda i: (vals[i], i))
-            if best_at >= n - n // 3:
+            if n < min_trials or n < 3 or min(vals[n - n // 3:]) < min(vals[: n - n // 3]):
                 return False
         return True
+
+    def last_improvement(self) -> int:
+        """The last trial (0-based) at which some study's best improved."""
+        return max(max(i for i, (a, b) in enumerate(zip(c, [math.inf, *c])) if a < b)
+                   for c in map(self.best_curve, self.values))
 
 
 def shipped(study: str, scheme: str | None, race: bool) -> dict[str, Any]:
@@ -281,23 +287,62 @@ def _threshold(study: str) -> float:
     return float(tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())["threshold_px"])
 
 
-def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float) -> dict[str, Any]:
-    """Runs one search (module doc); returns its summary (and the trials in ``["log"]``)."""
+def _open_studies(protocol: str, kind: str, seed: int, study: str,
+                  storage: str | None) -> tuple[dict[str, Any], SearchLog]:
+    """The search's Optuna studies (one per key of the log) and the trials they already hold.
+
+    ``storage`` None: in memory. Otherwise an Optuna storage URL (``sqlite:///FILE``): every
+    trial is kept there with its figures (user attributes), so a stopped search resumes where it
+    stopped. The studies are told in lockstep, so they hold the same number of complete trials; a
+    trial that was running when the search stopped is marked failed (the sampler ignores it). A
+    resumed sampler is seeded with ``seed`` and the trial count, so a resume is reproducible from
+    its resume point, though not the trials an unstopped search would have drawn."""
+    import optuna
+    from optuna.trial import TrialState
+
+    keys = ["shared"] if kind == "shared" else list(SCHEMES)
+    studies, done = {}, {}
+    for i, k in enumerate(keys):
+        name = f"{protocol}_{kind}_{k}"
+        st = optuna.create_study(direction="minimize", study_name=name, storage=storage, load_if_exists=True)
+        for t in st.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
+            if t.state == TrialState.RUNNING:
+                st.tell(t.number, state=TrialState.FAIL)
+        done[k] = st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        st.sampler = optuna.samplers.TPESampler(seed=seed + i + 7919 * len(done[k]), n_startup_trials=20)
+        if not done[k]:
+            st.enqueue_trial(shipped(study, None if k == "shared" else k, kind == "race"))
+        studies[k] = st
+    counts = {k: len(v) for k, v in done.items()}
+    if len(set(counts.values())) > 1:
+        raise RuntimeError(f"{storage}: the studies of {protocol}/{kind} hold different numbers of complete "
+                           f"trials ({counts}); they are told in lockstep, so this storage was not written by "
+                           "one search (start it again with a new storage file)")
+    log = SearchLog({k: [t.value for t in done[k]] for k in keys})
+    for n in range(counts[keys[0]]):
+        for k in keys:
+            t = done[k][n]
+            log.rows.append({"trial": n, "study": k, "value": t.value, "wall_s": t.user_attrs.get("wall_s"),
+                             **{f"params_{p}": x for p, x in t.params.items()}, **t.user_attrs.get("figures", {})})
+    return studies, log
+
+
+def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float,
+           storage: str | None = None) -> dict[str, Any]:
+    """Runs one search (module doc), or resumes it from ``storage`` (:func:`_open_studies`);
+    returns its summary (and the trials in ``["log"]``)."""
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study, eth = PROTOCOLS[protocol]
+    study = PROTOCOLS[protocol][0]
     thr = _threshold(study)
     keys = ["shared"] if kind == "shared" else list(SCHEMES)
-    studies = {k: optuna.create_study(direction="minimize", study_name=f"{protocol}_{kind}_{k}",
-                                      sampler=optuna.samplers.TPESampler(seed=seed + i, n_startup_trials=20))
-               for i, k in enumerate(keys)}
-    for k, st in studies.items():
-        st.enqueue_trial(shipped(study, None if k == "shared" else k, kind == "race"))
-    log = SearchLog({k: [] for k in keys})
+    studies, log = _open_studies(protocol, kind, seed, study, storage)
     start = time.time()
-    stop_reason = f"max_trials ({max_trials}) reached before the best stopped improving"
-    for n in range(max_trials):
+    resumed = len(log.values[keys[0]])
+    for n in range(resumed, max_trials):
+        if log.converged(min_trials):
+            break
         trials = {k: s.ask() for k, s in studies.items()}
         if kind == "shared":
             g = suggest_gains(trials["shared"], None)
@@ -320,6 +365,8 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
             else:
                 value, figs = fit_value(mine, cap, thr)
             figs["damped_fraction_max"] = max(c.damped for c in mine)
+            trials[k].set_user_attr("figures", figs)
+            trials[k].set_user_attr("wall_s", round(wall, 3))
             studies[k].tell(trials[k], value)
             log.values[k].append(value)
             log.rows.append({"trial": n, "study": k, "value": value, "wall_s": round(wall, 3),
@@ -327,16 +374,44 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
         best = {k: min(v) for k, v in log.values.items()}
         print(f"[{protocol}/{kind}] trial {n}: {json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s)",
               file=sys.stderr, flush=True)
-        if log.converged(min_trials):
-            stop_reason = f"best not improved over the last third of {n + 1} trials (at least {min_trials})"
-            break
+    # The search's time over all its sessions, kept in the storage beside its trials.
+    first = studies[keys[0]]
+    total = float(first.user_attrs.get("search_wall_s", 0.0)) + (time.time() - start)
+    first.set_user_attr("search_wall_s", round(total, 1))
+    n = len(log.values[keys[0]])
+    stop_reason = (f"best not improved over the last third of {n} trials (at least {min_trials})"
+                   if log.converged(min_trials) else
+                   f"max_trials ({max_trials}) reached before the best stopped improving")
     out: dict[str, Any] = {"protocol": protocol, "search": kind, "study": study, "seed": seed, "cap": cap,
                            "trials": len(log.values[keys[0]]), "stop": stop_reason,
-                           "wall_s": round(time.time() - start, 1), "best": {}}
+                           "wall_s": round(time.time() - start, 1), "search_wall_s": round(total, 1),
+                           "resumed_at": resumed,
+                           "last_improvement": log.last_improvement(),
+                           "trials_wall_s": round(sum(r["wall_s"] or 0.0 for r in log.rows if r["study"] == keys[0]), 1),
+                           "best": {}}
     for k, s in studies.items():
-        out["best"][k] = {"value": s.best_value, "params": s.best_params, "trial": s.best_trial.number}
+        # The trial's place in the lockstep order (Optuna's number also counts failed trials).
+        out["best"][k] = {"value": s.best_value, "params": s.best_params,
+                          "trial": log.values[k].index(s.best_value)}
     out["objective"] = max(b["value"] for b in out["best"].values())
+    out["importance"] = importances(studies)
     out["log"] = log
+    return out
+
+
+def importances(studies: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """Each study's parameter importances over the search's trials: Optuna's default evaluator
+    (PED-ANOVA, deterministic, no scikit-learn), normalised to sum to 1."""
+    import optuna
+
+    out: dict[str, dict[str, float]] = {}
+    for k, st in studies.items():
+        try:
+            imp = optuna.importance.get_param_importances(
+                st, evaluator=optuna.importance.PedAnovaImportanceEvaluator())
+        except (RuntimeError, ValueError):  # fewer than two complete trials, or one parameter value only
+            imp = {}
+        out[k] = {p: round(float(x), 4) for p, x in imp.items()}
     return out
 
 
@@ -461,6 +536,20 @@ def write_outputs(result: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     fig.tight_layout()
     fig.savefig(out_dir / f"{stem}_progress.png", dpi=110)
     plt.close(fig)
+    imp = result.get("importance") or {}
+    if any(imp.values()):
+        params = sorted({p for v in imp.values() for p in v})
+        fig, ax = plt.subplots(figsize=(6, 0.12 * len(params) * len(imp) + 1.5))
+        h = 0.8 / len(imp)
+        for i, (k, v) in enumerate(imp.items()):
+            ax.barh([j + i * h for j in range(len(params))], [v.get(p, 0.0) for p in params], h, label=k)
+        ax.set_yticks([j + 0.4 - h / 2 for j in range(len(params))], params, fontsize=7)
+        ax.set_xlabel("importance (PED-ANOVA, normalised)")
+        ax.set_title(f"{stem}: parameter importance over {result['trials']} trials", fontsize=9)
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        fig.savefig(out_dir / f"{stem}_importance.png", dpi=110)
+        plt.close(fig)
     (out_dir / f"{stem}.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
     return result
 
@@ -500,9 +589,9 @@ def report(out_dir: Path) -> str:
              "trial CSV files beside it. Fit groups 1, 3, 5, 7; held out 2, 4, 6; (a)-(d) the paper's "
              "claims on all seven groups under the best parameters (paper: (a) 6/7, (b) 7/7, (c) 5/5).", "",
              "## Fits (a) shared and (b) per scheme", "",
-             "| protocol | search | trials | stop rule met | best objective | worst fit cell | worst held-out | "
-             "within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| protocol | search | trials | stop rule met | last new best | best objective | worst fit cell | "
+             "worst held-out | within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     races = []
     for proto in PROTOCOLS:
         for kind in ("shared", "per_scheme", "race"):
@@ -510,23 +599,24 @@ def report(out_dir: Path) -> str:
             if not f.exists():
                 continue
             r = json.loads(f.read_text())
-            met = "yes" if r["stop"].startswith("best not improved") else "no (cap)"
+            met = "yes" if r["stop"].startswith("best not improved") else f"no (stopped at {r['trials']})"
             if kind == "race":
                 races.append(r)
                 continue
             h = r["held_out"]
             w = h["within_25_of_7"]
             c = claims(h["cells"], r["study"])
-            lines.append(f"| {proto} | {kind} | {r['trials']} | {met} | {_fmt(r['objective'])} | "
+            lines.append(f"| {proto} | {kind} | {r['trials']} | {met} | {r.get('last_improvement', '—')} | "
+                         f"{_fmt(r['objective'])} | "
                          f"{_fmt(h['worst_fit'])} | {_fmt(h['worst_held_out'])} | "
                          f"{w['IBUVS-A']}/{w['IBUVS-AAG']}/{w['IBUVS-F']} | {h['feasible']} | "
                          f"{_fmt(h['peak_speed_ratio'])} | {c['a']}, {c['b']}, {c['c']}, {c['d']} |")
     lines += ["", "## (c) the fair race: each scheme tuned for its own fastest convergence", "",
-              "| protocol | trials | stop rule met | start | IBUVS-A t (speed, final px) | "
+              "| protocol | trials | stop rule met | last new best | start | IBUVS-A t (speed, final px) | "
               "IBUVS-AAG t (speed, final px) | IBUVS-F t (speed, final px) | winner |",
-              "|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|"]
     for r in races:
-        met = "yes" if r["stop"].startswith("best not improved") else "no (cap)"
+        met = "yes" if r["stop"].startswith("best not improved") else f"no (stopped at {r['trials']})"
         for start, v in r["compare"].items():
             cells = []
             for n in NAMES.values():
@@ -534,8 +624,25 @@ def report(out_dir: Path) -> str:
                 flag = "" if x["feasible"] else " infeasible"
                 cells.append(f"{_fmt(x['convergent_time_s'])} s ({_fmt(x['peak_speed_ratio'], 2)}, "
                              f"{_fmt(x['final_error_px'], 2)}){flag}")
-            lines.append(f"| {r['protocol']} | {r['trials']} | {met} | {start} | " + " | ".join(cells)
+            lines.append(f"| {r['protocol']} | {r['trials']} | {met} | {r.get('last_improvement', '—')} | {start} | "
+                         + " | ".join(cells)
                          + f" | {v['winner'] or 'none feasible'} |")
+    lines += ["", "## Progress and parameter importance", "",
+              "| protocol | search | trials | search wall time (s, 2 cores) | progress | importance | "
+              "most important parameters |", "|---|---|---|---|---|---|---|"]
+    for proto in PROTOCOLS:
+        for kind in ("shared", "per_scheme", "race"):
+            f = out_dir / f"{proto}_{kind}.json"
+            if not f.exists():
+                continue
+            r = json.loads(f.read_text())
+            stem = f"{proto}_{kind}"
+            imp = r.get("importance") or {}
+            top = "; ".join(f"{k}: " + ", ".join(f"{p} {x:.2f}" for p, x in sorted(v.items(), key=lambda i: -i[1])[:3])
+                            for k, v in imp.items() if v)
+            pic = f"![]({stem}_importance.png)" if (out_dir / f"{stem}_importance.png").exists() else "—"
+            lines.append(f"| {proto} | {kind} | {r['trials']} | {r.get('search_wall_s', r['wall_s'])} | "
+                         f"![]({stem}_progress.png) | {pic} | {top or '—'} |")
     lines += ["", "## Best parameters", ""]
     for proto in PROTOCOLS:
         for kind in ("shared", "per_scheme", "race"):
@@ -562,10 +669,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-trials", type=int, default=300)
     ap.add_argument("--cap", type=float, default=2.0, help="testbed table5 --cap (default 2)")
     ap.add_argument("--out", type=Path, default=Path(repo_root()) / "docs" / "table5")
+    ap.add_argument("--storage", metavar="DIR",  type=Path,
+                    help="keep every trial in DIR/PROTOCOL_SEARCH.db (Optuna SQLite); a search whose file "
+                         "exists resumes from it")
     a = ap.parse_args(argv)
     for protocol in a.protocol:
         for kind in a.search:
-            r = search(protocol, kind, a.seed, a.min_trials, a.max_trials, a.cap)
+            url = None
+            if a.storage is not None:
+                a.storage.mkdir(parents=True, exist_ok=True)
+                url = f"sqlite:///{(a.storage / f'{protocol}_{kind}.db').resolve()}"
+            r = search(protocol, kind, a.seed, a.min_trials, a.max_trials, a.cap, url)
             if kind == "race":
                 r["compare"] = race_compare(r)
             else:
