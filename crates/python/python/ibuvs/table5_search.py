@@ -336,8 +336,8 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = PROTOCOLS[protocol][0]
     thr = _threshold(study)
-    keys = ["shared"] if kind == "shared" else list(SCHEMES)
     studies, log = _open_studies(protocol, kind, seed, study, storage)
+    keys = list(log.values)
     start = time.time()
     resumed = len(log.values[keys[0]])
     for n in range(resumed, max_trials):
@@ -592,31 +592,29 @@ def report(out_dir: Path) -> str:
              "| protocol | search | trials | stop rule met | last new best | best objective | worst fit cell | "
              "worst held-out | within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    races = []
-    for proto in PROTOCOLS:
-        for kind in ("shared", "per_scheme", "race"):
-            f = out_dir / f"{proto}_{kind}.json"
-            if not f.exists():
-                continue
-            r = json.loads(f.read_text())
-            met = "yes" if r["stop"].startswith("best not improved") else f"no (stopped at {r['trials']})"
-            if kind == "race":
-                races.append(r)
-                continue
-            h = r["held_out"]
-            w = h["within_25_of_7"]
-            c = claims(h["cells"], r["study"])
-            lines.append(f"| {proto} | {kind} | {r['trials']} | {met} | {r.get('last_improvement', '—')} | "
-                         f"{_fmt(r['objective'])} | "
-                         f"{_fmt(h['worst_fit'])} | {_fmt(h['worst_held_out'])} | "
-                         f"{w['IBUVS-A']}/{w['IBUVS-AAG']}/{w['IBUVS-F']} | {h['feasible']} | "
-                         f"{_fmt(h['peak_speed_ratio'])} | {c['a']}, {c['b']}, {c['c']}, {c['d']} |")
+    # Every search's summary, read once: (protocol, search, summary) in the tables' order.
+    found = [(proto, kind, json.loads(f.read_text())) for proto in PROTOCOLS
+             for kind in ("shared", "per_scheme", "race") if (f := out_dir / f"{proto}_{kind}.json").exists()]
+
+    def met(r: Mapping[str, Any]) -> str:
+        return "yes" if r["stop"].startswith("best not improved") else f"no (stopped at {r['trials']})"
+
+    for proto, kind, r in found:
+        if kind == "race":
+            continue
+        h = r["held_out"]
+        w = h["within_25_of_7"]
+        c = claims(h["cells"], r["study"])
+        lines.append(f"| {proto} | {kind} | {r['trials']} | {met(r)} | {r.get('last_improvement', '—')} | "
+                     f"{_fmt(r['objective'])} | "
+                     f"{_fmt(h['worst_fit'])} | {_fmt(h['worst_held_out'])} | "
+                     f"{w['IBUVS-A']}/{w['IBUVS-AAG']}/{w['IBUVS-F']} | {h['feasible']} | "
+                     f"{_fmt(h['peak_speed_ratio'])} | {c['a']}, {c['b']}, {c['c']}, {c['d']} |")
     lines += ["", "## (c) the fair race: each scheme tuned for its own fastest convergence", "",
               "| protocol | trials | stop rule met | last new best | start | IBUVS-A t (speed, final px) | "
               "IBUVS-AAG t (speed, final px) | IBUVS-F t (speed, final px) | winner |",
               "|---|---|---|---|---|---|---|---|---|"]
-    for r in races:
-        met = "yes" if r["stop"].startswith("best not improved") else f"no (stopped at {r['trials']})"
+    for r in (r for _, kind, r in found if kind == "race"):
         for start, v in r["compare"].items():
             cells = []
             for n in NAMES.values():
@@ -624,34 +622,25 @@ def report(out_dir: Path) -> str:
                 flag = "" if x["feasible"] else " infeasible"
                 cells.append(f"{_fmt(x['convergent_time_s'])} s ({_fmt(x['peak_speed_ratio'], 2)}, "
                              f"{_fmt(x['final_error_px'], 2)}){flag}")
-            lines.append(f"| {r['protocol']} | {r['trials']} | {met} | {r.get('last_improvement', '—')} | {start} | "
+            lines.append(f"| {r['protocol']} | {r['trials']} | {met(r)} | {r.get('last_improvement', '—')} | {start} | "
                          + " | ".join(cells)
                          + f" | {v['winner'] or 'none feasible'} |")
     lines += ["", "## Progress and parameter importance", "",
               "| protocol | search | trials | search wall time (s, 2 cores) | progress | importance | "
               "most important parameters |", "|---|---|---|---|---|---|---|"]
-    for proto in PROTOCOLS:
-        for kind in ("shared", "per_scheme", "race"):
-            f = out_dir / f"{proto}_{kind}.json"
-            if not f.exists():
-                continue
-            r = json.loads(f.read_text())
-            stem = f"{proto}_{kind}"
-            imp = r.get("importance") or {}
-            top = "; ".join(f"{k}: " + ", ".join(f"{p} {x:.2f}" for p, x in sorted(v.items(), key=lambda i: -i[1])[:3])
-                            for k, v in imp.items() if v)
-            pic = f"![]({stem}_importance.png)" if (out_dir / f"{stem}_importance.png").exists() else "—"
-            lines.append(f"| {proto} | {kind} | {r['trials']} | {r.get('search_wall_s', r['wall_s'])} | "
-                         f"![]({stem}_progress.png) | {pic} | {top or '—'} |")
+    for proto, kind, r in found:
+        stem = f"{proto}_{kind}"
+        imp = r.get("importance") or {}
+        top = "; ".join(f"{k}: " + ", ".join(f"{p} {x:.2f}" for p, x in sorted(v.items(), key=lambda i: -i[1])[:3])
+                        for k, v in imp.items() if v)
+        pic = f"![]({stem}_importance.png)" if (out_dir / f"{stem}_importance.png").exists() else "—"
+        lines.append(f"| {proto} | {kind} | {r['trials']} | {r.get('search_wall_s', r['wall_s'])} | "
+                     f"![]({stem}_progress.png) | {pic} | {top or '—'} |")
     lines += ["", "## Best parameters", ""]
-    for proto in PROTOCOLS:
-        for kind in ("shared", "per_scheme", "race"):
-            f = out_dir / f"{proto}_{kind}.json"
-            if f.exists():
-                r = json.loads(f.read_text())
-                for k, b in r["best"].items():
-                    ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
-                    lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {ps}")
+    for proto, kind, r in found:
+        for k, b in r["best"].items():
+            ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
+            lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {ps}")
     text = "\n".join(lines) + "\n"
     (out_dir / "README.md").write_text(text)
     return text
