@@ -122,3 +122,37 @@ def test_a_search_in_a_storage_resumes_where_it_stopped(tmp_path, monkeypatch):
     imp = done["importance"]["ibuvs_a"]
     assert set(imp) == {k[len("params_"):] for k in rows[0] if k.startswith("params_")}
     assert min(imp.values()) >= 0.0 and sum(imp.values()) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_a_storage_rebuilt_from_the_trial_csv_resumes_as_the_original(tmp_path, monkeypatch):
+    calls: list[str] = []
+    monkeypatch.setattr(ts, "run_study", _fake_runs(calls))
+    orig, rebuilt, out = (f"sqlite:///{tmp_path / 'orig.db'}", f"sqlite:///{tmp_path / 'rebuilt.db'}",
+                          tmp_path / "out")
+    # Past TPE's 20 start-up trials, so that the resumed trials are the model's, not random.
+    ts.write_outputs(ts.search("hold", "race", 20, min_trials=100, max_trials=24, cap=2.0, storage=orig), out)
+    assert ts.rebuild_storage("hold", "race", 20, out, rebuilt) == 24
+    # The rebuilt storage writes the same CSV, byte for byte, and holds the same bests.
+    again = ts.search("hold", "race", 20, min_trials=100, max_trials=24, cap=2.0, storage=rebuilt)
+    assert len(calls) == 24 and again["resumed_at"] == 24
+    ts.write_outputs(dict(again), tmp_path / "again")
+    assert (tmp_path / "again" / "hold_race_trials.csv").read_bytes() == (out / "hold_race_trials.csv").read_bytes()
+    assert again["best"] == json.loads((out / "hold_race.json").read_text())["best"]
+    # Both continue with the same trials: the sampler sees what it saw in the original storage.
+    cont = ts.search("hold", "race", 20, min_trials=100, max_trials=28, cap=2.0, storage=orig)
+    cont2 = ts.search("hold", "race", 20, min_trials=100, max_trials=28, cap=2.0, storage=rebuilt)
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+    assert len(calls) == 32 and strip(cont2["log"].rows) == strip(cont["log"].rows)
+    assert cont2["search_wall_s"] > again["search_wall_s"]
+    # A storage is rebuilt once, with the seed it was searched with, from rows in trial order.
+    with pytest.raises(ValueError, match="already holds trials"):
+        ts.rebuild_storage("hold", "race", 20, out, rebuilt)
+    with pytest.raises(ValueError, match=r"hold_race\.json: seed 20 was searched, --seed is 21"):
+        ts.rebuild_storage("hold", "race", 21, out, f"sqlite:///{tmp_path / 'x.db'}")
+    lines = (out / "hold_race_trials.csv").read_text().splitlines()
+    (out / "hold_race_trials.csv").write_text("\n".join([lines[0], lines[4], *lines[1:4], *lines[5:]]) + "\n")
+    with pytest.raises(ValueError, match=r"hold_race_trials\.csv: row 2: trial '1' of ibuvs_a, expected 0"):
+        ts.rebuild_storage("hold", "race", 20, out, f"sqlite:///{tmp_path / 'y.db'}")

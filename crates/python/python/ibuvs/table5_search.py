@@ -39,7 +39,8 @@ number, value, params and figures; per_scheme and race: one row per scheme's tri
 trials, stop reason, wall time (``search_wall_s``: over every session of a resumed search),
 importances; held-out and race comparisons). With ``--storage
 DIR`` every trial is also kept in ``DIR/PROTOCOL_SEARCH.db`` (Optuna SQLite), and a search that
-finds its file resumes from it.
+finds its file resumes from it; ``--from-csv`` first rebuilds a missing file from ``OUT``'s trial
+CSV (:func:`rebuild_storage`), so the shipped searches continue on any machine.
 """
 
 from __future__ import annotations
@@ -58,7 +59,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ibuvs._csv_storage import rebuild
 from ibuvs._ibuvs import repo_root
+from ibuvs._table5_space import suggest_gains, suggest_lambdas
 from ibuvs.tune import _testbed as tune_testbed
 from ibuvs.tune import toml_dumps
 
@@ -82,51 +85,7 @@ def _testbed() -> list[str]:
     return tune_testbed(("release", "debug"))
 
 
-# --------------------------------------------------------------------------------------------
-# The search space: what the paper leaves unstated (issue 20, items 3 and 4)
-# --------------------------------------------------------------------------------------------
-
-
-def suggest_gains(trial: Any, scheme: str | None) -> dict[str, Any]:
-    """The gains, units, safeguards and readings of one candidate (``scheme`` None: shared).
-
-    Ranges (log-uniform unless noted), each around the shipped studies' values:
-    ``k_y`` 1e-3-30 (controller units; the studies use 0.01-14.8); ``k_s_scale`` 0.05-20 × the
-    protocol's K_s vector (its per-joint shape kept); Ψ_d⁻¹ 1e-5-0.1 (on: the issue asks for
-    dynamics adaptation wherever the protocol allows it), Ψ_k⁻¹ 1e-3-1, Ψ_z⁻¹ 1e-4-0.1;
-    ``image_scale`` 100-5000 px per unit (the prior's 700 inside); Q̂⁺ damping
-    ``sigma_threshold`` 1e-5-0.05 and ``mu_max`` 1e-5-0.1; F's α1 0.3-0.95 (uniform); the
-    readings: ``reference`` (printed / fractional ẏ_r), ``joint_speed_unit`` (rad/s / deg/s),
-    ``gain_argument`` ((66)'s x: ‖Δy‖∞ / ViSP's ‖L⁺e‖∞)."""
-    v: dict[str, Any] = {
-        "k_y": trial.suggest_float("k_y", 1e-3, 30.0, log=True),
-        "k_s_scale": trial.suggest_float("k_s_scale", 0.05, 20.0, log=True),
-        "psi_d_inv": trial.suggest_float("psi_d_inv", 1e-5, 0.1, log=True),
-        "psi_k_inv": trial.suggest_float("psi_k_inv", 1e-3, 1.0, log=True),
-        "psi_z_inv": trial.suggest_float("psi_z_inv", 1e-4, 0.1, log=True),
-        "image_scale": trial.suggest_float("image_scale", 100.0, 5000.0, log=True),
-        "sigma_threshold": trial.suggest_float("sigma_threshold", 1e-5, 0.05, log=True),
-        "mu_max": trial.suggest_float("mu_max", 1e-5, 0.1, log=True),
-    }
-    if scheme in (None, "ibuvs_f"):
-        v["alpha1"] = trial.suggest_float("alpha1", 0.3, 0.95)
-        v["reference"] = trial.suggest_categorical("reference", ["printed", "fractional"])
-        v["joint_speed_unit"] = trial.suggest_categorical("joint_speed_unit", ["rad/s", "deg/s"])
-    if scheme in (None, "ibuvs_aag"):
-        v["gain_argument"] = trial.suggest_categorical("gain_argument", ["image_error", "joint_reference"])
-    if scheme is None:
-        v["criterion"] = trial.suggest_categorical("criterion", ["average", "largest"])
-    return v
-
-
-def suggest_lambdas(trial: Any, scheme: str) -> dict[str, float]:
-    """The race's λ: A and F a constant λ 0.02-5 /s; AAG λ(∞) 0.02-5, λ(0) = λ(∞) × 1-20,
-    λ'(0) 0.1-100 (log-uniform each)."""
-    if scheme == "ibuvs_aag":
-        inf = trial.suggest_float("lambda_inf", 0.02, 5.0, log=True)
-        return {"lambda_inf": inf, "lambda_zero": inf * trial.suggest_float("lambda_ratio", 1.0, 20.0, log=True),
-                "slope_zero": trial.suggest_float("slope_zero", 0.1, 100.0, log=True)}
-    return {"lambda": trial.suggest_float("lambda", 0.02, 5.0, log=True)}
+# The search space (suggest_gains, suggest_lambdas) is in ibuvs._table5_space.
 
 
 def _apply(template: dict[str, Any], gains: Mapping[str, Any], scheme: str) -> None:
@@ -325,6 +284,26 @@ def _open_studies(protocol: str, kind: str, seed: int, study: str,
             log.rows.append({"trial": n, "study": k, "value": t.value, "wall_s": t.user_attrs.get("wall_s"),
                              **{f"params_{p}": x for p, x in t.params.items()}, **t.user_attrs.get("figures", {})})
     return studies, log
+
+
+def rebuild_storage(protocol: str, kind: str, seed: int, out_dir: Path, storage: str) -> int:
+    """Rebuilds a search's storage from ``OUT/PROTOCOL_SEARCH_trials.csv`` and its JSON
+    (:mod:`ibuvs._csv_storage`); the JSON's seed must be ``seed``, as a resume draws from it."""
+    stem = out_dir / f"{protocol}_{kind}"
+    summary = json.loads(stem.with_suffix(".json").read_text())
+    if summary.get("seed") != seed:
+        raise ValueError(f"{stem}.json: seed {summary.get('seed')} was searched, --seed is {seed}")
+    keys = ["shared"] if kind == "shared" else list(SCHEMES)
+
+    def suggest(trial: Any, k: str) -> None:
+        suggest_gains(trial, None if k == "shared" else k)
+        if kind == "race":
+            suggest_lambdas(trial, k)
+
+    n = rebuild(Path(f"{stem}_trials.csv"), storage, {k: f"{protocol}_{kind}_{k}" for k in keys}, suggest,
+                summary.get("search_wall_s"))
+    print(f"[{protocol}/{kind}] {storage}: rebuilt from {stem}_trials.csv ({n} trials)", file=sys.stderr)
+    return n
 
 
 def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float,
@@ -661,13 +640,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--storage", metavar="DIR",  type=Path,
                     help="keep every trial in DIR/PROTOCOL_SEARCH.db (Optuna SQLite); a search whose file "
                          "exists resumes from it")
+    ap.add_argument("--from-csv", action="store_true",
+                    help="a storage file that does not exist is first rebuilt from OUT's trial CSV and JSON "
+                         "(the shipped docs/table5 searches continue on any machine)")
     a = ap.parse_args(argv)
     for protocol in a.protocol:
         for kind in a.search:
             url = None
             if a.storage is not None:
                 a.storage.mkdir(parents=True, exist_ok=True)
-                url = f"sqlite:///{(a.storage / f'{protocol}_{kind}.db').resolve()}"
+                db = (a.storage / f"{protocol}_{kind}.db").resolve()
+                url = f"sqlite:///{db}"
+                if a.from_csv and not db.exists():
+                    rebuild_storage(protocol, kind, a.seed, a.out, url)
             r = search(protocol, kind, a.seed, a.min_trials, a.max_trials, a.cap, url)
             if kind == "race":
                 r["compare"] = race_compare(r)
