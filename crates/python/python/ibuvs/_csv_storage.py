@@ -62,7 +62,7 @@ def read_trials(path: Path, keys: list[str]) -> dict[str, list[dict[str, Any]]]:
 
 
 def rebuild(path: Path, storage: str, names: Mapping[str, str],
-            suggest: Callable[[Any, str], None], search_wall_s: float | None) -> int:
+            suggest: Callable[[Any, str], object], search_wall_s: float | None) -> int:
     """Writes the trials of the CSV at ``path`` into new studies ``names[key]`` of ``storage``
     (an Optuna storage URL) and returns the trial count. ``suggest(trial, key)`` asks the trial
     for the key's parameters, as the search does. ``search_wall_s`` (the search's summed time, from

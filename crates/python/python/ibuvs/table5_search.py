@@ -246,6 +246,18 @@ def _threshold(study: str) -> float:
     return float(tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())["threshold_px"])
 
 
+def _study_names(protocol: str, kind: str) -> dict[str, str]:
+    """The search's study keys (``shared``, or one per scheme) and their Optuna study names."""
+    keys = ["shared"] if kind == "shared" else list(SCHEMES)
+    return {k: f"{protocol}_{kind}_{k}" for k in keys}
+
+
+def _suggest(trial: Any, kind: str, key: str) -> tuple[dict[str, Any], dict[str, float] | None]:
+    """One study's candidate: its gains, and its λ's in the race (else None)."""
+    gains = suggest_gains(trial, None if key == "shared" else key)
+    return gains, suggest_lambdas(trial, key) if kind == "race" else None
+
+
 def _open_studies(protocol: str, kind: str, seed: int, study: str,
                   storage: str | None) -> tuple[dict[str, Any], SearchLog]:
     """The search's Optuna studies (one per key of the log) and the trials they already hold.
@@ -259,10 +271,10 @@ def _open_studies(protocol: str, kind: str, seed: int, study: str,
     import optuna
     from optuna.trial import TrialState
 
-    keys = ["shared"] if kind == "shared" else list(SCHEMES)
+    names = _study_names(protocol, kind)
+    keys = list(names)
     studies, done = {}, {}
-    for i, k in enumerate(keys):
-        name = f"{protocol}_{kind}_{k}"
+    for i, (k, name) in enumerate(names.items()):
         st = optuna.create_study(direction="minimize", study_name=name, storage=storage, load_if_exists=True)
         for t in st.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
             if t.state == TrialState.RUNNING:
@@ -293,15 +305,8 @@ def rebuild_storage(protocol: str, kind: str, seed: int, out_dir: Path, storage:
     summary = json.loads(stem.with_suffix(".json").read_text())
     if summary.get("seed") != seed:
         raise ValueError(f"{stem}.json: seed {summary.get('seed')} was searched, --seed is {seed}")
-    keys = ["shared"] if kind == "shared" else list(SCHEMES)
-
-    def suggest(trial: Any, k: str) -> None:
-        suggest_gains(trial, None if k == "shared" else k)
-        if kind == "race":
-            suggest_lambdas(trial, k)
-
-    n = rebuild(Path(f"{stem}_trials.csv"), storage, {k: f"{protocol}_{kind}_{k}" for k in keys}, suggest,
-                summary.get("search_wall_s"))
+    n = rebuild(Path(f"{stem}_trials.csv"), storage, _study_names(protocol, kind),
+                lambda trial, k: _suggest(trial, kind, k), summary.get("search_wall_s"))
     print(f"[{protocol}/{kind}] {storage}: rebuilt from {stem}_trials.csv ({n} trials)", file=sys.stderr)
     return n
 
@@ -323,13 +328,14 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
         if log.converged(min_trials):
             break
         trials = {k: s.ask() for k, s in studies.items()}
+        drawn = {k: _suggest(trials[k], kind, k) for k in keys}
         if kind == "shared":
-            g = suggest_gains(trials["shared"], None)
+            g = drawn["shared"][0]
             gains, crit, lambdas = {s: g for s in SCHEMES}, g["criterion"], None
         else:
-            gains = {s: suggest_gains(trials[s], s) for s in SCHEMES}
+            gains = {s: drawn[s][0] for s in SCHEMES}
             crit = "average"
-            lambdas = {s: suggest_lambdas(trials[s], s) for s in SCHEMES} if kind == "race" else None
+            lambdas = {s: drawn[s][1] for s in SCHEMES} if kind == "race" else None
         t0 = time.time()
         if kind == "race":
             text = study_text(study, gains, (1,), crit, lambdas=lambdas)
