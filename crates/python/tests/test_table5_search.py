@@ -7,6 +7,7 @@ import csv
 import json
 import math
 import os
+import time
 import tomllib
 from pathlib import Path
 
@@ -122,6 +123,27 @@ def test_a_search_in_a_storage_resumes_where_it_stopped(tmp_path, monkeypatch):
     imp = done["importance"]["ibuvs_a"]
     assert set(imp) == {k[len("params_"):] for k in rows[0] if k.startswith("params_")}
     assert min(imp.values()) >= 0.0 and sum(imp.values()) == pytest.approx(1.0, abs=1e-3)
+
+
+def test_a_search_stopped_by_hand_keeps_its_trials_and_its_time(tmp_path, monkeypatch):
+    calls: list[str] = []
+    fake = _fake_runs(calls)
+
+    def run(*args, **kwargs):
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # Ctrl-C during the fourth trial's runs
+        time.sleep(0.05)
+        return fake(*args, **kwargs)
+
+    monkeypatch.setattr(ts, "run_study", run)
+    url = f"sqlite:///{tmp_path / 'hold_race.db'}"
+    with pytest.raises(KeyboardInterrupt):
+        ts.search("hold", "race", 20, min_trials=100, max_trials=10, cap=2.0, storage=url)
+    monkeypatch.setattr(ts, "run_study", fake)
+    # Resumed without new trials: the three finished trials and the time they took are stored.
+    done = ts.search("hold", "race", 20, min_trials=100, max_trials=3, cap=2.0, storage=url)
+    assert done["resumed_at"] == 3 and done["trials"] == 3 and len(calls) == 3
+    assert done["search_wall_s"] >= 0.1
 
 
 def test_a_storage_rebuilt_from_the_trial_csv_resumes_as_the_original(tmp_path, monkeypatch):

@@ -324,6 +324,10 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
     keys = list(log.values)
     start = time.time()
     resumed = len(log.values[keys[0]])
+    # The search's time over all its sessions, kept in the storage beside its trials and written
+    # after every trial, so a search stopped by hand keeps the time it spent.
+    first = studies[keys[0]]
+    earlier = float(first.user_attrs.get("search_wall_s", 0.0))
     for n in range(resumed, max_trials):
         if log.converged(min_trials):
             break
@@ -356,12 +360,11 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
             log.values[k].append(value)
             log.rows.append({"trial": n, "study": k, "value": value, "wall_s": round(wall, 3),
                              **{f"params_{p}": x for p, x in trials[k].params.items()}, **figs})
+        first.set_user_attr("search_wall_s", round(earlier + time.time() - start, 1))
         best = {k: min(v) for k, v in log.values.items()}
         print(f"[{protocol}/{kind}] trial {n}: {json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s)",
               file=sys.stderr, flush=True)
-    # The search's time over all its sessions, kept in the storage beside its trials.
-    first = studies[keys[0]]
-    total = float(first.user_attrs.get("search_wall_s", 0.0)) + (time.time() - start)
+    total = earlier + (time.time() - start)
     first.set_user_attr("search_wall_s", round(total, 1))
     n = len(log.values[keys[0]])
     stop_reason = (f"best not improved over the last third of {n} trials (at least {min_trials})"
