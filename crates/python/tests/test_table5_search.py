@@ -146,6 +146,30 @@ def test_a_search_stopped_by_hand_keeps_its_trials_and_its_time(tmp_path, monkey
     assert done["search_wall_s"] >= 0.1
 
 
+def test_the_comparisons_run_each_studys_best_feasible_trial(monkeypatch):
+    rows = [{"trial": 0, "study": "ibuvs_a", "value": 2.0, "feasible": True, "params_lambda": 0.5},
+            {"trial": 1, "study": "ibuvs_a", "value": 1.0, "feasible": False, "params_lambda": 1.0},
+            {"trial": 2, "study": "ibuvs_a", "value": 1.5, "feasible": True, "params_lambda": 0.7},
+            {"trial": 3, "study": "ibuvs_a", "value": 1.5, "feasible": True, "params_lambda": 0.9},
+            {"trial": 0, "study": "ibuvs_f", "value": 3.0, "feasible": False, "params_lambda": 2.0}]
+    feas = ts.best_feasible(rows, ["ibuvs_a", "ibuvs_f"])
+    # The lowest feasible value, the earlier trial of a tie (as Optuna's best); None where none held.
+    assert feas == {"ibuvs_a": {"value": 1.5, "trial": 2, "params": {"lambda": 0.7}}, "ibuvs_f": None}
+    best = {s: {"value": 1.0, "trial": 1, "params": ts.shipped("table5", s, race=True)} for s in ts.SCHEMES}
+    best["ibuvs_a"]["params"]["lambda"] = 1.0
+    feasible = {**feas, "ibuvs_aag": None}
+    feasible["ibuvs_a"]["params"] = {**best["ibuvs_a"]["params"], "lambda": 0.7}
+    result = {"protocol": "hold", "search": "race", "best": best, "best_feasible": feasible}
+    c = ts.chosen(result)
+    assert (c["ibuvs_a"]["trial"], c["ibuvs_a"]["feasible"]) == (2, True)
+    assert (c["ibuvs_f"]["trial"], c["ibuvs_f"]["feasible"]) == (1, False)
+    # The race comparison runs λ 0.7 (the feasible trial's), not the best's 1.0.
+    calls: list[str] = []
+    monkeypatch.setattr(ts, "run_study", _fake_runs(calls))
+    ts.race_compare(result)
+    assert len(calls) == 2 and all(tomllib.loads(t)["groups"][0]["a_lambda"] == 0.7 for t in calls)
+
+
 def test_a_storage_rebuilt_from_the_trial_csv_resumes_as_the_original(tmp_path, monkeypatch):
     calls: list[str] = []
     monkeypatch.setattr(ts, "run_study", _fake_runs(calls))

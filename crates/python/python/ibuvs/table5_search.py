@@ -20,7 +20,9 @@ sampler (seeded), the same stopping rule and the same trial cap:
   5's start and on eth_cam2 (the same start tracking a circle) under the same protocol.
 
 Every search fits groups 1, 3, 5, 7 (:data:`FIT_GROUPS`); :func:`held_out` runs the best
-parameters on all seven and reports groups 2, 4, 6. A search stops once it has run at least
+parameters on all seven and reports groups 2, 4, 6. The objectives hold the constraints as a soft
+penalty, so a study's best can break one by a little; the held-out runs and race comparisons run
+each study's best feasible trial (:func:`best_feasible`), and the summary keeps both. A search stops once it has run at least
 ``min_trials`` trials and its best objective has not improved over the last third of them, or at
 ``max_trials`` (the summary says which).
 
@@ -59,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ibuvs._csv_storage import rebuild
+from ibuvs._csv_storage import read_trials, rebuild
 from ibuvs._ibuvs import repo_root
 from ibuvs._table5_space import suggest_gains, suggest_lambdas
 from ibuvs.tune import _testbed as tune_testbed
@@ -311,6 +313,29 @@ def rebuild_storage(protocol: str, kind: str, seed: int, out_dir: Path, storage:
     return n
 
 
+def best_feasible(rows: list[Mapping[str, Any]], keys: list[str]) -> dict[str, dict[str, Any] | None]:
+    """Each study's best trial among those whose runs held every constraint (figure
+    ``feasible``): its value, params and trial, or None where no trial did. The objective's
+    constraints are a soft penalty, so its best can break one by a little (a speed limit by
+    0.02 %); the held-out runs and race comparisons are of this trial (:func:`chosen`)."""
+    out: dict[str, dict[str, Any] | None] = {}
+    for k in keys:
+        ok = [r for r in rows if r["study"] == k and r.get("feasible") is True]
+        r = min(ok, key=lambda r: (r["value"], r["trial"])) if ok else None
+        out[k] = None if r is None else {
+            "value": r["value"], "trial": r["trial"],
+            "params": {c[len("params_"):]: x for c, x in r.items() if c.startswith("params_") and x is not None}}
+    return out
+
+
+def chosen(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The trial of each study that the held-out runs and race comparisons run: its best feasible
+    trial (:func:`best_feasible`), or its best where no trial was feasible; ``feasible`` says which."""
+    feas = result.get("best_feasible") or {}
+    return {k: ({**feas[k], "feasible": True} if feas.get(k) else {**b, "feasible": False})
+            for k, b in result["best"].items()}
+
+
 def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float,
            storage: str | None = None) -> dict[str, Any]:
     """Runs one search (module doc), or resumes it from ``storage`` (:func:`_open_studies`);
@@ -382,6 +407,7 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
         out["best"][k] = {"value": s.best_value, "params": s.best_params,
                           "trial": log.values[k].index(s.best_value)}
     out["objective"] = max(b["value"] for b in out["best"].values())
+    out["best_feasible"] = best_feasible(log.rows, keys)
     out["importance"] = importances(studies)
     out["log"] = log
     return out
@@ -452,11 +478,12 @@ def gains_of(best: Mapping[str, Any], kind: str) -> dict[str, dict[str, Any]]:
 
 
 def held_out(result: Mapping[str, Any]) -> dict[str, Any]:
-    """The best parameters on all seven groups (no cap, full duration): every cell's deviation,
-    the fit and held-out groups' worst."""
+    """The chosen parameters (:func:`chosen`) on all seven groups (no cap, full duration): every
+    cell's deviation, the fit and held-out groups' worst."""
     study = result["study"]
-    gains = gains_of(result["best"], result["search"])
-    crit = result["best"].get("shared", {}).get("params", {}).get("criterion", "average")
+    best = chosen(result)
+    gains = gains_of(best, result["search"])
+    crit = best.get("shared", {}).get("params", {}).get("criterion", "average")
     cells = run_study(study_text(study, gains, tuple(range(1, 8)), crit), None, groups=tuple(range(1, 8)))
     thr = _threshold(study)
     rows = [{"group": c.group, "scheme": NAMES[c.scheme], "paper_s": c.paper_s, "t": c.t, "initial_px": c.initial_px,
@@ -472,10 +499,11 @@ def held_out(result: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def race_compare(result: Mapping[str, Any]) -> dict[str, Any]:
-    """Each scheme's tuned race gains on Table 5's start and on eth_cam2 (same protocol)."""
+    """Each scheme's tuned race gains (:func:`chosen`) on Table 5's start and on eth_cam2 (same
+    protocol)."""
     study, eth = PROTOCOLS[result["protocol"]]
     thr = _threshold(study)
-    best = result["best"]
+    best = chosen(result)
     gains = gains_of(best, "race")
     lambdas = {}
     for s in SCHEMES:
@@ -570,12 +598,24 @@ def _fmt(x: Any, nd: int = 3) -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
+def _best_speed(out_dir: Path, protocol: str, kind: str, key: str, trial: int) -> float | None:
+    """The peak joint speed / limit of one study's trial, from the search's trial CSV."""
+    with (out_dir / f"{protocol}_{kind}_trials.csv").open(newline="") as f:
+        for row in csv.DictReader(f):
+            if row["study"] == key and row["trial"] == str(trial):
+                return float(row["peak_speed_ratio"]) if row.get("peak_speed_ratio") else None
+    return None
+
+
 def report(out_dir: Path) -> str:
     """The Markdown summary of every search in ``out_dir`` (``README.md`` there)."""
     lines = ["# Table 5 searches (issue 20)", "",
              "Written by `python -m ibuvs.table5_search --report`; every figure from the JSON and "
              "trial CSV files beside it. Fit groups 1, 3, 5, 7; held out 2, 4, 6; (a)-(d) the paper's "
-             "claims on all seven groups under the best parameters (paper: (a) 6/7, (b) 7/7, (c) 5/5).", "",
+             "claims on all seven groups under the best parameters (paper: (a) 6/7, (b) 7/7, (c) 5/5). "
+             "The objectives hold the constraints as a soft penalty, so a study's best trial can break one; "
+             "the held-out runs and race comparisons run each study's best feasible trial (listed below "
+             "where it is not its best).", "",
              "## Fits (a) shared and (b) per scheme", "",
              "| protocol | search | trials | stop rule met | last new best | best objective | worst fit cell | "
              "worst held-out | within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
@@ -613,6 +653,23 @@ def report(out_dir: Path) -> str:
             lines.append(f"| {r['protocol']} | {r['trials']} | {met(r)} | {r.get('last_improvement', '—')} | {start} | "
                          + " | ".join(cells)
                          + f" | {v['winner'] or 'none feasible'} |")
+    lines += ["", "## Best trials that break a constraint", "",
+              "Where a study's best trial broke a constraint (its peak joint speed over the limit, an early "
+              "stop, a final error over the threshold), the tables above run its best feasible trial instead.", "",
+              "| protocol | search | study | best trial (value, peak speed / limit) | best feasible trial (value) |",
+              "|---|---|---|---|---|"]
+    broken = 0
+    for proto, kind, r in found:
+        for k, c in chosen(r).items():
+            b = r["best"][k]
+            if c["trial"] == b["trial"]:
+                continue
+            broken += 1
+            speed = _best_speed(out_dir, proto, kind, k, b["trial"])
+            alt = f"{c['trial']} ({_fmt(c['value'])})" if c["feasible"] else "none feasible"
+            lines.append(f"| {proto} | {kind} | {k} | {b['trial']} ({_fmt(b['value'])}, {_fmt(speed, 5)}) | {alt} |")
+    if not broken:
+        lines.append("| — | — | — | every best trial is feasible | — |")
     lines += ["", "## Progress and parameter importance", "",
               "| protocol | search | trials | search wall time (s, 2 cores) | progress | importance | "
               "most important parameters |", "|---|---|---|---|---|---|---|"]
@@ -629,6 +686,10 @@ def report(out_dir: Path) -> str:
         for k, b in r["best"].items():
             ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
             lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {ps}")
+            c = chosen(r)[k]
+            if c["trial"] != b["trial"] and c["feasible"]:
+                ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in c["params"].items())
+                lines.append(f"  - best feasible (trial {c['trial']}, {_fmt(c['value'])}): {ps}")
     text = "\n".join(lines) + "\n"
     (out_dir / "README.md").write_text(text)
     return text
@@ -640,7 +701,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--search", choices=["shared", "per_scheme", "race"], action="append", default=[])
     ap.add_argument("--report", action="store_true", help="write OUT/README.md from the searches in OUT")
     ap.add_argument("--rerun-best", action="store_true",
-                    help="rerun the held-out runs and race comparisons of the searches in OUT with this testbed")
+                    help="rerun the held-out runs and race comparisons of the searches in OUT with this testbed, "
+                         "of each study's best feasible trial (from its trial CSV)")
     ap.add_argument("--seed", type=int, default=20)
     ap.add_argument("--min-trials", type=int, default=100)
     ap.add_argument("--max-trials", type=int, default=300)
@@ -672,6 +734,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.rerun_best:
         for f in sorted(a.out.glob("*.json")):
             r = json.loads(f.read_text())
+            if "search" in r:
+                keys = list(_study_names(r["protocol"], r["search"]))
+                trials = read_trials(a.out / f"{r['protocol']}_{r['search']}_trials.csv", keys)
+                r["best_feasible"] = best_feasible([row for k in keys for row in trials[k]], keys)
             if r.get("search") == "race":
                 r["compare"] = race_compare(r)
             elif "search" in r:
