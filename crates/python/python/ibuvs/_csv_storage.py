@@ -38,6 +38,12 @@ def parse_cell(text: str) -> Any:
         return text
 
 
+def row_params(row: Mapping[str, Any]) -> dict[str, Any]:
+    """A trial row's parameters (its ``params_*`` columns, prefix dropped); an empty cell is a
+    parameter the trial did not draw (another study's, or a conditional one)."""
+    return {c[len("params_"):]: x for c, x in row.items() if c.startswith("params_") and x is not None}
+
+
 def read_trials(path: Path, keys: list[str]) -> dict[str, list[dict[str, Any]]]:
     """The CSV's rows per study key, in trial order; an error naming the file and row where a
     row's study is not one of ``keys``, its value is missing, or the studies' trials are not in
@@ -75,7 +81,7 @@ def rebuild(path: Path, storage: str, names: Mapping[str, str],
         if st.get_trials(deepcopy=False):
             raise ValueError(f"{storage}: study {name} already holds trials; rebuild {path} into a new storage")
         for row in trials[k]:
-            params = {c[len("params_"):]: x for c, x in row.items() if c.startswith("params_") and x is not None}
+            params = row_params(row)
             st.enqueue_trial(params)
             t = st.ask()
             suggest(t, k)

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ibuvs._csv_storage import read_trials, rebuild
+from ibuvs._csv_storage import read_trials, rebuild, row_params
 from ibuvs._ibuvs import repo_root
 from ibuvs._table5_space import suggest_gains, suggest_lambdas
 from ibuvs.tune import _testbed as tune_testbed
@@ -324,7 +324,7 @@ def best_feasible(rows: list[Mapping[str, Any]], keys: list[str]) -> dict[str, d
         r = min(ok, key=lambda r: (r["value"], r["trial"])) if ok else None
         out[k] = None if r is None else {
             "value": r["value"], "trial": r["trial"],
-            "params": {c[len("params_"):]: x for c, x in r.items() if c.startswith("params_") and x is not None}}
+            "params": row_params(r)}
     return out
 
 
@@ -598,15 +598,6 @@ def _fmt(x: Any, nd: int = 3) -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
-def _best_speed(out_dir: Path, protocol: str, kind: str, key: str, trial: int) -> float | None:
-    """The peak joint speed / limit of one study's trial, from the search's trial CSV."""
-    with (out_dir / f"{protocol}_{kind}_trials.csv").open(newline="") as f:
-        for row in csv.DictReader(f):
-            if row["study"] == key and row["trial"] == str(trial):
-                return float(row["peak_speed_ratio"]) if row.get("peak_speed_ratio") else None
-    return None
-
-
 def report(out_dir: Path) -> str:
     """The Markdown summary of every search in ``out_dir`` (``README.md`` there)."""
     lines = ["# Table 5 searches (issue 20)", "",
@@ -665,7 +656,8 @@ def report(out_dir: Path) -> str:
             if c["trial"] == b["trial"]:
                 continue
             broken += 1
-            speed = _best_speed(out_dir, proto, kind, k, b["trial"])
+            trials = read_trials(out_dir / f"{proto}_{kind}_trials.csv", list(r["best"]))
+            speed = trials[k][b["trial"]].get("peak_speed_ratio")
             alt = f"{c['trial']} ({_fmt(c['value'])})" if c["feasible"] else "none feasible"
             lines.append(f"| {proto} | {kind} | {k} | {b['trial']} ({_fmt(b['value'])}, {_fmt(speed, 5)}) | {alt} |")
     if not broken:
@@ -682,14 +674,14 @@ def report(out_dir: Path) -> str:
         lines.append(f"| {proto} | {kind} | {r['trials']} | {r.get('search_wall_s', r['wall_s'])} | "
                      f"![]({stem}_progress.png) | {pic} | {top or '—'} |")
     lines += ["", "## Best parameters", ""]
+    def params(b: Mapping[str, Any]) -> str:
+        return ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
+
     for proto, kind, r in found:
-        for k, b in r["best"].items():
-            ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in b["params"].items())
-            lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {ps}")
-            c = chosen(r)[k]
+        for (k, b), c in zip(r["best"].items(), chosen(r).values()):
+            lines.append(f"- {proto} {kind} {k} (trial {b['trial']}, {_fmt(b['value'])}): {params(b)}")
             if c["trial"] != b["trial"] and c["feasible"]:
-                ps = ", ".join(f"{p} {_fmt(x) if isinstance(x, float) else x}" for p, x in c["params"].items())
-                lines.append(f"  - best feasible (trial {c['trial']}, {_fmt(c['value'])}): {ps}")
+                lines.append(f"  - best feasible (trial {c['trial']}, {_fmt(c['value'])}): {params(c)}")
     text = "\n".join(lines) + "\n"
     (out_dir / "README.md").write_text(text)
     return text
