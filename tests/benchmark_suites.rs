@@ -236,3 +236,33 @@ fn an_exported_task_reruns_the_benchmarks_run() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A task's fingerprint leaves out what every contender replaces (the controller scheme, rate
+/// and trigger: a base scenario's own controller is not the task's) and keeps the rest, the
+/// drawn controller prior included.
+#[test]
+fn a_tasks_fingerprint_covers_the_task_not_the_base_scenarios_controller() {
+    let suite = Suite::load("smoke", &root()).unwrap();
+    let task = suite.tasks(Some(1)).unwrap().remove(0);
+    let digest = |t: &testbed::benchmark::Task| testbed::benchmark::task_digest(&suite, t).unwrap();
+    let base = digest(&task);
+    let mut other_controller = task.clone();
+    let ctl = &mut other_controller.scenario.scenario.controller;
+    ctl.scheme
+        .params
+        .insert("k_y".into(), toml::Value::Float(123.0));
+    ctl.scheme.kind = "broyden".into();
+    ctl.rate_hz = 30.0;
+    assert_eq!(digest(&other_controller), base);
+    let mut other_prior = task.clone();
+    other_prior
+        .scenario
+        .scenario
+        .controller
+        .prior
+        .dynamics_scale += 0.01;
+    assert_ne!(digest(&other_prior), base);
+    let mut other_start = task;
+    other_start.scenario.scenario.robot.initial_q[0] += 1e-6;
+    assert_ne!(digest(&other_start), base);
+}

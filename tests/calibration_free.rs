@@ -298,6 +298,10 @@ fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_
             inertia_kgm2: None,
         });
         other.scenario.plant.as_built = Some(ab);
+        // Heavier rotors: the implicit discretization's prior armature must not follow them.
+        for a in &mut other.scenario.plant.armature {
+            *a = *a * 1.5 + 0.005;
+        }
 
         let a = Models::build(&loaded).unwrap();
         let b = Models::build(&other).unwrap();
@@ -315,6 +319,41 @@ fn changing_the_true_board_and_dynamics_leaves_the_controller_unchanged_bit_for_
         assert_eq!(bits(&ea.0), bits(&eb.0), "{stem}: θ̂_d(0)");
         assert_eq!(bits(&ea.1), bits(&eb.1), "{stem}: θ̂_k(0)");
         assert_eq!(bits(&ea.2), bits(&eb.2), "{stem}: θ̂_z(0)");
+        // The same measurements give the same torques, bit for bit, over updates near and far
+        // from convergence (every number of the law, the implicit solve's included).
+        let (mut ca, mut cb) = (a.controller(), b.controller());
+        let q = loaded.scenario.robot.initial_q.clone();
+        let desired = a.trajectory.sample(a.rig(), 0.0);
+        for (k, (offset_px, speed)) in [(40.0, 0.3), (2.0, 0.01), (0.01, 1e-5)]
+            .into_iter()
+            .enumerate()
+        {
+            let dq: Vec<f64> = (0..q.len()).map(|j| speed * (j as f64 - 2.5)).collect();
+            let pixels: Vec<Option<[f64; 2]>> = desired
+                .y
+                .iter()
+                .map(|y| Some([y[0] + offset_px, y[1] - 0.5 * offset_px]))
+                .collect();
+            let input = vs_control::ControlInput {
+                t: k as f64 * 1e-3,
+                dt: 1.0 / loaded.scenario.controller.rate_hz,
+                q: &q,
+                dq: &dq,
+                pixels: &pixels,
+                pixel_age: 0.0,
+                new_frame: true,
+                desired: &desired,
+            };
+            let (ta, tb) = (
+                ca.update(&input).unwrap().tau,
+                cb.update(&input).unwrap().tau,
+            );
+            assert_eq!(
+                bits(&ta),
+                bits(&tb),
+                "{stem}: τ at update {k} depends on the plant"
+            );
+        }
         checked += 1;
     }
     assert!(checked >= 6, "only {checked} scenarios checked");

@@ -36,15 +36,15 @@ mod units;
 
 pub use error::ControlError;
 pub use ibuvs::{
-    AdaptOn, GainArgument, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, InitialEstimates,
-    JointSpeedUnit, LawMode, LyapunovTruth, PixelFilter, ReferenceForm, RobustAdaptation,
-    default_max_pixel_age,
+    AdaptOn, Discretization, GainArgument, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits,
+    InitialEstimates, JointSpeedUnit, LawMode, LyapunovTruth, PixelFilter, ReferenceForm,
+    RobustAdaptation, default_max_pixel_age,
 };
 pub use linalg::{
     DampedPseudoInverse, DampedSolve, DampedSolver, JacobianAngles, damped_least_squares,
     damped_pseudo_inverse, jacobian_angles, singular_values_via_gram,
 };
-pub use sig::{sig, sig_scalar};
+pub use sig::{sig, sig_implicit, sig_scalar};
 pub use types::{
     ControlInput, ControlOutput, Controller, ControllerClone, DesiredSample, OwnedControlInput,
     PinvDamping, Telemetry, Warning, WarningKind,

@@ -107,6 +107,9 @@ pub enum WarningKind {
     NoFeatures,
     /// The last frame is older than the controller's `max_pixel_age`: no feature is used.
     StalePixels,
+    /// The implicit discretization's prior inertia was not finite and positive definite: the
+    /// fractional terms were sampled explicitly at this update.
+    ImplicitFallback,
 }
 
 /// A warning with its context. Numbers, not text: some are raised at every update, and the
@@ -126,13 +129,14 @@ pub struct Warning {
 
 impl WarningKind {
     /// Every kind.
-    pub const ALL: [Self; 6] = [
+    pub const ALL: [Self; 7] = [
         Self::NearSingularJacobian,
         Self::FeatureLost,
         Self::DepthAtBound,
         Self::LargeResidual,
         Self::NoFeatures,
         Self::StalePixels,
+        Self::ImplicitFallback,
     ];
 
     /// The kind's name (its `Debug` form, the key of a summary's warning counts).
@@ -144,6 +148,7 @@ impl WarningKind {
             Self::LargeResidual => "LargeResidual",
             Self::NoFeatures => "NoFeatures",
             Self::StalePixels => "StalePixels",
+            Self::ImplicitFallback => "ImplicitFallback",
         }
     }
 
@@ -195,6 +200,9 @@ impl WarningKind {
                  feedback and adaptation paused; lower the sensor latency or drops, or raise \
                  max_pixel_age if older pixels are acceptable"
             }
+            Self::ImplicitFallback => {
+                "the prior inertia H(q; θ̂_d(0)) + diag(controller.prior.armature) was not finite                  and positive definite, so discretization = \"implicit\" sampled the fractional                  terms explicitly (the paper's law, which cycles near convergence); check                  controller.prior.dynamics_scale and controller.prior.armature"
+            }
         }
     }
 }
@@ -236,6 +244,10 @@ impl Warning {
             }
             WarningKind::NoFeatures => {
                 "no feature visible: q̇_r = 0, holding with the dynamics term".to_string()
+            }
+            WarningKind::ImplicitFallback => {
+                "prior inertia not positive definite: fractional terms sampled explicitly"
+                    .to_string()
             }
         }
     }

@@ -46,6 +46,8 @@ fn config() -> IbuvsConfig {
         reference: Default::default(),
         joint_speed_unit: Default::default(),
         gain_argument: Default::default(),
+        discretization: Default::default(),
+        prior_armature: Vec::new(),
     }
 }
 

@@ -7,6 +7,7 @@
 //! `vs-python` crates) all drive this one loop; nothing here records or prints.
 #![warn(missing_docs)]
 
+pub mod chatter;
 pub mod compile;
 pub mod controllers;
 pub mod faults;

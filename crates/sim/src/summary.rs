@@ -86,6 +86,8 @@ pub struct Summary {
     /// Period-2 torque cycles of the commands ([`crate::period2`]), per joint and sampling.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub period2_cycles: Vec<crate::period2::Period2Cycle>,
+    /// The commands' chatter figures ([`crate::chatter`]), per joint.
+    pub chatter: crate::chatter::Chatter,
     /// Physics steps at which `[controller.driver].command_timeout` dropped the command.
     #[serde(skip_serializing_if = "is_zero")]
     pub command_timeout_steps: u64,
@@ -352,6 +354,7 @@ impl Summary {
         for c in &self.period2_cycles {
             s += &format!("  warning: {}\n", c.render());
         }
+        s += &self.chatter.render();
         if self.command_timeout_steps > 0 {
             s += &format!(
                 "  warning: the driver's command timeout dropped the command on {} physics steps\n",

@@ -106,6 +106,9 @@ enum Command {
     Table5(Table5Args),
     /// Grid and/or Monte Carlo sweep over one scenario's parameters, in parallel.
     Sweep(SweepArgs),
+    /// IBUVS-F's fractional terms sampled explicitly (the paper's law) and implicitly, per
+    /// scenario and protocol, over spans of K_s and K_y: convergence, chatter, stability margin.
+    Discretization(DiscretizationArgs),
     /// Time the loop's parts (plant, camera, controllers, trace) and the closed loop.
     Bench(BenchArgs),
     /// Score controllers on versioned benchmark task suites (benchmarks/NAME.toml): success rates
@@ -143,7 +146,8 @@ struct Table5Args {
     /// Study file: scenarios/NAME.toml or a path; repeat for several (default: three protocols,
     /// table5 = the paper's 30 Hz loop with the torque held between frames, table5_split = the
     /// image terms per frame and the joint terms at 1 kHz with the base's gravity compensation,
-    /// then table5_1khz = the 1 kHz loop on extrapolated pixels).
+    /// then table5_1khz = the 1 kHz loop on extrapolated pixels; each followed by its
+    /// `_implicit` variant, IBUVS-F sampled by backward Euler).
     #[arg(long = "study", value_name = "NAME")]
     studies: Vec<String>,
     /// Stop each run at its convergent time (for searches: the times are the same, the
@@ -207,6 +211,26 @@ struct SweepArgs {
 }
 
 #[derive(clap::Args, Debug)]
+#[command(
+    mut_arg("duration", |a| a.help("Override the study's duration of each run (s)")),
+    mut_arg("csv", |a| a.help("CSV of every run (default: runs.csv in --out)")),
+)]
+struct DiscretizationArgs {
+    /// Study file: scenarios/NAME.toml or a path.
+    #[arg(
+        long = "study",
+        value_name = "NAME",
+        default_value = "discretization/study"
+    )]
+    study: String,
+    /// Directory of the results page (README.md, runs.csv, a chart per sweep).
+    #[arg(long, value_name = "DIR", default_value = "out/discretization")]
+    out: PathBuf,
+    #[command(flatten)]
+    common: StudyArgs,
+}
+
+#[derive(clap::Args, Debug)]
 struct BenchArgs {
     /// Wall-clock seconds per measurement.
     #[arg(
@@ -256,6 +280,7 @@ where
         }
         Some(Command::Table5(args)) => table5(&args, &root).map(|()| 0),
         Some(Command::Sweep(args)) => sweep(&args, &root).map(|()| 0),
+        Some(Command::Discretization(args)) => discretization(&args, &root).map(|()| 0),
         Some(Command::Benchmark(args)) => crate::benchmark::run_command(&args, &root, stop_flag()),
         Some(Command::Bench(args)) => {
             print!(
@@ -441,8 +466,16 @@ impl StudyArgs {
 
 /// The studies `testbed table5` runs without `--study`: the paper's protocol (30 Hz, torque
 /// held), the split protocol (image terms at 30 Hz, joint terms at 1 kHz, the base's gravity
-/// compensation), then the 1 kHz one.
-const DEFAULT_TABLE5_STUDIES: [&str; 3] = ["table5", "table5_split", "table5_1khz"];
+/// compensation), then the 1 kHz one; each followed by its variant with IBUVS-F's fractional
+/// terms sampled implicitly (the paper's literal law is the first of each pair).
+const DEFAULT_TABLE5_STUDIES: [&str; 6] = [
+    "table5",
+    "table5_implicit",
+    "table5_split",
+    "table5_split_implicit",
+    "table5_1khz",
+    "table5_1khz_implicit",
+];
 
 /// The CSV of study `stem` (`index` of `count`): `--csv FILE` for one study, FILE with
 /// `_STEM` before its extension for several, else `out/STEM.csv`.
@@ -542,6 +575,71 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
             reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
         print!("{}", Table5Report::render_side_by_side(&named));
     }
+    Ok(())
+}
+
+fn discretization(args: &DiscretizationArgs, root: &std::path::Path) -> Result<()> {
+    use crate::study::{
+        DiscretizationReport, DiscretizationRuns, ParallelOptions, PointFigures, run_parallel,
+        write_file,
+    };
+    let common = &args.common;
+    common.check()?;
+    let mut runs = DiscretizationRuns::load(&args.study, root)?;
+    if let Some(d) = common.duration {
+        runs.study.duration = d;
+    }
+    let duration = runs.study.duration;
+    let points = runs.points();
+    let jobs = runs.jobs(&points)?;
+    let opts = ParallelOptions {
+        threads: common.jobs,
+        duration: Some(duration),
+        threshold_px: runs.study.threshold_px,
+        progress: true,
+        stop: stop_flag(),
+        run_timeout: common.run_timeout(duration)?,
+        criterion: Default::default(),
+        stop_at_convergence: false,
+    };
+    eprintln!(
+        "discretization: {} runs of {duration} s on {} threads ({})",
+        jobs.len(),
+        crate::study::thread_count(common.jobs),
+        runs.path.display()
+    );
+    let batch = run_parallel(jobs, &opts)?;
+    let figures = batch.outcomes.iter().map(PointFigures::of).collect();
+    let report = DiscretizationReport {
+        runs: &runs,
+        points,
+        figures,
+    };
+    let command = format!(
+        "testbed discretization --study {} --out {}{}",
+        args.study,
+        args.out.display(),
+        common
+            .duration
+            .map_or(String::new(), |d| format!(" --duration {d}"))
+    );
+    let header = crate::study::provenance_line(&command, batch.wall_s, batch.threads);
+    let page = report.markdown(&header);
+    write_file(&args.out.join("README.md"), &page)?;
+    let csv = common.csv_or(|| args.out.join("runs.csv"));
+    write_file(&csv, &report.csv())?;
+    for sweep in report.sweeps() {
+        let file = args.out.join(format!("{}.svg", sweep.stem()));
+        write_file(&file, &report.chart(sweep))?;
+    }
+    print!("{page}");
+    println!(
+        "{} runs in {:.1} s wall on {} threads; {}",
+        report.points.len(),
+        batch.wall_s,
+        batch.threads,
+        args.out.display()
+    );
     Ok(())
 }
 

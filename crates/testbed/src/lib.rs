@@ -14,7 +14,8 @@ pub mod run;
 pub mod study;
 
 pub use vs_sim::{
-    compile, controllers, faults, period2, rendered, setup, sim, summary, trajectory, watchdog,
+    chatter, compile, controllers, faults, period2, rendered, setup, sim, summary, trajectory,
+    watchdog,
 };
 
 use std::path::{Path, PathBuf};

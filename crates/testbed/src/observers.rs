@@ -50,6 +50,10 @@ pub fn trace_columns(nf: usize) -> Vec<String> {
     ] {
         c.push(name.into());
     }
+    // The chatter figures' running total variation Σ|Δτ_j| of each joint's command (N·m).
+    for j in 1..=6 {
+        c.push(format!("tau_tv{j}"));
+    }
     c
 }
 
@@ -129,6 +133,7 @@ pub fn trace_row(models: &Models, state: &SimState, row: &mut Vec<Option<f64>>) 
     let angles = jacobian_angles(models, state);
     row.push(angles.as_ref().map(|a| a.matrix_angle));
     row.push(angles.as_ref().map(|a| a.largest_principal_angle));
+    row.extend((0..6).map(|j| Some(state.metrics.chatter.total_variation(j))));
     if let Some(cam) = state.camera.rendered() {
         let last = cam.last();
         for i in 0..models.feature_count() {

@@ -142,6 +142,38 @@ impl JointSpeedUnit {
     }
 }
 
+/// How the fractional terms K_s sig(s_q)^α2 and Q̂ᵀK_y sig(Δy)^α1 of (36) are computed in
+/// discrete time. The paper gives the continuous law only; its explicit sampling has an
+/// infinite loop gain at zero (the slope of sig(·)^α, α < 1), so at any sampling rate the
+/// sampled loop settles into a period-2 torque cycle near convergence (NOTES §2). Terms with
+/// α = 1 (IBUVS-A, IBUVS-AAG) are Lipschitz and computed as written under either value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Discretization {
+    /// The paper's literal law: each term evaluated at the sample (explicit Euler).
+    #[default]
+    Explicit,
+    /// The implicit (backward-Euler) discretization of the fractional terms (Acary & Brogliato,
+    /// Systems & Control Letters 59, 2010; Huber, Acary, Brogliato & Plestan, CDC 2014;
+    /// Brogliato & Polyakov, CDC 2015): each term is evaluated at the next sample of its own
+    /// nominal loop, predicted with the controller's prior inertia Ĥ = H(q; θ̂_d(0)) +
+    /// diag([`IbuvsConfig::prior_armature`]) over the period its output is held ([`crate::sig_implicit`], one
+    /// scalar equation per joint or image coordinate):
+    /// - joint j: ĥ_j (s⁺ − s) = −h K_s,j sig(s⁺)^α2, h the joint stage's period and
+    ///   ĥ_j = 1/(Ĥ⁻¹)_jj the inertia joint j's own torque meets (the others free), and the term
+    ///   is K_s,j sig(s⁺)^α2;
+    /// - image coordinate i: Δy⁺ − Δy = −h² g_i K_y sig(Δy⁺)^α1, h the image stage's period and
+    ///   g_i = (Q̂Ĥ⁻¹Q̂ᵀ)_ii / ẑ_i the coordinate's response to its own torque, and the term is
+    ///   K_y sig(Δy⁺)^α1.
+    ///
+    /// Far from zero the terms are the explicit ones; near zero each becomes linear with the
+    /// dead-beat slope (ĥ_j/h for the joint term), so the sampled loop converges without
+    /// changing sign while the predicted response is below twice the true one. Where Ĥ is not positive definite or not
+    /// finite, the explicit terms are used and the update warns
+    /// ([`crate::WarningKind::ImplicitFallback`]).
+    Implicit,
+}
+
 /// What x of the adaptive gain (66) measures (issue 20). The paper: "x is the infinity norm of
 /// the image error"; ViSP's `vpAdaptiveGain`, which (66) is, is evaluated in `vpServo` at the
 /// velocity the law would command, ‖L⁺e‖∞.
@@ -306,6 +338,14 @@ pub struct IbuvsConfig {
     pub joint_speed_unit: JointSpeedUnit,
     /// What x of (66) measures (default ‖Δy‖∞); only with an adaptive gain.
     pub gain_argument: GainArgument,
+    /// How the fractional terms of (36) are sampled (default: explicit, the paper's literal
+    /// law).
+    pub discretization: Discretization,
+    /// The controller's own belief of each joint's reflected rotor inertia (kg·m², ≥ 0), which
+    /// the URDF's inertials (θ̂_d(0)) lack: added to the diagonal of H(q; θ̂_d(0)) where
+    /// [`Discretization::Implicit`] predicts the arm's response; the regressor of (36) does not
+    /// model it. Empty: none.
+    pub prior_armature: Vec<f64>,
     /// Where `image_scale` and `gain.error_unit_px` come from (not a key of the file: the file
     /// says it by writing `"prior"` or a number).
     pub units: ImageUnits,
@@ -413,6 +453,18 @@ impl IbuvsConfig {
         }
         for (i, &k) in self.k_s.iter().enumerate() {
             r.positive(&format!("k_s[{i}]"), k)?;
+        }
+        if !self.prior_armature.is_empty() && self.prior_armature.len() != dof {
+            return Err(Rules::bad(
+                "prior_armature",
+                format!(
+                    "needs {dof} entries (kg·m², one per joint), got {}",
+                    self.prior_armature.len()
+                ),
+            ));
+        }
+        for (i, &a) in self.prior_armature.iter().enumerate() {
+            r.non_negative(&format!("prior_armature[{i}]"), a)?;
         }
         r.non_negative("psi_d_inv", self.psi_d_inv)?;
         r.non_negative("psi_k_inv", self.psi_k_inv)?;

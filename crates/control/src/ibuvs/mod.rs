@@ -28,8 +28,8 @@ mod pixel_filter;
 mod update;
 
 pub use config::{
-    AdaptOn, GainArgument, GainSchedule, IbuvsConfig, IbuvsLimits, JointSpeedUnit, LawMode,
-    ReferenceForm, RobustAdaptation, default_max_pixel_age,
+    AdaptOn, Discretization, GainArgument, GainSchedule, IbuvsConfig, IbuvsLimits, JointSpeedUnit,
+    LawMode, ReferenceForm, RobustAdaptation, default_max_pixel_age,
 };
 pub use pixel_filter::PixelFilter;
 
@@ -82,7 +82,8 @@ pub struct Ibuvs {
     /// In controller units (rows 1-2 of M̄ divided by image_scale).
     theta_k: Vec<SVector<f64, P1>>,
     theta_z: Vec<SVector<f64, P2>>,
-    /// θ̂(0), the centres of [`RobustAdaptation`] (θ̂_k in controller units).
+    /// θ̂(0), the centres of [`RobustAdaptation`] (θ̂_k in controller units); θ̂_d(0) is also
+    /// the prior inertia of [`Discretization::Implicit`].
     theta_d0: DVector<f64>,
     theta_k0: Vec<SVector<f64, P1>>,
     theta_z0: Vec<SVector<f64, P2>>,
@@ -123,6 +124,10 @@ struct ImageStage {
     dq_r: DVector<f64>,
     /// Q̂ᵀ K_y sig(Δy)^α1, the image term of (36) (subtracted from the torque).
     image_tau: DVector<f64>,
+    /// [`Discretization::Implicit`]: each joint's effective prior inertia 1/(Ĥ⁻¹)_jj at the image
+    /// stage's q, for the joint term's prediction; `None` for the explicit law or where Ĥ was
+    /// invalid.
+    joint_inertia: Option<DVector<f64>>,
 }
 
 /// One visible feature in an update: measured (optionally extrapolated) pixel, error, the

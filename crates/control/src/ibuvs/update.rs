@@ -6,12 +6,13 @@ use vs_robot::PoseDerivatives;
 
 use super::config::project_ball;
 use super::{
-    AdaptOn, AdaptPixel, GainArgument, Ibuvs, LawMode, MAX_DOF, ReferenceForm, Row,
+    AdaptOn, AdaptPixel, Discretization, GainArgument, Ibuvs, LawMode, MAX_DOF, ReferenceForm, Row,
     inverse_condition,
 };
 use crate::regressor::{self, P2};
 use crate::{
-    ControlError, ControlInput, ControlOutput, PinvDamping, Warning, WarningKind, sig, sig_scalar,
+    ControlError, ControlInput, ControlOutput, PinvDamping, Warning, WarningKind, sig,
+    sig_implicit, sig_scalar,
 };
 
 /// T(q) of the update and what the laws derive from it once: A = Σ ∂R/∂q_j q̇_j,
@@ -165,11 +166,16 @@ impl Ibuvs {
         self.filter_ddq_r(&dq_r, dt);
 
         let sig_e = DVector::from_vec(sig(err_stack.as_slice(), a1));
-        // Q̂ᵀ K_y sig(Δy)^α1 of (36), subtracted from the torque by the joint stage.
-        let image_tau = if m > 0 {
-            q_stack.transpose() * (&sig_e * self.cfg.k_y)
-        } else {
+        let inertia = self.prior_inertia(input.q, warnings);
+        // Q̂ᵀ K_y sig(Δy)^α1 of (36), subtracted from the torque by the joint stage; sampled
+        // at Δy⁺ of the image channel's implicit step where configured.
+        let image_tau = if m == 0 {
             DVector::zeros(n)
+        } else if let (Some((_, chol)), true) = (&inertia, a1 < 1.0) {
+            let w = implicit_image_term(&q_stack, chol, &err_stack, &rows, self.cfg.k_y, a1, dt);
+            q_stack.transpose() * w
+        } else {
+            q_stack.transpose() * (&sig_e * self.cfg.k_y)
         };
         self.adapt_image(input, &rows, &pose, &sig_e);
         let estimates_finite = self.theta_k.iter().all(|t| t.iter().all(|v| v.is_finite()))
@@ -186,8 +192,47 @@ impl Ibuvs {
         self.err_stack = err_stack;
         self.rows = rows;
         self.parts = parts;
-        self.image = Some(super::ImageStage { dq_r, image_tau });
+        self.image = Some(super::ImageStage {
+            dq_r,
+            image_tau,
+            joint_inertia: inertia.map(|(d, _)| d),
+        });
         Ok(())
+    }
+
+    /// [`Discretization::Implicit`]'s prior inertia Ĥ = H(q; θ̂_d(0)) + diag(prior_armature):
+    /// each joint's effective inertia 1/(Ĥ⁻¹)_jj and the Cholesky factor. `None` for the explicit law, and (with an
+    /// [`WarningKind::ImplicitFallback`] warning) where Ĥ is not finite and positive definite.
+    /// (n Newton-Euler passes; at the image stage's rate.)
+    fn prior_inertia(
+        &self,
+        q: &[f64],
+        warnings: &mut Vec<Warning>,
+    ) -> Option<(DVector<f64>, nalgebra::Cholesky<f64, nalgebra::Dyn>)> {
+        if self.cfg.discretization != Discretization::Implicit {
+            return None;
+        }
+        let h = self.model.mass_matrix(q, &self.theta_d0).ok().map(|mut h| {
+            for (j, a) in self.cfg.prior_armature.iter().enumerate() {
+                h[(j, j)] += a;
+            }
+            h
+        });
+        let valid = h.filter(|h| h.iter().all(|v| v.is_finite()));
+        // Joint j's own response: Δs_j = h (Ĥ⁻¹)_jj τ_j, the inertia 1/(Ĥ⁻¹)_jj ≤ Ĥ_jj that
+        // joint j's torque meets with the other joints free (the couplings of the arm included).
+        let out = valid.and_then(|h| h.cholesky()).and_then(|c| {
+            let n = c.l_dirty().nrows();
+            let inv = c.inverse();
+            let d = DVector::from_fn(n, |j, _| 1.0 / inv[(j, j)]);
+            d.iter()
+                .all(|v| v.is_finite() && *v > 0.0)
+                .then_some((d, c))
+        });
+        if out.is_none() {
+            warnings.push(Warning::new(WarningKind::ImplicitFallback, None));
+        }
+        out
     }
 
     /// The joint stage on the encoders of `input` with the last image stage's outputs held:
@@ -214,7 +259,15 @@ impl Ibuvs {
             )
             .map_err(|e| self.bad_input(e.to_string()));
         let torque = products.and_then(|(y_d_theta, y_d_t_s)| {
-            let tau = self.torque(input.t, y_d_theta, &image.image_tau, &s_q)?;
+            let inertia = image.joint_inertia.as_ref();
+            let tau = self.torque(
+                input.t,
+                input.dt,
+                y_d_theta,
+                &image.image_tau,
+                &s_q,
+                inertia,
+            )?;
             Ok((tau, y_d_t_s))
         });
         let (tau, y_d_t_s) = match torque {
@@ -532,22 +585,34 @@ impl Ibuvs {
     }
 
     /// (36): τ = Y_d θ̂_d − Q̂ᵀ K_y sig(Δy)^α1 − K_s sig(s_q)^α2 (the image term `image_tau`
-    /// from the image stage), refused if not finite.
+    /// from the image stage), refused if not finite. With `inertia` ([`Discretization::Implicit`]'s
+    /// effective joint inertias ĥ_j = 1/(Ĥ⁻¹)_jj) and α2 < 1, the
+    /// joint term is sampled at s⁺ of ĥ_j (s⁺ − s) = −h K_s,j sig(s⁺)^α2 over this stage's
+    /// period h.
     fn torque(
         &self,
         t: f64,
+        h: f64,
         y_d_theta: DVector<f64>,
         image_tau: &DVector<f64>,
         s_q: &DVector<f64>,
+        inertia: Option<&DVector<f64>>,
     ) -> Result<DVector<f64>, ControlError> {
         let n = self.model.dof();
         let a2 = self.cfg.alpha2();
         let speed_unit = self.cfg.joint_speed_unit.per_rad_s();
+        let implicit = inertia.filter(|_| a2 < 1.0);
         let mut tau = y_d_theta;
         tau -= image_tau;
         for j in 0..n {
-            // s_q in the declared unit ([`JointSpeedUnit`]): for α2 < 1 it changes the law.
-            tau[j] -= self.cfg.k_s[j] * sig_scalar(s_q[j] * speed_unit, a2);
+            // s_q in the declared unit ([`JointSpeedUnit`]): for α2 < 1 it changes the law; in
+            // that unit ĥ σ̇ / unit = −k sig(σ)^α2, hence c = h k unit / ĥ.
+            let (k, sigma) = (self.cfg.k_s[j], s_q[j] * speed_unit);
+            let term = match implicit {
+                Some(d) => sig_implicit(sigma, h * k * speed_unit / d[j], a2),
+                None => sig_scalar(sigma, a2),
+            };
+            tau[j] -= k * term;
         }
         if let Some(j) = tau.iter().position(|v| !v.is_finite()) {
             return Err(self.fail(
@@ -713,6 +778,27 @@ impl Ibuvs {
         tel.residual_power = power;
         tel.image_dissipation = dissipation;
     }
+}
+
+/// K_y sig(Δy⁺)^α1 per coordinate of the law's stacked error (the image term of (36) before
+/// Q̂ᵀ) by [`Discretization::Implicit`]: Δy⁺ − Δy = −h² g_r K_y sig(Δy⁺)^α1 with
+/// g_r = (Q̂Ĥ⁻¹Q̂ᵀ)_rr / ẑ, how far one period's torque K_y Q̂ᵀ e_r moves the coordinate through
+/// the prior inertia (Δs = h Ĥ⁻¹ τ, then Δy = h Q̂ Δs / ẑ, (22)).
+fn implicit_image_term(
+    q_stack: &DMatrix<f64>,
+    chol: &nalgebra::Cholesky<f64, nalgebra::Dyn>,
+    err_stack: &DVector<f64>,
+    rows: &[Row],
+    k_y: f64,
+    a1: f64,
+    h: f64,
+) -> DVector<f64> {
+    let x = chol.solve(&q_stack.transpose());
+    let z_hat: Vec<f64> = rows.iter().filter(|r| r.in_law).map(|r| r.z_hat).collect();
+    DVector::from_fn(err_stack.len(), |r, _| {
+        let g = q_stack.row(r).dot(&x.column(r).transpose()) / z_hat[r / 2];
+        k_y * sig_implicit(err_stack[r], h * h * k_y * g, a1)
+    })
 }
 
 /// Stacks the law's rows into Q̂, Ẑẏ_r and Δy of (33), reusing the buffers when their size

@@ -86,6 +86,8 @@ pub fn base_config() -> IbuvsConfig {
         reference: Default::default(),
         joint_speed_unit: Default::default(),
         gain_argument: Default::default(),
+        discretization: Default::default(),
+        prior_armature: Vec::new(),
     }
 }
 

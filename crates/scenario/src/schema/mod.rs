@@ -511,4 +511,4 @@ mod study;
 mod tests;
 
 pub use faults::{FaultSpec, WatchdogSpec};
-pub use study::{Criterion, Table5Group, Table5Study};
+pub use study::{Criterion, DiscretizationCase, DiscretizationStudy, Table5Group, Table5Study};

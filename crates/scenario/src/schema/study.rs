@@ -59,3 +59,44 @@ pub struct Table5Group {
     /// The paper's convergent times (s): A, AAG, F.
     pub paper_s: [f64; 3],
 }
+
+/// A discretization study (`study = "discretization"`): IBUVS-F scenarios run with the
+/// fractional terms of (36) sampled explicitly (the paper's literal law) and implicitly, at
+/// their own gains and over spans of K_s and K_y, to measure convergence, chatter and the gain
+/// at which each form first cycles.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiscretizationStudy {
+    /// Must be "discretization".
+    pub study: String,
+    /// One line for `testbed list`.
+    pub description: String,
+    /// Duration of each run (s).
+    pub duration: f64,
+    /// Convergence threshold on the average pixel error (px).
+    pub threshold_px: f64,
+    /// A run cycles when a joint's period-2 cycle is still on at its end with at least this
+    /// amplitude (N·m).
+    pub cycle_amplitude_nm: f64,
+    /// Factors on every K_s entry (K_y as the scenario's).
+    pub k_s_scale: Vec<f64>,
+    /// Factors on K_y, swept at each of `k_y_sweep_k_s_scales`.
+    pub k_y_scale: Vec<f64>,
+    /// The factors on K_s at which K_y is swept: 1 (the scenario's gains) and one below where
+    /// either form cycles through K_s, where the sweep finds K_y's own margin.
+    pub k_y_sweep_k_s_scales: Vec<f64>,
+    /// The scenarios, each under one protocol.
+    pub cases: Vec<DiscretizationCase>,
+}
+
+/// One scenario of a [`DiscretizationStudy`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DiscretizationCase {
+    /// Scenario name or path (relative to the study file or `scenarios/`).
+    pub scenario: String,
+    /// The experiment it is (for the tables).
+    pub experiment: String,
+    /// Its protocol, as the tables name it (`"1 kHz"`, `"split"`, `"30 Hz hold"`).
+    pub protocol: String,
+}

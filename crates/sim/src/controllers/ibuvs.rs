@@ -7,9 +7,9 @@ use serde::de::{self, Deserializer, Unexpected, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 use serde_json::json;
 use vs_control::{
-    AdaptOn, Controller, GainArgument, GainSchedule, Ibuvs, IbuvsConfig, IbuvsLimits, ImageUnits,
-    InitialEstimates, JointSpeedUnit, LawMode, PixelFilter, ReferenceForm, RobustAdaptation,
-    UnitSource,
+    AdaptOn, Controller, Discretization, GainArgument, GainSchedule, Ibuvs, IbuvsConfig,
+    IbuvsLimits, ImageUnits, InitialEstimates, JointSpeedUnit, LawMode, PixelFilter, ReferenceForm,
+    RobustAdaptation, UnitSource,
 };
 use vs_scenario::{LoadedScenario, PriorSpec, ScenarioError};
 
@@ -152,6 +152,13 @@ pub struct IbuvsFile {
     /// `"joint_reference"`.
     #[serde(default, skip_serializing_if = "is_default")]
     gain_argument: GainArgument,
+    /// [`IbuvsConfig::discretization`]: `"explicit"` (default, the paper's literal law) or
+    /// `"implicit"` (backward Euler of the fractional terms, [`Discretization::Implicit`]).
+    #[serde(default, skip_serializing_if = "is_default")]
+    discretization: Discretization,
+    /// [`IbuvsConfig::prior_armature`] (kg·m² per joint); absent: none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    prior_armature: Vec<f64>,
 }
 
 fn yes() -> bool {
@@ -265,6 +272,8 @@ impl IbuvsScheme {
             reference: f.reference,
             joint_speed_unit: f.joint_speed_unit,
             gain_argument: f.gain_argument,
+            discretization: f.discretization,
+            prior_armature: f.prior_armature,
             units: ImageUnits {
                 image_scale: image_src,
                 error_unit_px: error_src,
@@ -352,6 +361,8 @@ impl IbuvsScheme {
             reference: c.reference,
             joint_speed_unit: c.joint_speed_unit,
             gain_argument: c.gain_argument,
+            discretization: c.discretization,
+            prior_armature: c.prior_armature,
         }
     }
 }
@@ -469,6 +480,11 @@ fn parameter_provenance(c: &IbuvsConfig) -> serde_json::Value {
         entry("sigma_threshold", json!(c.sigma_threshold), unit_m_rad),
         entry("mu_max", json!(c.mu_max), unit_m_rad),
         entry("ddq_r_filter_tau", json!(c.ddq_r_filter_tau), "s"),
+        entry(
+            "prior_armature",
+            json!(c.prior_armature),
+            "kg·m² per joint (the controller's belief; discretization = \"implicit\" only)",
+        ),
         entry("max_pixel_age", off(c.max_pixel_age), "s"),
     ];
     if let Some(PixelFilter::Kalman {

@@ -398,6 +398,7 @@ impl Simulation {
             rrd: None,
             notes: self.notes.clone(),
             period2_cycles: m.period2.iter().flat_map(|d| d.cycles().cloned()).collect(),
+            chatter: m.chatter.figures(),
             command_timeout_steps: st.driver.timed_out_steps,
             // The controller's warnings come with its updates, in the split loop its image stages.
             telemetry: RunTelemetry::of(

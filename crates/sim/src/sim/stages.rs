@@ -96,6 +96,7 @@ pub(super) fn step(
                 d.push(t, &out.tau);
             }
         }
+        st.metrics.chatter.push(t, &out.tau);
         if let Some(every) = eval.lyapunov_every
             && st.metrics.updates.is_multiple_of(every)
         {

@@ -14,6 +14,7 @@ use vs_vision::{BoxObstacle, CameraSensor, OcclusionScene, Rig, Visibility};
 
 pub use super::driver::DriverState;
 pub use super::hold::Rates;
+use crate::chatter::ChatterMeter;
 use crate::controllers::Scheme;
 use crate::faults::{EnergyLedger, FaultLog, FaultedCamera, FaultedPlant};
 use crate::period2::Period2Detector;
@@ -211,6 +212,8 @@ pub struct Metrics {
     /// Period-2 cycles of the commands ([`crate::period2`]): at every command, and (split loop)
     /// at every image stage.
     pub period2: Vec<Period2Detector>,
+    /// The commands' chatter figures so far ([`crate::chatter`]), at every command.
+    pub chatter: ChatterMeter,
 }
 
 /// Everything that changes in a run: clone it to fork or checkpoint.
@@ -296,6 +299,7 @@ impl SimState {
                     .chain(models.rates.split_loop.then_some("frame"))
                     .map(|s| Period2Detector::new(n, s))
                     .collect(),
+                chatter: ChatterMeter::new(n),
                 ..Metrics::default()
             },
             driver: DriverState::default(),

@@ -106,6 +106,14 @@ pub struct TaskMetrics {
     pub simulated_s: f64,
     /// Wall-clock time of the run (s).
     pub wall_s: f64,
+    /// The largest total variation per second of a joint's torque command (N·m/s,
+    /// [`crate::chatter`]).
+    #[serde(default)]
+    pub chatter_tv_per_s: f64,
+    /// The largest RMS of a joint's torque command above a quarter of the command rate (N·m,
+    /// [`crate::chatter`]); `None` for a run shorter than one Welch segment.
+    #[serde(default)]
+    pub chatter_hf_rms_nm: Option<f64>,
 }
 
 /// A rate's Wilson score interval at 95 % (z = 1.959964): (estimate, low, high).
@@ -174,6 +182,9 @@ pub struct GroupStats {
     pub median_time_s: Option<[f64; 3]>,
     /// Median final error over all tasks (px) with its bootstrap 95 % interval.
     pub median_final_error_px: Option<[f64; 3]>,
+    /// Median over the tasks of the largest joint RMS torque above a quarter of the command
+    /// rate (N·m), with its bootstrap 95 % interval: the leaderboard's `chatter`.
+    pub median_chatter_nm: Option<[f64; 3]>,
     /// Failures per reason.
     pub failures: Vec<(String, usize)>,
 }
@@ -194,6 +205,7 @@ impl GroupStats {
             .map(|t| t.final_error_px)
             .filter(|v| v.is_finite())
             .collect();
+        let chatter: Vec<f64> = m.iter().filter_map(|t| t.chatter_hf_rms_nm).collect();
         let failures = Failure::ALL
             .iter()
             .map(|f| {
@@ -212,6 +224,7 @@ impl GroupStats {
             median_time_s: bootstrap_median(&times, seed).map(|(a, b, c)| [a, b, c]),
             median_final_error_px: bootstrap_median(&finals, seed ^ 0x5eed)
                 .map(|(a, b, c)| [a, b, c]),
+            median_chatter_nm: bootstrap_median(&chatter, seed ^ 0xc4a7).map(|(a, b, c)| [a, b, c]),
             failures,
         }
     }
@@ -240,6 +253,13 @@ impl GroupStats {
     pub fn time_text(&self) -> String {
         self.median_time_s.map_or("—".into(), |[m, a, b]| {
             format!("{m:.2} s [{a:.2}, {b:.2}]")
+        })
+    }
+
+    /// "2.1e-3 N·m [1.8e-3, 2.4e-3]", or "—".
+    pub fn chatter_text(&self) -> String {
+        self.median_chatter_nm.map_or("—".into(), |[m, a, b]| {
+            format!("{m:.1e} N·m [{a:.1e}, {b:.1e}]")
         })
     }
 

@@ -14,7 +14,7 @@ use super::runner::Scored;
 use crate::study::{csv_num, csv_text};
 
 /// The CSV header of [`csv_row`].
-pub const CSV_HEADER: &str = "suite,version,task,controller,success,failure,convergent_time_s,settled_time_s,initial_error_px,final_error_px,rms_error_px,effort,peak_speed_ratio,velocity_excursion_s,position_limit_s,simulated_s,wall_s,setup,calibration_level,dynamics_scale,noise_px,latency_frames,drop_probability,payload_kg,occluder,camera_moved_m,rejections,detail";
+pub const CSV_HEADER: &str = "suite,version,task,controller,success,failure,convergent_time_s,settled_time_s,initial_error_px,final_error_px,rms_error_px,effort,peak_speed_ratio,velocity_excursion_s,position_limit_s,simulated_s,wall_s,chatter_tv_per_s,chatter_hf_rms_nm,setup,calibration_level,dynamics_scale,noise_px,latency_frames,drop_probability,payload_kg,occluder,camera_moved_m,rejections,detail";
 
 /// One task's CSV line (with its newline).
 pub fn csv_row(suite: &str, version: u32, s: &Scored) -> String {
@@ -23,7 +23,7 @@ pub fn csv_row(suite: &str, version: u32, s: &Scored) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{suite},{version},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{}",
+        "{suite},{version},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         s.task,
         csv_text(&s.controller),
         m.success,
@@ -39,6 +39,8 @@ pub fn csv_row(suite: &str, version: u32, s: &Scored) -> String {
         m.position_limit_s,
         m.simulated_s,
         m.wall_s,
+        m.chatter_tv_per_s,
+        csv_num(m.chatter_hf_rms_nm),
         setup_name(f.setup),
         f.calibration_level,
         f.dynamics_scale,
@@ -264,14 +266,14 @@ impl SuiteReport {
 /// The leaderboard of several reports, as a Markdown table (one row per contender and suite).
 pub fn leaderboard_markdown(reports: &[SuiteReport]) -> String {
     let mut s = String::from(
-        "| Controller | Suite | Tasks | Success (Wilson 95 %) | Median convergent time of successes (bootstrap 95 %) | Median final error (bootstrap 95 %) | Failures | Wall (2 cores) |\n|---|---|---:|---|---|---|---|---:|\n",
+        "| Controller | Suite | Tasks | Success (Wilson 95 %) | Median convergent time of successes (bootstrap 95 %) | Median final error (bootstrap 95 %) | Median chatter: RMS torque above a quarter of the command rate (bootstrap 95 %) | Failures | Wall (2 cores) |\n|---|---|---:|---|---|---|---|---|---:|\n",
     );
     for r in reports {
         let o = &r.overall;
         let failures = o.failures_text();
         let _ = writeln!(
             s,
-            "| {} | {} v{} | {} | {} | {} | {} | {} | {:.0} s |",
+            "| {} | {} v{} | {} | {} | {} | {} | {} | {} | {:.0} s |",
             r.controller,
             r.suite,
             r.version,
@@ -279,6 +281,7 @@ pub fn leaderboard_markdown(reports: &[SuiteReport]) -> String {
             o.rate_text(),
             o.time_text(),
             o.final_error_text(),
+            o.chatter_text(),
             if failures.is_empty() {
                 "—"
             } else {

@@ -194,6 +194,8 @@ pub fn score(
         position_limit_s: tally.position_steps as f64 * dt,
         simulated_s: summary.simulated_s,
         wall_s: start.elapsed().as_secs_f64(),
+        chatter_tv_per_s: summary.chatter.worst_tv_per_s(),
+        chatter_hf_rms_nm: summary.chatter.worst_hf_rms_nm(),
     })
 }
 

@@ -12,6 +12,7 @@
 //! and Python) and `report` (formatting and CSV helpers,
 //! statistics, the sweep's CSV and report). Everything public is re-exported here.
 
+mod discretization;
 mod plan;
 mod pool;
 mod report;
@@ -19,11 +20,15 @@ mod sweep;
 mod table5;
 mod table5_report;
 
+pub use discretization::{
+    DiscretizationReport, DiscretizationRuns, FORMS, Margin, Point, PointFigures, Sweep, form_name,
+};
 pub use plan::{PreparedSweep, SweepRequest, run_timeout};
 pub use pool::{
     Batch, Criterion, FiniteGuard, Job, Outcome, ParallelOptions, RunStats, TIMEOUT_GRACE, check,
     convergence, convergence_by, run_one, run_parallel, thread_count,
 };
+pub use report::provenance_line;
 pub(crate) use report::{csv_num, csv_text};
 pub use report::{
     fit_through_origin, quartiles, sweep_csv, sweep_csv_header, sweep_csv_row, sweep_report,
