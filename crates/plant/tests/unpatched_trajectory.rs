@@ -118,8 +118,14 @@ fn patched_rapier_follows_the_unpatched_trajectory() {
              (arm moved up to {moved:.3} rad, {speed:.2} rad/s)"
         );
         // The reference must be a real motion, not the arm at rest.
-        assert!(moved > 0.05 && speed > 1.0, "{name}: {moved} rad, {speed} rad/s");
+        assert!(
+            moved > 0.05 && speed > 1.0,
+            "{name}: {moved} rad, {speed} rad/s"
+        );
         assert!(q_max <= Q_TOL, "{name}: |Δq| = {q_max:e} rad > {Q_TOL:e}");
-        assert!(dq_max <= DQ_TOL, "{name}: |Δdq| = {dq_max:e} rad/s > {DQ_TOL:e}");
+        assert!(
+            dq_max <= DQ_TOL,
+            "{name}: |Δdq| = {dq_max:e} rad/s > {DQ_TOL:e}"
+        );
     }
 }
