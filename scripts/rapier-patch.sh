@@ -5,6 +5,9 @@
 # Usage: scripts/rapier-patch.sh           rewrite vendor/rapier3d-f64.patch
 #        scripts/rapier-patch.sh --check   fail if vendor/rapier3d-f64.patch is not the diff
 #        scripts/rapier-patch.sh --test    run rapier's own multibody tests on the vendored crate
+#        scripts/rapier-patch.sh --dims    `cargo check` the vendored sources as rapier2d-f64 and
+#                                          rapier3d (f32): rapier's sources are shared between
+#                                          dimensions and precisions by features
 # Env:   RAPIER_PRISTINE  the published crate's directory (default: found in the cargo registry;
 #                         `cargo fetch` puts it there)
 set -euo pipefail
@@ -71,8 +74,32 @@ case "${1:-}" in
     # including multibody_regression_tests.rs, as published), then the patch's own tests there.
     cargo test --release --manifest-path "$VENDORED/Cargo.toml" --lib -- multibody
     ;;
+--dims)
+    # The published crate's manifest, renamed: rapier's other crates are the same sources with
+    # another parry and other default features.
+    base="${CARGO_TARGET_DIR:-target}/rapier-dims"
+    # rapier2d (f32) is not checked: its soft-body code does not compile against parry2d 0.31.1
+    # (no `transformation::VolumeMesh`), the published sources' as much as the patched ones'.
+    for v in "2d f64 parry2d-f64 rapier2d_f64" "3d f32 parry3d rapier3d"; do
+        set -- $v
+        n=${1%d} # 2 or 3
+        dir="$base/$1-$2"
+        rm -rf "$dir" && mkdir -p "$dir"
+        cp -a "$VENDORED/src" "$dir/src"
+        sed -e "s/parry3d-f64/$3/g" -e "s/name = \"rapier3d_f64\"/name = \"$4\"/" \
+            -e "s/^name = \"rapier3d-f64\"/name = \"rapier-$1-$2\"/" \
+            -e "s/\"dim3\",/\"dim$n\",/" -e "s/\"f64\",/\"$2\",/" \
+            -e "s/^dim3 = \[\]/dim2 = []\ndim3 = []/" -e "s/^f64 = \[\]/f32 = []\nf64 = []/" \
+            -e '/^\[\[test\]\]/,/^$/d' "$VENDORED/Cargo.toml" >"$dir/Cargo.toml"
+        # rapier's f32 crates also depend on `wide` (SIMD blocks); the f64 one does not.
+        [ "$2" = f64 ] || printf '\n[dependencies.wide]\nversion = "1"\n' >>"$dir/Cargo.toml"
+        printf '\n[workspace]\n' >>"$dir/Cargo.toml" # its own, not the repository's
+        echo "== rapier $1 $2"
+        cargo check --quiet --lib --manifest-path "$dir/Cargo.toml"
+    done
+    ;;
 *)
-    echo "usage: $0 [--check|--test]" >&2
+    echo "usage: $0 [--check|--test|--dims]" >&2
     exit 2
     ;;
 esac
