@@ -16,6 +16,10 @@ rates fall with the load while the per-core rates hold better.
 The package is the dev-profile build (``pip install ./crates/python``: the workspace's
 dependencies at opt-level 3, the workspace crates at opt-level 1).
 
+Then (issue 32) MuJoCo stepping the same MICO in the same session (``mujoco_anchor.py`` beside
+this file: ``mj_step`` from Python, median of 5 × ``--anchor-steps``) and, per case, the CPU time
+per physics step (env step ÷ frame_skip) and its ratio to that anchor.
+
 Run: python crates/python/bench/throughput.py [--seconds 3] [--threads N] [--only TEXT] [--json PATH]
      python crates/python/bench/throughput.py --profile 8 --threads 1 [--obs pixels]  (one step's parts)
 """
@@ -29,12 +33,15 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import sys
+
 import gymnasium as gym
 import numpy as np
 
 import ibuvs  # noqa: F401  (registers the ids)
 
 ENV_ID = "ibuvs/EyeToHand-v0"
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))  # mujoco_anchor.py beside it
 
 
 def measure(
@@ -153,6 +160,8 @@ def main() -> None:
     p.add_argument("--profile", type=int, default=0, metavar="N",
                    help="only the profile of one env step (IbuvsVectorEnv of N envs)")
     p.add_argument("--obs", default="state", help="the profile's observation mode")
+    p.add_argument("--anchor-steps", type=int, default=100_000, metavar="N",
+                   help="MuJoCo on the same MICO, median of 5 × N steps, and the ratios to it (0: skip)")
     args = p.parse_args()
     if args.profile:
         profile(args.profile, args.seconds, args.threads, args.obs)
@@ -179,9 +188,46 @@ def main() -> None:
                 f" {1e6 / r['steps_per_core_s']:12.0f}",
                 flush=True,
             )
+    anchor = mujoco_anchor(args.anchor_steps) if args.anchor_steps else None
+    if anchor is not None:
+        skip = probe_frame_skip()
+        print(f"\nMuJoCo {anchor['mujoco']} stepping the same MICO (mujoco_anchor.py, median of 5 × {args.anchor_steps}): "
+              f"mj_step from Python {anchor['python_us']:.2f} µs/step, C loop {anchor['c_us']:.2f} µs/step")
+        print(f"{'case':48s} {'actions':>7s} {'CPU µs per physics step':>24s} {'/ anchor':>9s}")
+        for r in results:
+            if "IbuvsVectorEnv" in r["case"] or "IbuvsEnv" in r["case"]:
+                us = 1e6 / r["steps_per_core_s"] / skip
+                print(f"{r['case']:48s} {r['actions']:>7s} {us:24.2f} {us / anchor['python_us']:9.2f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"cores_available": cores, "results": results}, f, indent=1)
+            json.dump({"cores_available": cores, "results": results, "mujoco_anchor": anchor}, f, indent=1)
+
+
+def probe_frame_skip() -> int:
+    env = gym.make_vec(ENV_ID, num_envs=1)
+    skip = int(env.unwrapped.frame_skip)
+    env.close()
+    return skip
+
+
+def mujoco_anchor(steps: int) -> dict[str, Any] | None:
+    """MuJoCo stepping the MICO in this session (issue 32; ``mujoco_anchor.py``), or None
+    without ``mujoco``."""
+    try:
+        import mujoco_anchor as ma
+    except ImportError as e:
+        print(f"MuJoCo anchor not measured: {e}")
+        return None
+    m = ma.model()
+    d = ma.mujoco.MjData(m)
+    ma.python_loop(m, d, 2000)
+    py, c = [], []
+    for _ in range(5):
+        py.append(ma.python_loop(m, d, steps))
+        c.append(ma.c_loop(m, d, steps))
+    import statistics
+
+    return {"mujoco": ma.mujoco.__version__, "python_us": statistics.median(py), "c_us": statistics.median(c)}
 
 
 if __name__ == "__main__":

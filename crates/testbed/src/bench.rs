@@ -408,6 +408,34 @@ fn timed(f: impl FnOnce() -> Result<()>) -> Result<Duration> {
 /// Runs every measurement (or those whose name contains `only`) for about `seconds` of wall
 /// time each and renders the table.
 pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String> {
+    Ok(run_bench_figures(root, seconds, only, &MujocoOptions::default())?.0)
+}
+
+/// How `testbed bench` runs the MuJoCo anchor (issue 32).
+#[derive(Clone, Debug)]
+pub struct MujocoOptions {
+    /// Steps per MuJoCo run (the median of `repeats` runs is the anchor).
+    pub steps: u64,
+    pub repeats: u64,
+}
+
+impl Default for MujocoOptions {
+    fn default() -> Self {
+        Self {
+            steps: 100_000,
+            repeats: 5,
+        }
+    }
+}
+
+/// [`run_bench`], with every figure also returned by name (µs per call, real-time factors,
+/// MuJoCo's µs per step and the ratios to it), for `--json`.
+pub fn run_bench_figures(
+    root: &Path,
+    seconds: f64,
+    only: Option<&str>,
+    mujoco: &MujocoOptions,
+) -> Result<(String, Vec<(String, f64)>)> {
     let want = |name: &str| only.is_none_or(|o| name.contains(o));
     let seconds = if seconds.is_finite() && seconds > 0.0 {
         seconds
@@ -428,13 +456,110 @@ pub fn run_bench(root: &Path, seconds: f64, only: Option<&str>) -> Result<String
         sc.controller.rate_hz,
         sc.sensor.frame_rate_hz
     );
-    component_timings(&mut out, &base, seconds, &want)?;
-    closed_loop_rates(&mut out, &base, seconds, &want)?;
-    if !want("stage shares") {
-        return Ok(out);
+    let mut figures = Vec::new();
+    component_timings(&mut out, &base, seconds, &want, &mut figures)?;
+    closed_loop_rates(&mut out, &base, seconds, &want, &mut figures)?;
+    if want("mujoco") {
+        mujoco_anchor(&mut out, root, mujoco, &mut figures)?;
     }
-    stage_shares(&mut out, &base, seconds)?;
-    Ok(out)
+    if want("stage shares") {
+        stage_shares(&mut out, &base, seconds)?;
+    }
+    Ok((out, figures))
+}
+
+/// The plant-step figure the MuJoCo ratios use.
+pub const PLANT_STEP_FIGURE: &str = "plant step, substeps 1";
+/// The closed-loop figure the MuJoCo ratios use (its real-time factor).
+pub const CLOSED_LOOP_FIGURE: &str =
+    "closed loop, eth_cam2, trace off, Lyapunov check on (CLI default)";
+
+/// MuJoCo stepping the same MICO in this session (issue 32): `crates/python/bench/mujoco_anchor.py`
+/// run by `$VS_PYTHON` (default `python3`), and the ratios of the plant step and of the closed
+/// loop's cost per simulated ms to it. Skipped, saying so, where MuJoCo is not installed.
+fn mujoco_anchor(
+    out: &mut String,
+    root: &Path,
+    opts: &MujocoOptions,
+    figures: &mut Vec<(String, f64)>,
+) -> Result<()> {
+    eprintln!("bench: MuJoCo anchor");
+    let python = std::env::var("VS_PYTHON").unwrap_or_else(|_| "python3".to_string());
+    let json = temp_trace_path().with_extension("mujoco.json");
+    let status = std::process::Command::new(&python)
+        .arg(root.join("crates/python/bench/mujoco_anchor.py"))
+        .args(["--steps", &opts.steps.to_string()])
+        .args(["--repeats", &opts.repeats.to_string()])
+        .arg("--json")
+        .arg(&json)
+        .stdout(std::process::Stdio::null())
+        .status();
+    let _ = writeln!(out);
+    let text = match status {
+        Ok(s) if s.success() => std::fs::read_to_string(&json).ok(),
+        _ => None,
+    };
+    let _ = std::fs::remove_file(&json);
+    let Some(text) = text else {
+        let _ = writeln!(
+            out,
+            "MuJoCo anchor: skipped ({python} crates/python/bench/mujoco_anchor.py failed; `pip install mujoco`, or set VS_PYTHON)"
+        );
+        return Ok(());
+    };
+    let v: serde_json::Value = serde_json::from_str(&text).context("mujoco_anchor.py's JSON")?;
+    let get = |k: &str| {
+        v[k].as_f64()
+            .ok_or_else(|| anyhow!("mujoco_anchor.py: no `{k}`"))
+    };
+    let (py, c) = (get("python_us")?, get("c_us")?);
+    let _ = writeln!(
+        out,
+        "{:<58} {:>12}",
+        format!(
+            "MuJoCo {} on the same MICO (dt 1 ms, contacts off; median of {} × {} steps)",
+            v["mujoco"].as_str().unwrap_or("?"),
+            opts.repeats,
+            opts.steps
+        ),
+        "µs per step"
+    );
+    let _ = writeln!(
+        out,
+        "{:<58} {py:>12.2}",
+        "mj_step from Python, qfrc_applied = qfrc_bias (anchor)"
+    );
+    let _ = writeln!(
+        out,
+        "{:<58} {c:>12.2}",
+        "MuJoCo's C loop (mj_step nstep = 1000)"
+    );
+    figures.push(("mujoco, mj_step from Python".into(), py));
+    figures.push(("mujoco, C loop".into(), c));
+    let find = |name: &str| figures.iter().find(|(n, _)| n == name).map(|(_, x)| *x);
+    let (plant, closed) = (find(PLANT_STEP_FIGURE), find(CLOSED_LOOP_FIGURE));
+    if let Some(plant) = plant {
+        let _ = writeln!(
+            out,
+            "{:<58} {:>12.2}",
+            "ratio: plant step (substeps 1) / anchor (target ≤ 1.5)",
+            plant / py
+        );
+        figures.push(("ratio, plant step / mujoco python".into(), plant / py));
+    }
+    if let Some(rtf) = closed {
+        // µs of wall time per simulated ms (= per physics step at 1 kHz).
+        let per_ms = 1e3 / rtf;
+        let _ = writeln!(
+            out,
+            "{:<58} {:>12.2}",
+            "ratio: closed loop per simulated ms / anchor (target ≤ 2.5)",
+            per_ms / py
+        );
+        figures.push(("closed loop, µs per simulated ms".into(), per_ms));
+        figures.push(("ratio, closed loop / mujoco python".into(), per_ms / py));
+    }
+    Ok(())
 }
 
 /// The rendered-camera variant of [`BENCH_SCENARIO`] (issue 14).
@@ -486,14 +611,13 @@ fn component_timings(
     base: &LoadedScenario,
     seconds: f64,
     want: &dyn Fn(&str) -> bool,
+    figures: &mut Vec<(String, f64)>,
 ) -> Result<()> {
     let _ = writeln!(out, "{:<58} {:>12} {:>12}", "item", "µs per call", "calls");
-    let line = |out: &mut String, name: &str, (n, d): (u64, Duration)| {
-        let _ = writeln!(
-            out,
-            "{name:<58} {:>12.2} {n:>12}",
-            d.as_secs_f64() * 1e6 / n.max(1) as f64
-        );
+    let mut line = |out: &mut String, name: &str, (n, d): (u64, Duration)| {
+        let us = d.as_secs_f64() * 1e6 / n.max(1) as f64;
+        figures.push((name.to_string(), us));
+        let _ = writeln!(out, "{name:<58} {us:>12.2} {n:>12}");
     };
     eprintln!("bench: recording 1 s of closed-loop inputs");
     let inputs = std::sync::Arc::new(record_inputs(base, 1.0)?);
@@ -593,6 +717,7 @@ fn closed_loop_rates(
     base: &LoadedScenario,
     seconds: f64,
     want: &dyn Fn(&str) -> bool,
+    figures: &mut Vec<(String, f64)>,
 ) -> Result<()> {
     // Closed loop through run() itself.
     let rendered = rendered_scenario(&base.root)?;
@@ -648,6 +773,7 @@ fn closed_loop_rates(
         }
         eprintln!("bench: closed loop, {name}");
         let (f, sim) = rtf(trace, lyap, loaded)?;
+        figures.push((format!("closed loop, {name}"), f));
         let _ = writeln!(out, "{name:<58} {f:>12.2} {sim:>12.1}");
     }
 

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::controllers::ControllerRegistry;
 use crate::run::{CliRun, RerunMode};
 use crate::{Models, repo_root, run};
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 
 #[derive(Parser, Debug)]
@@ -219,6 +219,12 @@ struct BenchArgs {
     /// Run only the measurements whose name contains this text (e.g. "IBUVS-F", "plant").
     #[arg(long, value_name = "TEXT")]
     only: Option<String>,
+    /// Steps per MuJoCo anchor run (the median of 5 runs; needs `pip install mujoco`).
+    #[arg(long, default_value_t = 100_000, value_name = "N")]
+    mujoco_steps: u64,
+    /// Also write every figure by name to this JSON file (scripts/speed-docs.sh reads it).
+    #[arg(long, value_name = "PATH")]
+    json: Option<PathBuf>,
 }
 
 /// Exit status of a run stopped by the user (Ctrl-C / SIGINT), after its trace and summary are
@@ -258,10 +264,25 @@ where
         Some(Command::Sweep(args)) => sweep(&args, &root).map(|()| 0),
         Some(Command::Benchmark(args)) => crate::benchmark::run_command(&args, &root, stop_flag()),
         Some(Command::Bench(args)) => {
-            print!(
-                "{}",
-                crate::bench::run_bench(&root, args.seconds, args.only.as_deref())?
-            );
+            let mujoco = crate::bench::MujocoOptions {
+                steps: args.mujoco_steps,
+                ..Default::default()
+            };
+            let (text, figures) = crate::bench::run_bench_figures(
+                &root,
+                args.seconds,
+                args.only.as_deref(),
+                &mujoco,
+            )?;
+            print!("{text}");
+            if let Some(path) = &args.json {
+                let map: serde_json::Map<String, serde_json::Value> = figures
+                    .into_iter()
+                    .map(|(k, v)| (k, serde_json::json!(v)))
+                    .collect();
+                std::fs::write(path, serde_json::to_string_pretty(&map)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
             Ok(0)
         }
         None => {
