@@ -42,7 +42,7 @@ fn multibody_step(c: &mut Criterion) {
     g.bench_function("mico_1ms_1_substep", |b| {
         b.iter(|| {
             // Back to the start every simulated second: the arm stays near q0.
-            if k % 1000 == 0 {
+            if k.is_multiple_of(1000) {
                 plant.set_state(&q0, &[0.0; 6]).expect("q0");
                 plant.apply_torque(&tau).expect("tau");
             }
