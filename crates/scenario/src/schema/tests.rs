@@ -51,9 +51,9 @@ fn faults_and_watchdog_parse_with_defaults() {
 }
 
 #[test]
-fn the_readme_fault_example_parses() {
-    let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
-    let section = &readme[readme.find("## Faults and the watchdog").unwrap()..];
+fn the_documented_fault_example_parses() {
+    let page = std::fs::read_to_string(root().join("docs/guides/faults.md")).unwrap();
+    let section = &page[page.find("# Faults and the watchdog").unwrap()..];
     let start = section.find("```toml\n").unwrap() + "```toml\n".len();
     let block = &section[start..start + section[start..].find("```").unwrap()];
     let l = parse_appended(block).unwrap();
