@@ -17,12 +17,13 @@ if ! command -v check_urdf >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1
         echo "scripts/test.sh: could not install liburdfdom-tools (standard_urdf.rs will fail)" >&2
 fi
 cargo test --workspace
-# The Python package (issue 13): its pinned build and test dependencies (the tune extra's
-# optuna, cmaes, matplotlib and Ray Tune for tests/test_tune.py, issue 20), the package itself
+# The Python package: its pinned build and test dependencies (the tune extra's optuna, cmaes,
+# matplotlib and Ray Tune for tests/test_tune.py; jsonschema for tests/test_schema.py, which
+# validates the shipped scenario files against schema/), the package itself
 # (maturin, dev profile, in this target/: only pyo3, numpy and vs-python compile), then pytest.
 "${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check \
     maturin==1.16.0 numpy==2.4.6 gymnasium==1.4.0 pytest==9.2.0 "ray[tune]==2.61.0" \
-    optuna==5.1.0 cmaes==0.13.1 matplotlib==3.11.2
+    optuna==5.1.0 cmaes==0.13.1 matplotlib==3.11.2 jsonschema==4.26.0
 "${VS_PYTHON:-python3}" -m pip install --quiet --disable-pip-version-check --no-build-isolation \
     ./crates/python
 "${VS_PYTHON:-python3}" -m pytest -q -p no:cacheprovider crates/python/tests

@@ -3,7 +3,7 @@
 //! or [`crate::IbuvsConfig::resolve_prior_units`]). [`crate::Ibuvs::new`] refuses an unresolved one.
 
 /// Where an image unit of an [`crate::IbuvsConfig`] comes from.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, schemars::JsonSchema)]
 pub enum UnitSource {
     /// A number written in the scenario (or set in code).
     #[default]
@@ -14,7 +14,7 @@ pub enum UnitSource {
 }
 
 /// Where `image_scale` and `gain.error_unit_px` come from.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, schemars::JsonSchema)]
 pub struct ImageUnits {
     /// Source of [`crate::IbuvsConfig::image_scale`].
     pub image_scale: UnitSource,

@@ -221,6 +221,12 @@ struct BenchArgs {
     only: Option<String>,
 }
 
+/// The command line's definition (its arguments, defaults and help texts), for the generated
+/// reference (`docs/reference/cli.md`, [`crate::docs`]).
+pub fn command() -> clap::Command {
+    <Cli as clap::CommandFactory>::command()
+}
+
 /// Exit status of a run stopped by the user (Ctrl-C / SIGINT), after its trace and summary are
 /// written: 128 + SIGINT, as a shell reports a command killed by it, so that scripts stop too.
 const EXIT_INTERRUPTED: i32 = 130;

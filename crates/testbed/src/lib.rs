@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod benchmark;
 pub mod cli;
+pub mod docs;
 pub mod meshes;
 pub mod observers;
 pub mod run;

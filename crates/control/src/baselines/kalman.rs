@@ -27,6 +27,7 @@
 //! the damped pseudo-inverse, τ by the computed-torque joint loop on the nominal dynamics.
 
 use nalgebra::{DMatrix, DVector};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use vs_robot::RobotModel;
 
@@ -37,7 +38,7 @@ use super::{
 use crate::{ControlError, ControlInput, ControlOutput, Controller, Telemetry};
 
 /// Gains of [`KalmanJacobianIbvs`] (`[controller.scheme]` of kind `kalman_jacobian`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct KalmanJacobianConfig {
     /// Image gain λ (1/s) of q̇_ref = J⁺(ẏ_d − λe).

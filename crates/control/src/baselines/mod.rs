@@ -14,6 +14,7 @@
 //! calibration it is given, as a real calibrated system would have).
 
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Vector3};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use vs_robot::{CameraMounting, RobotModel};
 
@@ -28,7 +29,7 @@ use crate::{
 
 /// The joint loop shared by the baselines: τ = Y_d(q, q̇, q̇_ref, q̈_ref)θ_nom − K_v(q̇ − q̇_ref)
 /// (the Slotine-Li computed torque on the nominal dynamics), optionally − K_i∫(q̇ − q̇_ref)dt.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct JointLoopConfig {
     /// Velocity gain per joint (N·m·s/rad).
@@ -123,7 +124,7 @@ pub struct Calibration {
 }
 
 /// Gains of [`CalibratedIbvs`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CalibratedIbvsConfig {
     /// Image gain λ (1/s).
@@ -431,7 +432,7 @@ impl Controller for CalibratedIbvs {
 }
 
 /// Gains of [`BroydenIbvs`].
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct BroydenConfig {
     /// Image gain λ (1/s).

@@ -2,6 +2,7 @@
 //! laws (44)-(46) and their robust modifications, and the numerical safeguards.
 
 use nalgebra::SVector;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use super::PixelFilter;
@@ -9,7 +10,7 @@ use crate::ControlError;
 use crate::units::{ImageUnits, UnitSource};
 
 /// How λ of (31) is chosen.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum GainSchedule {
     /// Constant λ.
@@ -69,7 +70,7 @@ impl GainSchedule {
 }
 
 /// Which features the law of (31)-(36) uses.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum LawMode {
     /// Every visible feature, stacked: Q̂ ∈ R^{2N×n}, q̇_r the damped least-squares solution of
@@ -90,7 +91,7 @@ pub enum LawMode {
 }
 
 /// When the image laws (45)-(46) integrate.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum AdaptOn {
     /// At every control update (explicit Euler over the control period), on the held or
@@ -107,7 +108,7 @@ pub enum AdaptOn {
 /// Which reference velocity ẏ_r the law uses: readings of (31) the paper's text admits (issue
 /// 20). The paper prints (31) as ẏ_r = ẏ_d − λΔy and calls the scheme finite-time through α1
 /// of (36) alone; the finite-time literature's reference puts the fraction in ẏ_r too.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum ReferenceForm {
     /// ẏ_r = ẏ_d − λΔy, (31) as printed.
@@ -121,7 +122,7 @@ pub enum ReferenceForm {
 /// The unit of s_q in K_s sig(s_q)^α2 of (36) (issue 20). The paper writes sig(s_q)^α2 with no
 /// unit; for α2 < 1 the unit changes the law (as the image unit does for α1), and the MICO's API
 /// (kinova-ros `JointVelocity`) reports joint speeds in degrees per second.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub enum JointSpeedUnit {
     /// rad/s (SI; K_s in N·m per (rad/s)^α2).
     #[default]
@@ -145,7 +146,7 @@ impl JointSpeedUnit {
 /// What x of the adaptive gain (66) measures (issue 20). The paper: "x is the infinity norm of
 /// the image error"; ViSP's `vpAdaptiveGain`, which (66) is, is evaluated in `vpServo` at the
 /// velocity the law would command, ‖L⁺e‖∞.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum GainArgument {
     /// x = ‖Δy‖∞ / `error_unit_px` (the paper's sentence).
@@ -178,7 +179,7 @@ pub enum GainArgument {
 ///   same kind of ultimate bound as σ-modification away from it.
 ///
 /// Each acts only where its law adapts (Ψ⁻¹ > 0).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobustAdaptation {
     /// r_k of the projection of θ̂_k,i (45), relative to ‖θ̂_k,i(0)‖; absent: off.
@@ -236,7 +237,7 @@ pub(super) fn project_ball<const P: usize>(
 /// The typed form: every number is the one the controller uses. A scenario writes it as its
 /// `[controller.scheme]` (the testbed parses that, `"prior"` units and `"off"` limits
 /// included); every rule is [`Self::check`].
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, JsonSchema)]
 pub struct IbuvsConfig {
     /// Display name ("IBUVS-F", "IBUVS-A", "IBUVS-AAG").
     pub name: String,

@@ -20,13 +20,14 @@
 //! swapped feature jumps: it must not drag). The static-feature steady state is the scalar
 //! Riccati equation's: P⁻ = (Q + √(Q² + 4QR))/2, P⁺ = P⁻ − Q, Q = q_c·T for frame period T.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::ControlError;
 
 /// `[controller.scheme.pixel_filter]`: the controller's own beliefs about its tracker (tuning,
 /// never read from the true sensor).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum PixelFilter {
     /// The scalar Kalman filter of the module documentation.

@@ -1,5 +1,6 @@
 //! `[[faults]]` and `[watchdog]`: what is injected into a run, and what stops one.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A fault injected into a run (`[[faults]]`, tagged by `kind`). Times are simulated seconds
@@ -21,7 +22,7 @@ use serde::{Deserialize, Serialize};
 /// mass_kg = 0.3
 /// offset_m = [0.0, 0.0, 0.05]
 /// ```
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FaultSpec {
     /// Feature `feature` is lost: the sensor reports it not visible in the frames captured in
@@ -134,7 +135,7 @@ impl FaultSpec {
 /// the energy the torques put in, ∫ max(τ·q̇, 0) dt with τ held and q̇ sampled at each physics
 /// step, by more than `energy_margin_j` + `energy_margin_fraction` × that energy put in
 /// (`crates/sim/src/watchdog.rs` says why energy taken out is not credited).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct WatchdogSpec {
     /// Whether the watchdog runs at all.

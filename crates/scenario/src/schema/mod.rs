@@ -1,13 +1,14 @@
 //! The scenario file format. Field docs say what each number means; the scenario files say why
 //! each value was chosen.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A 3 × 4 homogeneous transform given by its first three rows [R | t].
 pub type Transform3x4 = [[f64; 4]; 3];
 
 /// A complete run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     /// One line for `testbed list`.
@@ -54,7 +55,7 @@ pub fn default_duration() -> f64 {
 }
 
 /// Robot description and initial state.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct RobotSpec {
     /// URDF path, relative to the repository root.
@@ -67,7 +68,7 @@ pub struct RobotSpec {
 }
 
 /// Physics parameters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlantSpec {
     /// Physics step (s).
@@ -99,7 +100,7 @@ pub struct PlantSpec {
 /// The arm as built (`[plant.as_built]`): the plant's true inertials are the URDF's with each
 /// moving link's mass scaled, plus what is mounted on the tool. The controller never sees these
 /// numbers; its dynamics prior comes from the URDF (`controller.prior.dynamics_scale`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AsBuiltSpec {
     /// Per moving link (base to tip): its mass and inertia tensor are multiplied by this (centre
@@ -112,7 +113,7 @@ pub struct AsBuiltSpec {
 }
 
 /// A body fixed to the tool frame (`[[plant.as_built.mounted]]`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MountedMassSpec {
     /// What it is (shown in the resolved scenario).
@@ -136,7 +137,7 @@ fn default_true() -> bool {
 }
 
 /// A path to an asset file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AssetSpec {
     /// Path relative to the repository root.
@@ -144,7 +145,7 @@ pub struct AssetSpec {
 }
 
 /// Camera mounting kind.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum MountingKind {
     /// Camera fixed in the world, board on the end-effector.
@@ -155,7 +156,7 @@ pub enum MountingKind {
 
 /// Camera and board placement; one form for both mountings (Table 1). Transforms are named
 /// after the frames they map, `a_from_b` meaning p_a = T p_b (the paper's T_b^a).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MountingSpec {
     /// Which mounting.
@@ -189,7 +190,7 @@ impl MountingSpec {
 /// The two transforms that place camera and board: eye-to-hand needs `camera_from_base` (T_b^c)
 /// and `board_from_tool` (T_End^ColorBoard); eye-in-hand needs `camera_from_tool` (T_e^c) and
 /// `board_from_base` (T_b^B).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Placement {
     /// Eye-to-hand camera pose, T_b^c.
@@ -235,7 +236,7 @@ impl Placement {
 }
 
 /// What the camera delivers (`sensor.kind`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorKind {
     /// The projection (20) of each feature centre, with the occlusion rays (the default).
@@ -256,7 +257,7 @@ impl SensorKind {
 /// Sensor realism (defaults: ideal except the 30 Hz frame rate of the paper's cameras). The
 /// frame clock, latency, drops, noise and quantisation apply to both kinds; with `kind =
 /// "rendered"` the pixels they act on are the tracker's centroids.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorSpec {
     /// `"analytic"` (default) or `"rendered"`.
@@ -279,10 +280,12 @@ pub struct SensorSpec {
     /// documented in vs-render's `RenderConfig`). Data here: the testbed's compile step parses
     /// it into the renderer's type.
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(schema_with = "any_table")]
     pub render: Option<toml::Table>,
     /// `[sensor.tracker]`, with `kind = "rendered"` only: how the squares are segmented and
     /// followed (vs-render's `TrackerConfig`; data, like `render`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(schema_with = "any_table")]
     pub tracker: Option<toml::Table>,
 }
 
@@ -303,7 +306,7 @@ impl Default for SensorSpec {
 }
 
 /// Plane of the Cartesian circle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum CirclePlane {
     /// Perpendicular to the camera's optical axis at the centre pose: the features draw circles
@@ -314,7 +317,7 @@ pub enum CirclePlane {
 }
 
 /// Desired trajectory: the images of one rigid motion, so that zero error is reachable (NOTES §2).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrajectorySpec {
     /// End-effector configuration at the centre of the circle (rad).
@@ -331,7 +334,7 @@ pub struct TrajectorySpec {
 }
 
 /// The controller, its rate and its prior.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSpec {
     /// Control rate (Hz); torques are held between updates. With `update_on = "frame"` it must
@@ -360,7 +363,7 @@ pub struct ControllerSpec {
 /// controller's torque commands at the control rate; the base can add its own gravity
 /// compensation at the firmware's rate (every physics step here); the torques drop to zero when
 /// no command has come for 250 ms. Every option defaults to off.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DriverSpec {
     /// The base's gravity compensation: `"off"` (default), or `"prior"`: g(q) of the
@@ -384,7 +387,7 @@ impl DriverSpec {
 }
 
 /// The gravity model the arm's base compensates with ([`DriverSpec::gravity_compensation`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum BaseGravity {
     /// No compensation.
@@ -402,7 +405,7 @@ impl BaseGravity {
 }
 
 /// What triggers a control update ([`ControllerSpec::update_on`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum UpdateOn {
     /// Every 1 / rate_hz.
@@ -439,8 +442,32 @@ pub struct SchemeSpec {
     pub params: toml::Table,
 }
 
+/// The schema of `[controller.scheme]` as this crate knows it: a table with a string `kind`
+/// and any other keys. The schema generator (`testbed::docs`) replaces it with the registered
+/// schemes' own schemas, generated from their typed configurations.
+impl JsonSchema for SchemeSpec {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "SchemeSpec".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "description": "`[controller.scheme]`: the scheme's `kind` and its own keys, parsed by that kind's registered parser.",
+            "type": "object",
+            "properties": { "kind": { "type": "string" } },
+            "required": ["kind"]
+        })
+    }
+}
+
+/// The schema of a table this crate keeps as data for another crate to parse (`[sensor.render]`,
+/// `[sensor.tracker]`, a study's scheme templates): any TOML table.
+pub fn any_table(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+    schemars::json_schema!({ "type": "object" })
+}
+
 /// What the controller believes about the unknowns, used only for its initial estimates.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PriorSpec {
     /// θ̂_d(0) = dynamics_scale × θ_d of the URDF.
@@ -463,7 +490,7 @@ impl PriorSpec {
 }
 
 /// A box obstacle.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
     /// Pose of the box centre in the base frame.
@@ -473,7 +500,7 @@ pub struct ObstacleSpec {
 }
 
 /// How often the Rerun recorder logs.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordingSpec {
     /// 3D scene and image plane (Hz).

@@ -1,11 +1,12 @@
 //! Study files (`study = "table5"`): one base scenario, several controllers.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// Which error a convergence threshold applies to (issue 20). The paper, Section V-C: "the
 /// convergent time is the time at which the average error of the 4 features is less than 10
 /// pixels"; a reader of "all feature errors converge" takes the largest.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Criterion {
     /// The average of the features' errors (the default).
@@ -20,7 +21,7 @@ fn is_average(c: &Criterion) -> bool {
 }
 
 /// A study: the same base scenario run with several controllers (Table 5).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Table5Study {
     /// Must be "table5".
@@ -37,17 +38,20 @@ pub struct Table5Study {
     #[serde(default, skip_serializing_if = "is_average")]
     pub criterion: Criterion,
     /// IBUVS-A gains template, the keys of an `ibuvs` scheme (λ is set per group).
+    #[schemars(schema_with = "super::any_table")]
     pub ibuvs_a: toml::Table,
     /// IBUVS-AAG template (the adaptive gain is set per group).
+    #[schemars(schema_with = "super::any_table")]
     pub ibuvs_aag: toml::Table,
     /// IBUVS-F template (λ is set per group).
+    #[schemars(schema_with = "super::any_table")]
     pub ibuvs_f: toml::Table,
     /// The seven groups of Table 5.
     pub groups: Vec<Table5Group>,
 }
 
 /// One row of Table 5 with the paper's times.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Table5Group {
     /// IBUVS-A λ.

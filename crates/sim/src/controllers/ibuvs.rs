@@ -3,6 +3,7 @@
 //! controller's own prior, their provenance) and the controller (31)-(46) built from the prior.
 
 use anyhow::{Context, Result};
+use schemars::JsonSchema;
 use serde::de::{self, Deserializer, Unexpected, Visitor};
 use serde::{Deserialize, Serialize, Serializer};
 use serde_json::json;
@@ -31,6 +32,19 @@ impl Serialize for UnitSpec {
             Self::Prior => s.serialize_str("prior"),
             Self::Value(v) => s.serialize_f64(*v),
         }
+    }
+}
+
+impl JsonSchema for UnitSpec {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "UnitSpec".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "description": "An image unit: \"prior\" (the prior's nominal focal length √(fx·fy) of `controller.prior.intrinsics`) or a number of pixels.",
+            "anyOf": [{ "type": "number" }, { "const": "prior" }]
+        })
     }
 }
 
@@ -71,6 +85,11 @@ impl<'de> Deserialize<'de> for UnitSpec {
 mod number_or_off {
     use super::*;
 
+    /// A number, or `"off"`.
+    pub fn schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({ "anyOf": [{ "type": "number" }, { "const": "off" }] })
+    }
+
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
         Ok(d.deserialize_any(NumberOr("off"))?.unwrap_or(f64::INFINITY))
     }
@@ -89,7 +108,7 @@ fn is_default<T: Default + PartialEq>(v: &T) -> bool {
 }
 
 /// [`GainSchedule`] as written.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 enum GainFile {
     Constant {
@@ -106,7 +125,7 @@ enum GainFile {
 /// `[controller.scheme]` of kind `ibuvs` as written: the keys of [`IbuvsConfig`], in its order;
 /// `image_scale` and `gain.error_unit_px` may be `"prior"`, `depth_max` and `max_pixel_age`
 /// `"off"`; the options after `max_pixel_age` default to the behaviour before they existed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct IbuvsFile {
     name: String,
@@ -120,6 +139,7 @@ pub struct IbuvsFile {
     image_scale: UnitSpec,
     depth_min: f64,
     #[serde(with = "number_or_off")]
+    #[schemars(schema_with = "number_or_off::schema")]
     depth_max: f64,
     sigma_threshold: f64,
     mu_max: f64,
@@ -127,6 +147,7 @@ pub struct IbuvsFile {
     predict_pixels: bool,
     residual_warning: f64,
     #[serde(default = "vs_control::default_max_pixel_age", with = "number_or_off")]
+    #[schemars(schema_with = "number_or_off::schema")]
     max_pixel_age: f64,
     #[serde(default, skip_serializing_if = "is_default")]
     law: LawMode,

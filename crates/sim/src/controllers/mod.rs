@@ -165,6 +165,27 @@ impl ControllerRegistry {
         r
     }
 
+    /// The JSON Schema of each shipped scheme's `[controller.scheme]` keys (besides `kind`),
+    /// generated from the typed configuration its parser deserializes: `(kind, schema)` in the
+    /// order of [`ControllerRegistry::shipped`]. The schema files (`schema/`) are made from them.
+    pub fn shipped_schemas(
+        generator: &mut schemars::SchemaGenerator,
+    ) -> Vec<(&'static str, schemars::Schema)> {
+        use vs_control::baselines::{BroydenConfig, CalibratedIbvsConfig, KalmanJacobianConfig};
+        vec![
+            ("ibuvs", generator.subschema_for::<IbuvsFile>()),
+            (
+                "calibrated_ibvs",
+                generator.subschema_for::<CalibratedIbvsConfig>(),
+            ),
+            ("broyden", generator.subschema_for::<BroydenConfig>()),
+            (
+                "kalman_jacobian",
+                generator.subschema_for::<KalmanJacobianConfig>(),
+            ),
+        ]
+    }
+
     /// Registers (or replaces) the parser of `kind`.
     pub fn register(&mut self, kind: &str, parser: SchemeParser) -> &mut Self {
         self.parsers.retain(|(k, _)| k != kind);

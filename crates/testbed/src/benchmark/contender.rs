@@ -6,35 +6,55 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
+use schemars::JsonSchema;
 use serde::Deserialize;
 use vs_scenario::{LoadedScenario, MountingKind, SchemeSpec, UpdateOn};
 
 /// `[controller]` of a controller file.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ControllerSection {
+    /// Control rate (Hz), as a scenario's `controller.rate_hz`.
     rate_hz: f64,
+    /// What triggers an update, as a scenario's `controller.update_on`.
     #[serde(default)]
     update_on: UpdateOn,
+    /// The scheme and its gains, as a scenario's `[controller.scheme]`.
+    #[schemars(schema_with = "scheme_schema")]
     scheme: toml::Table,
+}
+
+/// `[controller.scheme]` of a contender file: a scenario's (the shipped schemes' keys, see
+/// `testbed::docs`).
+fn scheme_schema(generator: &mut schemars::SchemaGenerator) -> schemars::Schema {
+    generator.subschema_for::<SchemeSpec>()
 }
 
 /// `[eye_to_hand]` / `[eye_in_hand]`: keys merged over `[controller.scheme]` for that set-up.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct SetupOverride {
+    /// Keys of `[controller.scheme]` replaced for this set-up (tables merged key by key).
     #[serde(default)]
+    #[schemars(schema_with = "vs_scenario::any_table")]
     scheme: toml::Table,
 }
 
-#[derive(Clone, Debug, Deserialize)]
+/// A controller file (`benchmarks/controllers/NAME.toml`) as written: its name, what it is,
+/// its `[controller]` section and the per-set-up scheme overrides.
+#[derive(Clone, Debug, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
-struct ContenderFile {
+pub struct ContenderFile {
+    /// The contender's name on the leaderboard.
     name: String,
+    /// What it is, and where its gains come from.
     description: String,
+    /// The controller every task runs, over the task scenario's own.
     controller: ControllerSection,
+    /// Scheme overrides for the eye-to-hand tasks.
     #[serde(default)]
     eye_to_hand: SetupOverride,
+    /// Scheme overrides for the eye-in-hand tasks.
     #[serde(default)]
     eye_in_hand: SetupOverride,
 }

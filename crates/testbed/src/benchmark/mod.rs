@@ -16,7 +16,7 @@ mod runner;
 mod suite;
 
 pub use command::{BenchmarkArgs, EXIT_BELOW_BASELINE, run as run_command};
-pub use contender::Contender;
+pub use contender::{Contender, ContenderFile};
 pub use draw::{Factors, Task};
 pub use lock::{Lock, task_digest};
 pub use metrics::{

@@ -6,12 +6,13 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, anyhow, bail};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use vs_scenario::MountingKind;
 
 /// A number drawn per task: a constant, uniform on `[a, b]`, or one of a list (each equally
 /// likely).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged)]
 pub enum Dist {
     /// Always this value.
@@ -58,7 +59,7 @@ impl Dist {
 }
 
 /// `[suite]`: the suite's identity and its success criterion.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SuiteHeader {
     /// Its name (the file stem by convention).
@@ -84,7 +85,7 @@ pub struct SuiteHeader {
 }
 
 /// `[[setup]]`: one set-up tasks are drawn on, from a base scenario.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SetupSpec {
     /// Must match the base scenario's `mounting.kind`.
@@ -107,7 +108,7 @@ pub struct SetupSpec {
 }
 
 /// `[draw]`: what every drawn task must satisfy.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct DrawRules {
     /// Accepted range of the start's average pixel distance to the goal image (px).
@@ -122,7 +123,7 @@ pub struct DrawRules {
 
 /// `[calibration]`: the controller's prior errors. A task draws a level c from `level`; each
 /// error below is drawn with magnitude c × its value, in a uniformly random direction or sign.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationSpec {
     /// The level c.
@@ -144,7 +145,7 @@ pub struct CalibrationSpec {
 }
 
 /// `[sensor]`: the camera's realism per task.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SensorDraw {
     /// Gaussian pixel noise σ (px).
@@ -156,7 +157,7 @@ pub struct SensorDraw {
 }
 
 /// `[payload]`: a load picked up during the run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadDraw {
     /// Probability that a task has one.
@@ -170,7 +171,7 @@ pub struct PayloadDraw {
 }
 
 /// `[occluder]`: a box standing in a line of sight between the start and the goal.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OccluderDraw {
     /// Probability that a task has one.
@@ -183,7 +184,7 @@ pub struct OccluderDraw {
 }
 
 /// A suite file.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SuiteFile {
     /// Identity and success criterion.
