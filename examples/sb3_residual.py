@@ -1,4 +1,4 @@
-"""A residual policy on IBUVS-F, learnt with Stable-Baselines3's PPO (issue 22).
+"""A residual policy on IBUVS-F, learnt with Stable-Baselines3's PPO.
 
 The environment is ``ibuvs/EyeInHand-v0`` in the ``"residual"`` action mode: the torque is
 IBUVS-F's (benchmarks/controllers/ibuvs_f.toml, calibration-free, run in Rust at 1 kHz) plus
@@ -20,8 +20,10 @@ settings, the wall time, the evaluation returns, both benchmark reports with Wil
 bootstrap intervals), ``results.md`` (the table) and the model (``ppo_residual.zip``, with its
 ``vecnormalize.pkl``).
 
-Needs the optional extras: ``pip install './crates/python[rl]'`` (stable-baselines3, torch,
-matplotlib). ``--smoke`` runs the whole pipeline at a tiny budget (CI): its figures mean nothing.
+Needs the optional extra: ``pip install './crates/python[rl]'`` (stable-baselines3, torch,
+matplotlib, pandas); every import is checked before anything starts, and the results are written
+before the plot is drawn. ``--smoke`` runs the whole pipeline at a tiny budget (CI, in a venv
+holding only the ``rl`` extra): its figures mean nothing.
 
 Run: python examples/sb3_residual.py [--timesteps 60000] [--seed 0] [--out docs/rl]
 """
@@ -37,11 +39,29 @@ from pathlib import Path
 from collections.abc import Callable
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
+import importlib.util
+import subprocess
+import sys
 
-import ibuvs  # noqa: F401  (registers the ids)
-from ibuvs.benchmark import benchmark, score_policy
+#: What the script imports (some only at its end, for the plot): all checked before it starts.
+NEEDS = ("gymnasium", "numpy", "torch", "stable_baselines3", "matplotlib", "pandas", "ibuvs")
+
+
+def check_imports() -> None:
+    """Exit at once, naming what is missing, rather than after the training."""
+    missing = [m for m in NEEDS if importlib.util.find_spec(m) is None]
+    if missing:
+        sys.exit(f"sb3_residual.py: missing {', '.join(missing)}: "
+                 "install the rl extra, python3 -m pip install './crates/python[rl]'")
+
+
+check_imports()
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import ibuvs  # noqa: E402, F401  (registers the ids)
+from ibuvs.benchmark import benchmark, score_policy  # noqa: E402
 
 ENV_ID = "ibuvs/EyeInHand-v0"
 SUITE = "standard"
@@ -124,6 +144,18 @@ def row(label: str, rep: dict[str, Any]) -> str:
             f"[{100 * lo:.1f}, {100 * hi:.1f}] | {t:.2f} s [{tl:.2f}, {th:.2f}] | {e:.2f} px [{el:.2f}, {eh:.2f}] |")
 
 
+def provenance() -> str:
+    """Date, commit and machine of this run, for the results page."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                check=True, cwd=Path(__file__).resolve().parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    return (f"Written by `python examples/sb3_residual.py` on {time.strftime('%Y-%m-%d', time.gmtime())} "
+            f"at commit {commit}, {len(os.sched_getaffinity(0))} cores, {platform.machine()} "
+            f"{platform.system()}, torch threads as set.")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--timesteps", type=int, default=60_000, help="PPO's training budget (env steps)")
@@ -197,8 +229,6 @@ def main() -> None:
     model.save(args.out / "ppo_residual.zip")
     venv.save(str(args.out / "vecnormalize.pkl"))
     venv.training = False
-    plot(args.out / "monitor.csv", evals, base, args.out / "reward_curve.png",
-         f"PPO residual on IBUVS-F, {ENV_ID}, seed {args.seed}")
 
     t1 = time.perf_counter()
     env = gym.make(ENV_ID, **kwargs)
@@ -229,7 +259,10 @@ def main() -> None:
         "policy": learnt.report, "ibuvs_f": alone.report,
     }
     (args.out / "results.json").write_text(json.dumps(results, indent=1))
-    (args.out / "results.md").write_text(table + "\n")
+    (args.out / "results.md").write_text(provenance() + "\n\n" + table + "\n")
+    # The plot last: the results above are written whatever happens to it.
+    plot(args.out / "monitor.csv", evals, base, args.out / "reward_curve.png",
+         f"PPO residual on IBUVS-F, {ENV_ID}, seed {args.seed}")
     print(f"trained {args.timesteps} steps in {train_s:.0f} s on {results['cores']} cores (evaluations included); "
           f"scored in {score_s:.0f} s")
     print(f"evaluation return (the same {len(seeds)} episodes): IBUVS-F alone {np.mean(base):.3f}; policy "

@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# The newcomer's wait (issue 12): clones this repository's HEAD into a fresh directory with its
-# own, empty target directory, then runs the README's two commands in a newcomer's order, timing
-# each, and lists the crates the test command compiles that the run command had not (it should
-# be the workspace's own crates and what the tests add, nothing of rerun's or rapier's tree).
+# The newcomer's path: clones this repository's HEAD into a fresh directory with its own, empty
+# target directory, then runs the README's two commands in a newcomer's order, timing each, and
+# lists the crates the test command compiles that the run command had not (it should be the
+# workspace's own crates and what the tests add, nothing of rerun's or rapier's tree); then every
+# command of the getting-started page as written (docs/getting-started.md, through
+# scripts/docs/check_snippets.py: the Python install and run, a benchmark row, the docs build),
+# timed.
 #
 # Usage: scripts/newcomer.sh [WORKDIR]     (default: a new directory under ${TMPDIR:-/tmp})
 # Crates already in ~/.cargo/registry are not downloaded again; everything is compiled.
@@ -38,6 +41,12 @@ test_time=$(timed "$work/test.log" ./scripts/test.sh) || {
     exit 1
 }
 echo "test command (./scripts/test.sh): $test_time"
+page_time=$(timed "$work/page.log" python3 scripts/docs/check_snippets.py --only docs/getting-started.md) || {
+    echo "getting-started page FAILED after $page_time; see $work/page.log"
+    exit 1
+}
+echo "getting-started page (every command as written): $page_time"
+grep -E '^(passed|FAILED|snippets:)' "$work/page.log" | sed 's/^/  /'
 echo "crates the test command compiled after the run command:"
 grep -E '^\s*Compiling ' "$work/test.log" | awk '{ print $2 }' | sort -u | tr '\n' ' '
 echo

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Each documented install line of the Python package (every extra of crates/python/pyproject.toml)
+# in its own clean virtual environment holding only what that line installs, then the imports
+# its examples and tools make (the tools' own lazy imports included), so that an extra that
+# misses a dependency fails here, not twenty minutes into a user's run. The `rl` line also runs
+# examples/sb3_residual.py --smoke, the whole training pipeline at a tiny budget.
+#
+# Usage: scripts/check_extras.sh [EXTRA...]   (default: every extra of pyproject.toml)
+# Env:   PYTHON   the interpreter the venvs are made from (default python3)
+#        EXTRAS_DIR  where the venvs go (default ${TMPDIR:-/tmp}/ibuvs-extras); pip's cache makes
+#                 a rerun cheap (torch is large).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON="${PYTHON:-python3}"
+DIR="${EXTRAS_DIR:-${TMPDIR:-/tmp}/ibuvs-extras}"
+export PIP_DISABLE_PIP_VERSION_CHECK=1
+
+extras=("$@")
+if [ ${#extras[@]} -eq 0 ]; then
+    mapfile -t extras < <("$PYTHON" -c 'import tomllib; print("\n".join(tomllib.load(open("crates/python/pyproject.toml", "rb"))["project"]["optional-dependencies"]))')
+fi
+
+# What each extra's examples and tools import (the package's own lazy imports included).
+imports_of() {
+    case "$1" in
+        gym) echo 'import gymnasium as gym, ibuvs, ibuvs.gym; gym.make("ibuvs/EyeToHand-v0").reset(seed=0)' ;;
+        ray) echo 'import ray, ibuvs, ibuvs.sweep, ibuvs.benchmark' ;;
+        tune) echo 'import optuna, cmaes, matplotlib, matplotlib.pyplot, optuna.visualization.matplotlib, ibuvs, ibuvs.tune, ibuvs.table5_search' ;;
+        tune-ray) echo 'import optuna, cmaes, matplotlib, matplotlib.pyplot, ray, ray.tune, ray.tune.schedulers, ray.tune.search.optuna, ibuvs.tune' ;;
+        rl) echo 'import gymnasium, stable_baselines3, torch, matplotlib, matplotlib.pyplot, pandas, ibuvs, ibuvs.gym, ibuvs.benchmark' ;;
+        test) echo 'import pytest, gymnasium, ray, ray.tune, optuna, cmaes, matplotlib, jsonschema, ibuvs' ;;
+        *) echo "unknown extra: $1 (add its imports to scripts/check_extras.sh)" >&2; return 1 ;;
+    esac
+}
+
+failed=()
+for extra in "${extras[@]}"; do
+    venv="$DIR/$extra"
+    t0=$(date +%s)
+    rm -rf "$venv"
+    "$PYTHON" -m venv "$venv"
+    line="python3 -m pip install './crates/python[$extra]'"
+    echo "--- [$extra] clean venv: $line"
+    code=$(imports_of "$extra")
+    if "$venv/bin/python" -m pip install --quiet "./crates/python[$extra]" &&
+        "$venv/bin/python" -c "$code" &&
+        { [ "$extra" != rl ] ||
+            "$venv/bin/python" examples/sb3_residual.py --smoke --out "$venv/rl_smoke"; }; then
+        echo "--- [$extra] passed in $(($(date +%s) - t0)) s ($("$venv/bin/python" -m pip list --format=freeze | wc -l) packages)"
+    else
+        echo "--- [$extra] FAILED after $(($(date +%s) - t0)) s"
+        failed+=("$extra")
+    fi
+done
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "extras failing in a clean venv: ${failed[*]}"
+    exit 1
+fi
+echo "every extra passed in its own clean venv: ${extras[*]}"
