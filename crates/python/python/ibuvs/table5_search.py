@@ -598,9 +598,24 @@ def _fmt(x: Any, nd: int = 3) -> str:
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
+def provenance() -> str:
+    """When, at which commit and on what machine a report is written."""
+    import os
+    import platform
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                check=True, cwd=repo_root()).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    return (f"Report written {time.strftime('%Y-%m-%d', time.gmtime())} at commit {commit} on "
+            f"{platform.machine()} {platform.system()} ({len(os.sched_getaffinity(0))} cores); each "
+            "search's own wall time is in its JSON (`search_wall_s`).")
+
+
 def report(out_dir: Path) -> str:
     """The Markdown summary of every search in ``out_dir`` (``README.md`` there)."""
-    lines = ["# Table 5 searches (issue 20)", "",
+    lines = ["# Table 5 searches", "", provenance(), "",
              "Written by `python -m ibuvs.table5_search --report`; every figure from the JSON and "
              "trial CSV files beside it. Fit groups 1, 3, 5, 7; held out 2, 4, 6; (a)-(d) the paper's "
              "claims on all seven groups under the best parameters (paper: (a) 6/7, (b) 7/7, (c) 5/5). "

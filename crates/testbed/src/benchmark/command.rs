@@ -245,6 +245,51 @@ pub fn run(args: &BenchmarkArgs, root: &Path, stop: Arc<AtomicBool>) -> Result<i
     finish(args, &reports, &all_rows, &command)
 }
 
+/// When, at which commit and on what machine a leaderboard was written (its first line).
+fn provenance(command: &str) -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (y, m, d) = civil_date(secs / 86_400);
+    let commit = std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(crate::repo_root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or("unknown".into(), |o| {
+            String::from_utf8_lossy(&o.stdout).trim().to_owned()
+        });
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find_map(|l| l.strip_prefix("model name")?.split_once(':'))
+                .map(|(_, v)| v.trim().to_owned())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_owned());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!(
+        "Written by `{command}` on {y:04}-{m:02}-{d:02} at commit {commit}, on {cpu} ({cores} \
+         cores, {}).",
+        std::env::consts::OS
+    )
+}
+
+/// (year, month, day) of the `days`-th day after 1970-01-01 (proleptic Gregorian, UTC).
+fn civil_date(days: u64) -> (i64, u32, u32) {
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    (y, m, d)
+}
+
 /// The outputs of every run together (leaderboard, HTML, the joint CSV, the README, the
 /// baseline) and the exit status.
 fn finish(
@@ -254,7 +299,10 @@ fn finish(
     command: &str,
 ) -> Result<i32> {
     let board = leaderboard_markdown(reports);
-    write(&args.out.join("leaderboard.md"), &board)?;
+    write(
+        &args.out.join("leaderboard.md"),
+        &format!("{}\n\n{board}", provenance(command)),
+    )?;
     let charts = super::report::charts(reports);
     write(
         &args.out.join("report.html"),
