@@ -35,6 +35,7 @@ validation:
     absolute_links: warn
     unrecognized_links: warn
 not_in_nav: |
+  /experiments/figures/provenance.md
   /benchmark/leaderboard.md
   /rl/results.md
 nav:
