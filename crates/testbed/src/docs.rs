@@ -388,15 +388,15 @@ fn render_object(
                     .find_map(def_name)
                     .map(|n| (n, false))
             });
-        if let Some((name, array)) = target {
-            if is_table(&defs[name]) {
-                let sub = if array {
-                    format!("{path}.{k}[]")
-                } else {
-                    format!("{path}.{k}")
-                };
-                nested.push((sub.trim_start_matches('.').to_owned(), name.to_owned()));
-            }
+        if let Some((name, array)) = target
+            && is_table(&defs[name])
+        {
+            let sub = if array {
+                format!("{path}.{k}[]")
+            } else {
+                format!("{path}.{k}")
+            };
+            nested.push((sub.trim_start_matches('.').to_owned(), name.to_owned()));
         }
     }
     for (sub, name) in nested {
