@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# Each documented install line of the Python package (every extra of crates/python/pyproject.toml)
-# in its own clean virtual environment holding only what that line installs, then the imports
-# its examples and tools make (the tools' own lazy imports included), so that an extra that
-# misses a dependency fails here, not twenty minutes into a user's run. The `rl` line also runs
-# examples/sb3_residual.py --smoke, the whole training pipeline at a tiny budget.
+# Each documented install line of the Python package (every extra of crates/python/pyproject.toml,
+# `python3 -m pip install './crates/python[EXTRA]'`) in its own clean virtual environment holding
+# only what that line installs, then the imports its examples and tools make (the tools' own lazy
+# imports included), so that an extra that misses a dependency fails here, not twenty minutes
+# into a user's run. The `rl` line also runs examples/sb3_residual.py --smoke, the whole training
+# pipeline at a tiny budget. The package is built once (`pip wheel`, the same PEP 517 build the
+# install line runs) and each venv installs that wheel with the extra: the same packages as the
+# line, without building the crate once per extra.
 #
 # Usage: scripts/check_extras.sh [EXTRA...]   (default: every extra of pyproject.toml)
 # Env:   PYTHON   the interpreter the venvs are made from (default python3)
@@ -33,6 +36,13 @@ imports_of() {
     esac
 }
 
+mkdir -p "$DIR"
+rm -rf "$DIR/wheel"
+t0=$(date +%s)
+"$PYTHON" -m pip wheel --quiet --no-deps --wheel-dir "$DIR/wheel" ./crates/python
+wheel=$(ls "$DIR"/wheel/ibuvs-*.whl)
+echo "--- built $(basename "$wheel") in $(($(date +%s) - t0)) s"
+
 failed=()
 for extra in "${extras[@]}"; do
     venv="$DIR/$extra"
@@ -42,7 +52,7 @@ for extra in "${extras[@]}"; do
     line="python3 -m pip install './crates/python[$extra]'"
     echo "--- [$extra] clean venv: $line"
     code=$(imports_of "$extra")
-    if "$venv/bin/python" -m pip install --quiet "./crates/python[$extra]" &&
+    if "$venv/bin/python" -m pip install --quiet "ibuvs[$extra] @ file://$wheel" &&
         "$venv/bin/python" -c "$code" &&
         { [ "$extra" != rl ] ||
             "$venv/bin/python" examples/sb3_residual.py --smoke --out "$venv/rl_smoke"; }; then
