@@ -82,10 +82,15 @@ def blocks(path: Path) -> list[Block]:
 
 
 def shims(python: str) -> Path:
-    """A directory for the front of PATH: `python` and `python3` are the checker's interpreter."""
+    """A directory for the front of PATH: `python` and `python3` are the checker's interpreter,
+    and its environment's scripts (`mkdocs`, `pytest`) come next. Wrapper scripts, not symlinks:
+    a symlink to a virtual environment's python run by another path is the base interpreter
+    (no pyvenv.cfg beside it), and would install into it."""
     d = Path(tempfile.mkdtemp(prefix="ibuvs-snippets-"))
+    exe = shutil.which(python) or python
     for name in ("python", "python3"):
-        (d / name).symlink_to(shutil.which(python) or python)
+        (d / name).write_text(f'#!/bin/sh\nexec "{exe}" "$@"\n')
+        (d / name).chmod(0o755)
     return d
 
 
@@ -124,7 +129,8 @@ def main() -> int:
 
     python = os.environ.get("VS_PYTHON", "python3")
     env = dict(os.environ)
-    env["PATH"] = f"{shims(python)}{os.pathsep}{env['PATH']}"
+    scripts = Path(shutil.which(python) or python).parent
+    env["PATH"] = os.pathsep.join([str(shims(python)), str(scripts), env["PATH"]])
     env.setdefault("CARGO_TERM_COLOR", "never")
 
     all_blocks = [b for p in pages() for b in blocks(p)]
