@@ -551,6 +551,9 @@ fn render_command(out: &mut String, cmd: &mut clap::Command, name: &str) {
                     None => format!("`{}`", v.get_name()),
                 })
                 .collect();
+            if !help.is_empty() && !help.ends_with('.') {
+                help.push('.');
+            }
             if takes && !values.is_empty() {
                 help.push_str(&format!(" Values: {}.", values.join("; ")));
             }
