@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -38,8 +39,9 @@ def public(name: str) -> bool:
 
 
 def doc(node: ast.AST) -> str:
+    """A docstring, less the project's internal tracker references ("(issue 20)")."""
     d = ast.get_docstring(node, clean=True)
-    return d.strip() if d else ""
+    return re.sub(r" \(issue \d+\)", "", d).strip() if d else ""
 
 
 def block(d: str) -> list[str]:
