@@ -47,7 +47,7 @@ pub struct BenchmarkArgs {
     #[arg(long)]
     pub record_lock: bool,
     /// Replace the leaderboard between `<!-- leaderboard:begin -->` and `<!-- leaderboard:end -->`
-    /// in this Markdown file (the README).
+    /// in this Markdown file.
     #[arg(long, value_name = "FILE.md")]
     pub readme: Option<PathBuf>,
     /// Fail (exit 4) if a contender's successes on a suite fall below those recorded in FILE.
