@@ -10,6 +10,8 @@
 #
 # Usage: scripts/check_extras.sh [EXTRA...]   (default: every extra of pyproject.toml)
 # Env:   PYTHON   the interpreter the venvs are made from (default python3)
+#        RL_PYTEST  set to 1: after the rl venv's checks, add pytest to it and run
+#                 crates/python/tests/test_rl.py there (CI: the SB3 tests, with torch installed once)
 #        EXTRAS_DIR  where the venvs go (default ${TMPDIR:-/tmp}/ibuvs-extras); pip's cache makes
 #                 a rerun cheap (torch is large).
 set -euo pipefail
@@ -57,6 +59,15 @@ for extra in "${extras[@]}"; do
         { [ "$extra" != rl ] ||
             "$venv/bin/python" examples/sb3_residual.py --smoke --out "$venv/rl_smoke"; }; then
         echo "--- [$extra] passed in $(($(date +%s) - t0)) s ($("$venv/bin/python" -m pip list --format=freeze | wc -l) packages)"
+        if [ "$extra" = rl ] && [ "${RL_PYTEST:-0}" = 1 ]; then
+            t1=$(date +%s)
+            if "$venv/bin/python" -m pip install --quiet pytest &&
+                "$venv/bin/python" -m pytest -q -p no:cacheprovider crates/python/tests/test_rl.py; then
+                echo "--- [rl] test_rl.py passed in its venv in $(($(date +%s) - t1)) s"
+            else
+                failed+=("rl (test_rl.py)")
+            fi
+        fi
     else
         echo "--- [$extra] FAILED after $(($(date +%s) - t0)) s"
         failed+=("$extra")
