@@ -15,7 +15,7 @@ use serde_json::{Map, Value, json};
 
 use crate::benchmark::{ContenderFile, SuiteFile};
 use crate::controllers::ControllerRegistry;
-use vs_scenario::{Scenario, Table5Study};
+use vs_scenario::{DiscretizationStudy, Scenario, Table5Study};
 
 /// A generated file: its path relative to the repository root and its text.
 pub struct Generated {
@@ -213,6 +213,13 @@ pub fn schemas() -> Schemas {
             overlay(
                 study,
                 "IBUVS testbed Table 5 study that extends another (extends = \"…\")",
+            ),
+        ),
+        (
+            "schema/discretization-study.schema.json",
+            "Discretization study files",
+            schema_of::<DiscretizationStudy>(
+                "IBUVS testbed discretization study (study = \"discretization\")",
             ),
         ),
         (

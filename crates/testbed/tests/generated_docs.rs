@@ -36,10 +36,12 @@ fn expected_schema(text: &str, path: &Path, root: &Path) -> &'static str {
     let table: toml::Table =
         toml::from_str(text).unwrap_or_else(|e| panic!("{}: not TOML: {e}", path.display()));
     let rel = path.strip_prefix(root).unwrap();
-    if rel.starts_with("benchmarks/controllers") {
+    if rel.starts_with("benchmarks/controllers") || rel.starts_with("benchmarks/variants") {
         "controller.schema.json"
     } else if rel.starts_with("benchmarks") {
         "suite.schema.json"
+    } else if table.get("study").and_then(toml::Value::as_str) == Some("discretization") {
+        "discretization-study.schema.json"
     } else {
         let extends = table.contains_key("extends");
         let study = table.contains_key("study")
