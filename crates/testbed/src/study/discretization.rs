@@ -246,12 +246,7 @@ impl PointFigures {
             hf_rms_nm: ch.worst_hf_rms_nm(),
             hf_rms_per_joint: ch.joints.iter().map(|j| j.hf_rms_nm).collect(),
             cutoff_hz: ch.cutoff_hz,
-            peak_speed_ratio: sm
-                .limits
-                .joints
-                .iter()
-                .map(|j| j.max_abs_velocity / j.velocity_limit)
-                .fold(0.0, f64::max),
+            peak_speed_ratio: super::table5_report::peak_speed_ratio(sm),
         }
     }
 
