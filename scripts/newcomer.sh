@@ -8,6 +8,8 @@
 # timed.
 #
 # Usage: scripts/newcomer.sh [WORKDIR]     (default: a new directory under ${TMPDIR:-/tmp})
+# Env:   NEWCOMER_PAGE  also write the summary as a results page there (docs/results/newcomer.md),
+#                       with the date, commit and machine it was measured on
 # Crates already in ~/.cargo/registry are not downloaded again; everything is compiled.
 # Headless: the run command's viewer falls back to a saved .rrd as on any machine without a
 # display. Writes WORKDIR/{run,test}.log and prints a summary.
@@ -30,7 +32,13 @@ timed() {
     return "$rc"
 }
 
-echo "clone: $work/repo at $(git rev-parse --short HEAD); $(nproc) cores; load $(cut -d' ' -f1-3 /proc/loadavg)"
+# Everything below is also the summary (the page, with NEWCOMER_PAGE).
+exec 3>&1 > >(tee "$work/summary.txt")
+tee_pid=$!
+page="${NEWCOMER_PAGE:+$(realpath -m "$src/$NEWCOMER_PAGE")}"
+commit=$(git rev-parse --short HEAD)
+load0=$(cut -d' ' -f1-3 /proc/loadavg)
+echo "clone: $work/repo at $commit; $(nproc) cores; load $load0"
 run_time=$(timed "$work/run.log" cargo run --bin testbed -- --scenario eth_cam2) || {
     echo "run command FAILED after $run_time; see $work/run.log"
     exit 1
@@ -52,3 +60,25 @@ grep -E '^\s*Compiling ' "$work/test.log" | awk '{ print $2 }' | sort -u | tr '\
 echo
 grep -E '^test result:' "$work/test.log" | awk '{ p += $4; f += $6 } END { printf "tests: %d passed, %d failed\n", p, f }'
 grep -E '^(=+ )?[0-9]+ (passed|failed)' "$work/test.log" | tail -1 || true
+exec 1>&3
+wait "$tee_pid" 2>/dev/null || true
+[ -z "$page" ] || {
+    cpu=$(awk -F': ' '/model name/ { print $2; exit }' /proc/cpuinfo)
+    {
+        echo "# A newcomer's path"
+        echo
+        echo "From a fresh clone with an empty target directory: the README's run command, its test"
+        echo "command, then every command of [getting started](../getting-started.md) as written."
+        echo
+        echo "- **Command**: \`NEWCOMER_PAGE=docs/results/newcomer.md scripts/newcomer.sh\` (it writes this page)."
+        echo "- **Provenance**: $(date -u +%Y-%m-%d), commit $commit, $(uname -m), $(nproc) cores ($cpu),"
+        echo "  load average $load0 at the start, $(cut -d' ' -f1-3 /proc/loadavg) at the end (other work shares"
+        echo "  the cores: the times are a loaded machine's)."
+        echo
+        echo '```text'
+        cat "$work/summary.txt"
+        echo '```'
+    } >"$page"
+    echo "wrote $page" >&2
+}
+
