@@ -158,6 +158,10 @@ struct Table5Args {
     /// then is at least F − 1 off the paper)
     #[arg(long, value_name = "F")]
     cap: Option<f64>,
+    /// Also write what it prints as a results page (Markdown: the command, date, commit and
+    /// machine, then each study's tables and claims)
+    #[arg(long, value_name = "FILE.md")]
+    page: Option<PathBuf>,
     #[command(flatten)]
     common: StudyArgs,
 }
@@ -552,6 +556,9 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
         .collect::<Result<Vec<_>>>()?;
     let stop = stop_flag();
     let mut reports = Vec::new();
+    // The page's sections: (study, description, what was printed for it).
+    let mut sections: Vec<(String, String, String)> = Vec::new();
+    let (mut wall_total, mut threads_used) = (0.0, 1);
     for t in &studies {
         let duration = common.duration.unwrap_or(t.study.duration);
         let stem = t
@@ -582,25 +589,58 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
         let batch = run_parallel(jobs, &opts)?;
         let (wall, threads, rate) = (batch.wall_s, batch.threads, batch.runs_per_second());
         let report = Table5Report::new(t, duration, batch.outcomes);
-        println!("== {stem}: {}", t.study.description);
-        print!("{}", report.render_table());
-        println!();
-        print!("{}", report.render_claims());
-        print!("{}", report.render_period2());
         let csv = table5_csv_path(common.csv.as_deref(), root, &stem, studies.len());
         write_file(&csv, &report.csv())?;
-        println!(
-            "{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}",
+        let body = format!(
+            "{}\n{}{}{} runs in {wall:.1} s wall on {threads} threads ({rate:.3} runs/s); CSV: {}\n",
+            report.render_table(),
+            report.render_claims(),
+            report.render_period2(),
             report.rows.len() * 3,
-            csv.display()
+            csv.strip_prefix(root).unwrap_or(&csv).display()
         );
-        println!();
+        println!("== {stem}: {}", t.study.description);
+        println!("{body}");
+        wall_total += wall;
+        threads_used = threads;
+        sections.push((stem.clone(), t.study.description.clone(), body));
         reports.push((stem, report));
     }
-    if reports.len() > 1 {
+    let side_by_side = if reports.len() > 1 {
         let named: Vec<(&str, &Table5Report)> =
             reports.iter().map(|(n, r)| (n.as_str(), r)).collect();
-        print!("{}", Table5Report::render_side_by_side(&named));
+        Table5Report::render_side_by_side(&named)
+    } else {
+        String::new()
+    };
+    print!("{side_by_side}");
+    if let Some(page) = &args.page {
+        let mut command = String::from("testbed table5");
+        for n in &args.studies {
+            command.push_str(&format!(" --study {n}"));
+        }
+        if args.stop_at_convergence {
+            command.push_str(" --stop-at-convergence");
+        }
+        if let Some(c) = args.cap {
+            command.push_str(&format!(" --cap {c}"));
+        }
+        if let Some(d) = common.duration {
+            command.push_str(&format!(" --duration {d}"));
+        }
+        command.push_str(&format!(" --page {}", page.display()));
+        let mut text = format!(
+            "{}\n",
+            crate::study::provenance_line(&command, wall_total, threads_used)
+        );
+        for (stem, description, body) in &sections {
+            text.push_str(&format!("\n## {stem}\n\n{description}\n\n```text\n{body}```\n"));
+        }
+        if !side_by_side.is_empty() {
+            text.push_str(&format!("\n## Side by side\n\n```text\n{side_by_side}```\n"));
+        }
+        write_file(page, &text)?;
+        eprintln!("wrote {}", page.display());
     }
     Ok(())
 }
