@@ -13,8 +13,9 @@
 //! - [`ten_minutes_at_psi_k_one_every_option`]: the figures of every law option at Ψ_k⁻¹ = 1
 //!   (the stacked law without robust adaptation, as before issue 11, beside the shipped option
 //!   and the alternatives), printed as a table and written per option to
-//!   `out/long_run/<option>.csv` (one row a second). It asserts nothing about the options that
-//!   are not shipped: it is the measurement behind the choice.
+//!   `out/long_run/<option>.csv` (one row a second); with `LONG_RUN_PAGE=FILE` the table is also
+//!   written as a results page. It asserts nothing about the options that are not shipped (one
+//!   that stops early says so in its row): it is the measurement behind the choice.
 //!
 //! What "without drift" means here: the run completes with finite numbers (no watchdog trip,
 //! no NaN); the RMS average error over the last minute is at most [`CREEP`] times the RMS over
@@ -389,7 +390,7 @@ fn options() -> Vec<(&'static str, Edit)> {
     };
     vec![
         (
-            "before_issue_11",
+            "first_law_630px_every_update",
             Box::new(|c: &mut IbuvsConfig| {
                 c.psi_k_inv = 1.0;
                 c.set_image_scale(630.0);
@@ -435,15 +436,19 @@ fn ten_minutes_at_psi_k_one_every_option() {
             .collect();
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
-    println!(
-        "| option | RMS 60-120 s (px) | RMS 540-600 s (px) | ratio | ‖θ̂_k‖ 0 / 60 / 600 s | drift ‖θ̂_k‖ from 60 s | ‖θ̂_k − θ_k‖/‖θ_k‖ 60 / 600 s | angle 60 / 600 s (rad) | subspace angle 60 / 600 s (rad) |"
+    let mut table = String::from(
+        "| option | ran 600 s | RMS 60-120 s (px) | RMS 540-600 s (px) | ratio | ‖θ̂_k‖ 0 / 60 / 600 s | drift ‖θ̂_k‖ from 60 s | ‖θ̂_k − θ_k‖/‖θ_k‖ 60 / 600 s | angle 60 / 600 s (rad) | subspace angle 60 / 600 s (rad) |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
     for f in &figures {
         let (a, b, e) = (f.at(60.0), f.at(f.duration), f.at(0.0));
-        println!(
-            "| {} | {:.3} | {:.3} | {:.3} | {:.4} / {:.4} / {:.4} | {:.2} % | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} |",
+        table += &format!(
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.4} / {:.4} / {:.4} | {:.2} % | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} |\n",
             f.name,
+            match (&f.stopped, f.complete) {
+                (_, true) => "yes".to_string(),
+                (Some(why), false) => format!("no: {why}"),
+                (None, false) => "no".to_string(),
+            },
             f.early(),
             f.late(),
             f.late() / f.early(),
@@ -459,7 +464,21 @@ fn ten_minutes_at_psi_k_one_every_option() {
             b.subspace_angle.unwrap_or(f64::NAN),
         );
     }
-    for f in &figures {
+    print!("{table}");
+    // The results page is this test's output, never a copy of it.
+    if let Ok(page) = std::env::var("LONG_RUN_PAGE") {
+        let wall: f64 = figures.iter().map(|f| f.wall_s).fold(0.0, f64::max);
+        let text = format!(
+            "{}\n\n{table}",
+            common::provenance_line(
+                "LONG_RUN_PAGE=PAGE cargo test --test long_run ten_minutes_at_psi_k_one_every_option -- --ignored --nocapture",
+                wall
+            )
+        );
+        std::fs::write(common::repo().join(&page), text).unwrap();
+        println!("wrote {page}");
+    }
+    for f in figures.iter().filter(|f| f.name == "shipped_option") {
         assert!(f.complete, "{}: stopped early: {:?}", f.name, f.stopped);
     }
 }
