@@ -43,7 +43,11 @@ pub fn provenance_line(command: &str, wall_s: f64) -> String {
         })
         .unwrap_or_else(|| std::env::consts::ARCH.to_string());
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let profile = if cfg!(debug_assertions) { "dev" } else { "release" };
+    let profile = if cfg!(debug_assertions) {
+        "dev"
+    } else {
+        "release"
+    };
     format!(
         "Written by `{command}` on {date} from commit {commit}{} on {cores} cores ({cpu}), {profile} profile: {wall_s:.0} s wall.",
         if dirty { " + changes" } else { "" }

@@ -634,10 +634,14 @@ fn table5(args: &Table5Args, root: &std::path::Path) -> Result<()> {
             crate::study::provenance_line(&command, wall_total, threads_used)
         );
         for (stem, description, body) in &sections {
-            text.push_str(&format!("\n## {stem}\n\n{description}\n\n```text\n{body}```\n"));
+            text.push_str(&format!(
+                "\n## {stem}\n\n{description}\n\n```text\n{body}```\n"
+            ));
         }
         if !side_by_side.is_empty() {
-            text.push_str(&format!("\n## Side by side\n\n```text\n{side_by_side}```\n"));
+            text.push_str(&format!(
+                "\n## Side by side\n\n```text\n{side_by_side}```\n"
+            ));
         }
         write_file(page, &text)?;
         eprintln!("wrote {}", page.display());
