@@ -39,6 +39,8 @@ not_in_nav: |
   /benchmark/variants/leaderboard.md
   /benchmark/leaderboard.md
   /rl/results.md
+  /results/generated/*.md
+  /table5/tables.md
 nav:
   - Home: index.md
   - Getting started: getting-started.md
@@ -71,12 +73,14 @@ nav:
       - Speed: results/speed.md
       - Speed beside MuJoCo (generated): speed/README.md
       - Explicit and implicit IBUVS-F (generated): discretization/README.md
+      - The discretization against the rate (generated): discretization/rates/README.md
       - The four-feature law over 10 minutes: results/four-feature-law.md
       - The arm as built: results/as-built.md
       - The rendered camera: results/rendered.md
       - Gymnasium throughput: results/gym.md
       - Learning (PPO residual): results/rl.md
       - Tuning: results/tune.md
+      - A newcomer's path (generated): results/newcomer.md
   - Reference:
       - Command line (generated): reference/cli.md
       - Scenario format (generated): reference/scenario.md

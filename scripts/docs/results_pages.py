@@ -10,11 +10,12 @@ docs/results/generated/, opened by the command, date, commit and machine.
              controller and prior: what the plant's truth changes.
   rendered   the rendered camera: what its tracking tests print (crates/render/tests/
              render_track.rs: accuracy against the exact centroids, occlusion, leaving the
-             image, noise), eth_cam2 and eih_pose1 with the analytic and the rendered sensor
-             (the closed loop and its real-time factor, one run at a time), and Table 5 under
-             the paper's protocol with either sensor (`testbed table5 --page`).
+             image, noise), and eth_cam2 and eih_pose1 with the analytic and the rendered
+             sensor (the closed loop, and its cost in simulated seconds per CPU second).
+  rendered-table5
+             Table 5 under the paper's protocol with either sensor (`testbed table5 --page`).
 
-Usage: python3 scripts/docs/results_pages.py [--testbed PATH] [--jobs N] {as-built,rendered,all}
+Usage: python3 scripts/docs/results_pages.py [--testbed PATH] [--jobs N] {as-built,rendered,rendered-table5,all}
 Needs a built testbed (default target/release/testbed, else target/debug/testbed).
 """
 
@@ -24,6 +25,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -86,14 +88,19 @@ def provenance(command: str, wall_s: float, binary: Path) -> str:
 
 
 def run(binary: Path, scenario: str | Path) -> dict:
-    """One whole run of `scenario` (no viewer), its summary JSON."""
+    """One whole run of `scenario` (no viewer), its summary JSON, with the process's CPU seconds
+    (user + system) as `cpu_s`: a cost figure that other work on the machine does not inflate."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "summary.json"
         cmd = [str(binary), "--scenario", str(scenario), "--rerun", "none", "--summary-json", str(out)]
         r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         if r.returncode != 0:
             sys.exit(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-2000:]}")
-        return json.loads(out.read_text())
+        summary = json.loads(out.read_text())
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    summary["cpu_s"] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return summary
 
 
 def fmt_time(s: dict) -> str:
@@ -146,11 +153,11 @@ def rendered(binary: Path, jobs: int) -> tuple[str, float]:
     # One at a time: the real-time factor is a cost figure.
     results = [run(binary, a[2]) for a in todo]
     lines = [
-        "| scenario | sensor | convergent time (s) | final error (px) | RMS (px) | RMS last 10 s (px) | features lost | real time × (one core) |",
+        "| scenario | sensor | convergent time (s) | final error (px) | RMS (px) | RMS last 10 s (px) | features lost | simulated s per CPU s (process start included) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for (n, sensor, _), s in zip(todo, results):
-        rt = s["simulated_s"] / s["wall_s"] if s.get("wall_s") else float("nan")
+        rt = s["simulated_s"] / s["cpu_s"] if s["cpu_s"] > 0 else float("nan")
         lines.append(
             f"| {n} | {sensor} | {fmt_time(s)} | {s['final_error_px']:.3f} | {s['rms_error_px']:.3f} "
             f"| {s['rms_error_last_10s_px']:.3f} | {s['features_lost']} | {rt:.1f} |"
@@ -167,22 +174,30 @@ def rendered(binary: Path, jobs: int) -> tuple[str, float]:
         l for l in tests.stdout.splitlines()
         if l.strip() and not l.startswith(("running ", "test ", "test result", "successes", "failures"))
     ]
-    t5 = OUT / "rendered-table5.md"
-    subprocess.run(
-        [str(binary), "table5", "--study", "rendered/table5", "--study", "table5", "--page", str(t5)],
-        cwd=ROOT, check=True, capture_output=True,
-    )
     text = (
         "What `cargo test -q -p vs-render --test render_track -- --nocapture --test-threads 1` printed:\n\n"
         "```text\n" + "\n".join(printed) + "\n```\n\n"
-        "The closed loop, each run alone on one core (49.5 s simulated):\n\n" + "\n".join(lines) + "\n\n"
-        f"Table 5 under the paper's protocol with either sensor: docs/results/generated/{t5.name}, "
-        "written by `testbed table5 --study rendered/table5 --study table5 --page` in this run.\n"
+        "The closed loop, one run at a time (49.5 s simulated):\n\n" + "\n".join(lines) + "\n"
     )
     return text, time.time() - t0
 
 
-PAGES = {"as-built": as_built, "rendered": rendered}
+def rendered_table5(binary: Path, jobs: int) -> tuple[str, float]:
+    """Table 5 under the paper's protocol with the rendered and the analytic sensor: the
+    page `testbed table5 --page` writes, which this command then opens with its own line."""
+    t0 = time.time()
+    with tempfile.TemporaryDirectory() as tmp:
+        page = Path(tmp) / "table5.md"
+        subprocess.run(
+            [str(binary), "table5", "--study", "rendered/table5", "--study", "table5", "--jobs", str(jobs), "--page", str(page)],
+            cwd=ROOT, check=True, capture_output=True,
+        )
+        # Its first line is testbed's own provenance, naming the temporary file: this page's
+        # first line (main) names this command instead.
+        return page.read_text().split("\n", 1)[1].lstrip("\n"), time.time() - t0
+
+
+PAGES = {"as-built": as_built, "rendered": rendered, "rendered-table5": rendered_table5}
 
 
 def main() -> None:
