@@ -31,11 +31,19 @@ def test_a_shared_candidate_writes_every_scheme_and_the_fit_groups_only():
     for s in ts.SCHEMES:
         assert study[s]["k_y"] == 0.2 and study[s]["image_scale"] == 900.0
         assert study[s]["k_s"] == [2.0 * k for k in base[s]["k_s"]]
-        assert study[s]["reference"] == "fractional" and study[s]["joint_speed_unit"] == "deg/s"
+        assert study[s]["joint_speed_unit"] == "deg/s"
     # α1 is F's alone; (66)'s argument is AAG's alone (refused on a constant gain).
     assert study["ibuvs_a"]["alpha1"] == 1.0 and study["ibuvs_f"]["alpha1"] == 0.7
     assert study["ibuvs_aag"]["gain_argument"] == "joint_reference"
     assert "gain_argument" not in study["ibuvs_a"] and "gain_argument" not in study["ibuvs_f"]
+    # ẏ_r's reading is F's (for α1 = 1 both forms are one law); its base value stays elsewhere.
+    assert study["ibuvs_f"]["reference"] == "fractional" and "reference" not in study["ibuvs_a"]
+    # (66)'s error unit goes into AAG's gain table; the implicit law and its armature are F's.
+    g2 = {**g, "error_unit_px": 30.0, "discretization": "implicit", "prior_armature": 0.02}
+    study = tomllib.loads(ts.study_text("table5", {s: g2 for s in ts.SCHEMES}, ts.FIT_GROUPS))
+    assert study["ibuvs_aag"]["gain"]["error_unit_px"] == 30.0 and "error_unit_px" not in study["ibuvs_a"]["gain"]
+    assert study["ibuvs_f"]["discretization"] == "implicit" and study["ibuvs_f"]["prior_armature"] == [0.02] * 6
+    assert "discretization" not in study["ibuvs_a"] and "prior_armature" not in study["ibuvs_aag"]
 
 
 def test_the_first_trial_is_the_shipped_configuration():
@@ -44,6 +52,7 @@ def test_the_first_trial_is_the_shipped_configuration():
     a = study["ibuvs_a"]
     assert v["k_y"] == a["k_y"] and v["k_s_scale"] == 1.0 and v["sigma_threshold"] == a["sigma_threshold"]
     assert v["image_scale"] == 700.0  # "prior": √(fx·fy) of table5_base's prior, never the C920's
+    assert v["error_unit_px"] == 700.0 and v["discretization"] == "explicit" and "prior_armature" not in v
     assert (v["reference"], v["joint_speed_unit"], v["gain_argument"], v["criterion"]) == \
         ("printed", "rad/s", "image_error", "average")
     r = ts.shipped("table5", "ibuvs_aag", race=True)
@@ -202,3 +211,70 @@ def test_a_storage_rebuilt_from_the_trial_csv_resumes_as_the_original(tmp_path, 
     (out / "hold_race_trials.csv").write_text("\n".join([lines[0], lines[4], *lines[1:4], *lines[5:]]) + "\n")
     with pytest.raises(ValueError, match=r"hold_race_trials\.csv: row 2: trial '1' of ibuvs_a, expected 0"):
         ts.rebuild_storage("hold", "race", 20, out, f"sqlite:///{tmp_path / 'y.db'}")
+
+
+def _fake_full_runs(calls):
+    """A stand-in for ``testbed table5`` that behaves as the binary does with respect to the
+    duration: every run converges at 1 s; stopped at convergence it ends there, else it runs to
+    ``duration`` (the study's when None), and after 2 s its error rises above the threshold again
+    and its joint speed peaks at 1.5 × the limit (what a controller does after convergence)."""
+
+    def run(text, cap, stop_at_convergence=True, duration=None, groups=ts.FIT_GROUPS):
+        calls.append({"cap": cap, "stop_at_convergence": stop_at_convergence, "duration": duration})
+        study = tomllib.loads(text)
+        end = 1.0 if stop_at_convergence else (duration or study["duration"])
+        late = end > 2.0
+        return [ts.Cell(group=groups[i], scheme=s, paper_s=g["paper_s"][k], t=1.0, initial_px=100.0,
+                        final_px=20.0 if late else 5.0, stopped=False, damped=0.0,
+                        speed=1.5 if late else 0.5, settled=None if late else 1.0, simulated_s=end)
+                for i, g in enumerate(study["groups"]) for k, s in enumerate(ts.SCHEMES)]
+
+    return run
+
+
+def test_held_out_and_race_comparison_runs_are_run_to_the_end_and_judged_over_all_of_it(monkeypatch):
+    calls: list[dict] = []
+    monkeypatch.setattr(ts, "run_study", _fake_full_runs(calls))
+    duration = ts.study_duration("table5")
+    shared = {"protocol": "hold", "study": "table5", "search": "shared",
+              "best": {"shared": {"value": 0.1, "trial": 0, "params": ts.shipped("table5", None, race=False)}}}
+    h = ts.held_out(shared)
+    # Run to the study's full duration: no cap, no stop at convergence.
+    assert calls == [{"cap": None, "stop_at_convergence": False, "duration": duration}]
+    assert h["full_duration"] and all(r["simulated_s"] == duration for r in h["cells"])
+    # What the runs did after converging is judged: over the limit and back above the threshold.
+    assert not h["feasible"] and h["peak_speed_ratio"] == 1.5 and h["not_staying_below"] == 21
+    race = {"protocol": "hold", "study": "table5", "search": "race",
+            "best": {s: {"value": 1.0, "trial": 0, "params": ts.shipped("table5", s, race=True)} for s in ts.SCHEMES}}
+    calls.clear()
+    c = ts.race_compare(race)
+    assert calls == [{"cap": None, "stop_at_convergence": False, "duration": duration}] * 2
+    for start in ("table5_start", "eth_cam2"):
+        assert c[start]["winner"] is None  # converged at 1 s, but none held its constraints to the end
+        assert all(r["full_duration"] and not r["feasible"] for r in c[start]["runs"].values())
+
+
+def test_judge_needs_every_constraint_over_the_whole_run():
+    ok = ts.Cell(group=1, scheme="ibuvs_a", paper_s=4.0, t=3.0, initial_px=100.0, final_px=2.0, stopped=False,
+                 damped=0.0, speed=0.9, settled=3.0, simulated_s=49.5, period2_nm=0.0)
+    assert ts.judge(ok, 10.0, 49.5)["feasible"]
+    for change in ({"simulated_s": 3.0}, {"stopped": True}, {"speed": 1.01}, {"settled": 7.0}, {"settled": None},
+                   {"period2_nm": 2e-3}, {"t": None, "settled": None}):
+        bad = ts.Cell(**{**ok.__dict__, **change})
+        assert not ts.judge(bad, 10.0, 49.5)["feasible"], change
+    assert ts.period2_amplitude("j3@update=3.7e-2/3.9e-2;j6@update=-/2.6e-3") == pytest.approx(3.9e-2)
+    assert ts.period2_amplitude("") == 0.0
+
+
+def test_a_real_run_stopped_at_convergence_is_told_from_one_run_to_the_end():
+    if not (os.environ.get("IBUVS_TESTBED") or (ROOT / "target" / "debug" / "testbed").exists()
+            or (ROOT / "target" / "release" / "testbed").exists()):
+        pytest.skip("no testbed binary built (cargo build --bin testbed)")
+    text = ts.study_text("table5", {}, (1,))
+    thr = ts._threshold("table5")
+    # Group 1's IBUVS-A converges in about 4 s (paper 3.85 s); 6 s is past it.
+    full = ts.run_judged(text, (1,), thr, 6.0)
+    assert all(j["simulated_s"] == pytest.approx(6.0) and j["full_duration"] for _, j in full)
+    early = ts.run_study(text, None, stop_at_convergence=True, duration=6.0, groups=(1,))
+    a = next(c for c in early if c.scheme == "ibuvs_a")
+    assert a.t is not None and a.simulated_s < 6.0 and not ts.judge(a, thr, 6.0)["full_duration"]

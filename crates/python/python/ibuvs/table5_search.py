@@ -63,6 +63,7 @@ from typing import Any
 
 from ibuvs._csv_storage import read_trials, rebuild, row_params
 from ibuvs._ibuvs import repo_root
+from ibuvs._table5_space import apply as space_apply
 from ibuvs._table5_space import suggest_gains, suggest_lambdas
 from ibuvs.tune import _testbed as tune_testbed
 from ibuvs.tune import toml_dumps
@@ -91,20 +92,8 @@ def _testbed() -> list[str]:
 
 
 def _apply(template: dict[str, Any], gains: Mapping[str, Any], scheme: str) -> None:
-    """Writes ``gains`` into one scheme section of a study (keys that do not apply are left)."""
-    for k, x in gains.items():
-        if k == "k_s_scale":
-            template["k_s"] = [float(x) * float(k_s) for k_s in template["k_s"]]
-        elif k in ("criterion",):
-            continue
-        elif k == "alpha1":
-            if scheme == "ibuvs_f":
-                template["alpha1"] = x
-        elif k == "gain_argument":
-            if scheme == "ibuvs_aag":
-                template["gain_argument"] = x
-        else:
-            template[k] = x
+    """Writes ``gains`` into one scheme section of a study (:func:`ibuvs._table5_space.apply`)."""
+    space_apply(template, gains, scheme)
 
 
 def study_text(study: str, gains: Mapping[str, Mapping[str, Any]], groups: tuple[int, ...],
@@ -142,6 +131,9 @@ class Cell:
     stopped: bool
     damped: float
     speed: float
+    settled: float | None = None
+    simulated_s: float = math.nan
+    period2_nm: float = 0.0
 
     def deviation(self, cap: float | None, threshold: float) -> float:
         """``|t / t_paper − 1|``; a run that did not converge by the cap: ``cap − 1`` plus the
@@ -177,8 +169,54 @@ def run_study(text: str, cap: float | None, stop_at_convergence: bool = True,
                  t=float(r["convergent_time_s"]) if r["convergent_time_s"].strip() else None,
                  initial_px=num(r, "initial_error_px"), final_px=num(r, "final_error_px"),
                  stopped=bool(r["stopped_early"].strip() or r["error"].strip()),
-                 damped=num(r, "pinv_damped_fraction"), speed=num(r, "peak_speed_ratio"))
+                 damped=num(r, "pinv_damped_fraction"), speed=num(r, "peak_speed_ratio"),
+                 settled=float(r["settled_time_s"]) if r.get("settled_time_s", "").strip() else None,
+                 simulated_s=num(r, "simulated_s"), period2_nm=period2_amplitude(r.get("period2", "")))
             for r in rows]
+
+
+#: The period-2 amplitude above which a judged run fails (N·m): the discretization study's
+#: ``cycle_amplitude_nm`` (scenarios/discretization/study.toml), 0.005 % of the wrist's 20 N·m.
+PERIOD2_LIMIT_NM = 1e-3
+
+
+def period2_amplitude(text: str) -> float:
+    """The largest amplitude (N·m) of the period-2 torque cycles in a CSV ``period2`` field
+    (``jJ@SAMPLED=LAST/LARGEST;...``; empty: none, 0)."""
+    out = 0.0
+    for item in filter(None, (x.strip() for x in text.split(";"))):
+        out = max(out, float(item.rsplit("/", 1)[1]))
+    return out
+
+
+def study_duration(study: str) -> float:
+    """The duration of a study's runs (s), from its file."""
+    return float(tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())["duration"])
+
+
+def judge(c: Cell, threshold: float, duration: float) -> dict[str, Any]:
+    """The constraints a reported run is judged by, over its whole run (issue's "judged to the
+    end"): it ran its full ``duration`` (not stopped at convergence, no watchdog or other early
+    stop); its peak joint speed at most the URDF limit on every joint over all of it; once
+    converged its error stayed below ``threshold`` to the end (``settled_time_s`` equal to the
+    convergent time); no period-2 torque cycle above :data:`PERIOD2_LIMIT_NM`. Each figure and
+    ``feasible`` (all of them held)."""
+    full = math.isfinite(c.simulated_s) and c.simulated_s >= duration - 1e-6 and not c.stopped
+    stays = c.t is not None and c.settled is not None and abs(c.settled - c.t) <= 1e-9
+    figs = {"simulated_s": c.simulated_s, "full_duration": full, "peak_speed_ratio": c.speed,
+            "speed_ok": math.isfinite(c.speed) and c.speed <= 1.0, "settled_time_s": c.settled,
+            "stays_below": stays, "watchdog_or_stop": c.stopped, "period2_max_nm": c.period2_nm,
+            "period2_ok": c.period2_nm <= PERIOD2_LIMIT_NM}
+    figs["feasible"] = bool(full and figs["speed_ok"] and stays and figs["period2_ok"])
+    return figs
+
+
+def run_judged(text: str, groups: tuple[int, ...], threshold: float, duration: float) -> list[tuple[Cell, dict[str, Any]]]:
+    """A reported study run to its end: no cap, no stop at convergence, the full ``duration``
+    (given explicitly, so a study's shorter default cannot cut it); each cell with
+    :func:`judge`'s figures. A run that did not reach the duration is reported as such."""
+    cells = run_study(text, None, stop_at_convergence=False, duration=duration, groups=groups)
+    return [(c, judge(c, threshold, duration)) for c in cells]
 
 
 # --------------------------------------------------------------------------------------------
@@ -217,24 +255,37 @@ class SearchLog:
 def shipped(study: str, scheme: str | None, race: bool) -> dict[str, Any]:
     """The study file's own values as a first trial (the search starts from the shipped
     configuration): its template's gains (scheme None: IBUVS-A's, shared by all three there),
-    ``k_s_scale`` 1, the image unit of ``"prior"`` (the base's prior focal length √(fx·fy)),
-    Ψ's below the range's floor raised to it, the paper's readings; for the race, group 1's λ."""
+    ``k_s_scale`` 1, the image unit and (66)'s error unit of ``"prior"`` (the base's prior focal
+    length √(fx·fy)), every float raised to its box's floor where below it (Ψ_d⁻¹ 0), the paper's
+    readings and the explicit law; for the race, group 1's λ. Only the entries the scheme draws
+    (:func:`ibuvs._table5_space.suggest_gains`)."""
+    from ibuvs._table5_space import SPACE, STUDY_SPACE, default_boxes
+
     root = Path(repo_root())
     data = tomllib.loads((root / "scenarios" / f"{study}.toml").read_text())
     base = tomllib.loads((root / "scenarios" / f"{data['base']}.toml").read_text())
     fx, fy = base["controller"]["prior"]["intrinsics"][:2]
+    prior = math.sqrt(fx * fy)
     t = data[scheme or "ibuvs_a"]
-    unit = t["image_scale"]
-    v: dict[str, Any] = {"k_y": t["k_y"], "k_s_scale": 1.0, "psi_d_inv": max(t["psi_d_inv"], 1e-5),
-                         "psi_k_inv": max(t["psi_k_inv"], 1e-3), "psi_z_inv": max(t["psi_z_inv"], 1e-4),
-                         "image_scale": math.sqrt(fx * fy) if unit == "prior" else unit,
-                         "sigma_threshold": t["sigma_threshold"], "mu_max": max(t["mu_max"], 1e-5)}
-    if scheme in (None, "ibuvs_f"):
-        v.update(alpha1=data["ibuvs_f"]["alpha1"], reference="printed", joint_speed_unit="rad/s")
-    if scheme in (None, "ibuvs_aag"):
-        v["gain_argument"] = "image_error"
-    if scheme is None:
-        v["criterion"] = "average"
+    unit = data["ibuvs_aag"]["gain"].get("error_unit_px", "prior")
+    full: dict[str, Any] = {
+        "k_y": t["k_y"], "k_s_scale": 1.0, "psi_d_inv": t["psi_d_inv"], "psi_k_inv": t["psi_k_inv"],
+        "psi_z_inv": t["psi_z_inv"], "image_scale": prior if t["image_scale"] == "prior" else t["image_scale"],
+        "sigma_threshold": t["sigma_threshold"], "mu_max": t["mu_max"], "ddq_r_filter_tau": t["ddq_r_filter_tau"],
+        "alpha1": data["ibuvs_f"]["alpha1"], "reference": "printed", "joint_speed_unit": "rad/s",
+        "discretization": data["ibuvs_f"].get("discretization", "explicit"),
+        "prior_armature": (data["ibuvs_f"].get("prior_armature") or [1e-4])[0],
+        "gain_argument": "image_error", "error_unit_px": prior if unit == "prior" else unit,
+        "criterion": "average"}
+    boxes = default_boxes()
+    v: dict[str, Any] = {}
+    for e in (*SPACE, *(STUDY_SPACE if scheme is None else ())):
+        if scheme is not None and scheme not in e.schemes:
+            continue
+        if e.depends is not None and v.get(e.depends[0]) != e.depends[1]:
+            continue
+        x = full[e.name]
+        v[e.name] = min(max(x, boxes[e.name][0]), boxes[e.name][1]) if e.name in boxes else x
     if race:
         g = data["groups"][0]
         if scheme == "ibuvs_aag":
@@ -478,31 +529,39 @@ def gains_of(best: Mapping[str, Any], kind: str) -> dict[str, dict[str, Any]]:
 
 
 def held_out(result: Mapping[str, Any]) -> dict[str, Any]:
-    """The chosen parameters (:func:`chosen`) on all seven groups (no cap, full duration): every
-    cell's deviation, the fit and held-out groups' worst."""
+    """The chosen parameters (:func:`chosen`) on all seven groups, every run to the study's full
+    duration (no cap, no stop at convergence: :func:`run_judged`) and judged over all of it
+    (:func:`judge`): every cell's deviation and constraint figures, the fit and held-out groups'
+    worst, and ``feasible`` only where every run held every constraint to its end."""
     study = result["study"]
     best = chosen(result)
     gains = gains_of(best, result["search"])
     crit = best.get("shared", {}).get("params", {}).get("criterion", "average")
-    cells = run_study(study_text(study, gains, tuple(range(1, 8)), crit), None, groups=tuple(range(1, 8)))
-    thr = _threshold(study)
+    thr, dur = _threshold(study), study_duration(study)
+    judged = run_judged(study_text(study, gains, tuple(range(1, 8)), crit), tuple(range(1, 8)), thr, dur)
     rows = [{"group": c.group, "scheme": NAMES[c.scheme], "paper_s": c.paper_s, "t": c.t, "initial_px": c.initial_px,
-             "deviation": c.deviation(None, thr), "damped_fraction": c.damped, "peak_speed_ratio": c.speed}
-            for c in cells]
+             "deviation": c.deviation(None, thr), "damped_fraction": c.damped, **j}
+            for c, j in judged]
+
     def worst(gs: tuple[int, ...]) -> float:
         return max(r["deviation"] for r in rows if r["group"] in gs)
     within = {NAMES[s]: sum(r["deviation"] <= 0.25 for r in rows if r["scheme"] == NAMES[s]) for s in SCHEMES}
-    cons = _violations(cells)
     return {"cells": rows, "worst_fit": worst(FIT_GROUPS), "worst_held_out": worst(HELD_OUT),
-            "within_25_of_7": within, "feasible": all(x <= 0 for x in cons.values()),
-            "peak_speed_ratio": max(c.speed for c in cells), "stopped_runs": cons["stopped"]}
+            "within_25_of_7": within, "feasible": all(r["feasible"] for r in rows),
+            "duration_s": dur, "full_duration": all(r["full_duration"] for r in rows),
+            "peak_speed_ratio": max(r["peak_speed_ratio"] for r in rows),
+            "period2_max_nm": max(r["period2_max_nm"] for r in rows),
+            "stopped_runs": sum(r["watchdog_or_stop"] for r in rows),
+            "not_staying_below": sum(not r["stays_below"] for r in rows)}
 
 
 def race_compare(result: Mapping[str, Any]) -> dict[str, Any]:
     """Each scheme's tuned race gains (:func:`chosen`) on Table 5's start and on eth_cam2 (same
-    protocol)."""
+    protocol), each run to the study's full duration (not the race's 20 s, not stopped at
+    convergence) and judged over all of it (:func:`judge`); the winner is the fastest run that
+    held every constraint."""
     study, eth = PROTOCOLS[result["protocol"]]
-    thr = _threshold(study)
+    thr, dur = _threshold(study), study_duration(study)
     best = chosen(result)
     gains = gains_of(best, "race")
     lambdas = {}
@@ -511,15 +570,14 @@ def race_compare(result: Mapping[str, Any]) -> dict[str, Any]:
         lambdas[s] = ({"lambda_inf": p["lambda_inf"], "lambda_zero": p["lambda_inf"] * p["lambda_ratio"],
                        "slope_zero": p["slope_zero"]} if s == "ibuvs_aag" else {"lambda": p["lambda"]})
     out: dict[str, Any] = {}
-    for name, base, dur in (("table5_start", None, RACE_DURATION), ("eth_cam2", eth, None)):
-        cells = run_study(study_text(study, gains, (1,), "average", base=base, lambdas=lambdas), None,
-                          stop_at_convergence=False, duration=dur, groups=(1,))
+    for name, base in (("table5_start", None), ("eth_cam2", eth)):
+        judged = run_judged(study_text(study, gains, (1,), "average", base=base, lambdas=lambdas), (1,), thr, dur)
         rows = {NAMES[c.scheme]: {"convergent_time_s": c.t, "final_error_px": c.final_px,
-                                  "peak_speed_ratio": c.speed, "stopped_early": c.stopped,
-                                  "feasible": race_value(c, thr)[1]["feasible"], "damped_fraction": c.damped}
-                for c in cells}
+                                  "damped_fraction": c.damped, **j}
+                for c, j in judged}
         ok = {k: r for k, r in rows.items() if r["feasible"] and r["convergent_time_s"] is not None}
-        out[name] = {"runs": rows, "winner": min(ok, key=lambda k: ok[k]["convergent_time_s"]) if ok else None}
+        out[name] = {"runs": rows, "duration_s": dur,
+                     "winner": min(ok, key=lambda k: ok[k]["convergent_time_s"]) if ok else None}
     return out
 
 

@@ -455,7 +455,7 @@ impl Table5Report {
     /// One CSV row per group × scheme.
     pub fn csv(&self) -> String {
         let mut s = String::from(
-            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s,period2,pinv_damped_fraction,peak_speed_ratio,chatter_tv_per_s,chatter_hf_rms_nm\n",
+            "group,scheme,lambda,lambda_inf,lambda_zero,slope_zero,error_unit_px,alpha1,paper_s,convergent_time_s,settled_time_s,threshold_px,initial_error_px,final_error_px,rms_error_px,clamp_events,features_lost,warnings,stopped_early,error,wall_s,period2,pinv_damped_fraction,peak_speed_ratio,chatter_tv_per_s,chatter_hf_rms_nm,simulated_s\n",
         );
         for (i, (row, g)) in self.rows.iter().zip(&self.study.groups).enumerate() {
             for (k, scheme) in Table5Scheme::ALL.iter().enumerate() {
@@ -489,7 +489,7 @@ impl Table5Report {
         let sm = r.map(|r| &r.summary);
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             i + 1,
             scheme.name(),
             csv_num(lam),
@@ -516,6 +516,7 @@ impl Table5Report {
             csv_num(sm.map(peak_speed_ratio)),
             csv_num(sm.map(|s| s.chatter.worst_tv_per_s())),
             csv_num(sm.and_then(|s| s.chatter.worst_hf_rms_nm())),
+            csv_num(sm.map(|s| s.simulated_s)),
         );
     }
 
