@@ -278,3 +278,45 @@ def test_a_real_run_stopped_at_convergence_is_told_from_one_run_to_the_end():
     early = ts.run_study(text, None, stop_at_convergence=True, duration=6.0, groups=(1,))
     a = next(c for c in early if c.scheme == "ibuvs_a")
     assert a.t is not None and a.simulated_s < 6.0 and not ts.judge(a, thr, 6.0)["full_duration"]
+
+
+def _fake_fits(calls):
+    """A stand-in for ``testbed table5`` on fit studies: every cell converges at the paper's time
+    × (1 + 0.2·|log10(k_y / 0.01)|), so the objective is 0.2·|log10(k_y / 0.01)| (k_y read from
+    IBUVS-A's section)."""
+
+    def run(text, cap, stop_at_convergence=True, duration=None, groups=ts.FIT_GROUPS):
+        calls.append(groups)
+        study = tomllib.loads(text)
+        f = 1.0 + 0.2 * abs(math.log10(study["ibuvs_a"]["k_y"] / 0.01))
+        return [ts.Cell(group=groups[i], scheme=s, paper_s=g["paper_s"][k], t=f * g["paper_s"][k], initial_px=100.0,
+                        final_px=5.0, stopped=False, damped=0.0, speed=0.5, settled=f * g["paper_s"][k], simulated_s=1.0)
+                for i, g in enumerate(study["groups"]) for k, s in enumerate(ts.SCHEMES)]
+
+    return run
+
+
+def test_a_converging_search_runs_independent_restarts_with_pruning_and_resumes(tmp_path, monkeypatch):
+    calls: list = []
+    monkeypatch.setattr(ts, "run_study", _fake_fits(calls))
+    out, db = tmp_path / "out", tmp_path / "db"
+    r = ts.converge_search("hold", "shared", 3, ("tpe", "cmaes"), 20, db, round_trials=12, max_trials=24,
+                           pruner="halving", out_dir=out)
+    tags = [x["tag"] for x in r["restarts"]]
+    assert tags == ["r0_tpe", "r1_cmaes", "r2_tpe"] and len({x["seed"] for x in r["restarts"]}) == 3
+    # Each its own storage and trial CSV; every restart holds the round's trials.
+    assert sorted(p.name for p in db.iterdir()) == sorted(f"hold_shared_{t}.db" for t in tags)
+    assert all((out / f"hold_shared_{t}_trials.csv").exists() for t in tags)
+    assert all(x["trials"] == r["rounds"][-1]["trials"] for x in r["restarts"])
+    # Multi-fidelity: some trials stopped after fewer than the four fit groups, and are counted.
+    assert sum(x["pruned"] for x in r["restarts"]) > 0 and any(g != (7,) for g in calls)
+    assert sum(1 for g in calls if g == (1,)) > sum(1 for g in calls if g == (7,))
+    # The verdict is stated with each restart's best beside the others.
+    saved = json.loads((out / "hold_shared_restarts.json").read_text())
+    assert saved["rounds"][-1]["bests"] == {x["tag"]: x["objective"] for x in r["restarts"]}
+    assert isinstance(saved["done"], bool) and saved["reason"]
+    # Resumed over the same storages: nothing is run again.
+    n = len(calls)
+    again = ts.converge_search("hold", "shared", 3, ("tpe", "cmaes"), 20, db, round_trials=24, max_trials=24,
+                               pruner="halving", out_dir=out)
+    assert len(calls) == n and again["rounds"][-1]["bests"] == r["rounds"][-1]["bests"]

@@ -81,6 +81,8 @@ FIT_GROUPS = (1, 3, 5, 7)
 HELD_OUT = (2, 4, 6)
 #: The race's run: Table 5's start for this long (s).
 RACE_DURATION = 20.0
+#: Runs at once per ``testbed table5`` call (``--jobs``; one worker on a shared machine).
+JOBS = 2
 
 
 def _testbed() -> list[str]:
@@ -152,7 +154,7 @@ def run_study(text: str, cap: float | None, stop_at_convergence: bool = True,
     with tempfile.TemporaryDirectory(prefix="ibuvs_t5s_") as d:
         path, out = Path(d) / "study.toml", Path(d) / "t5.csv"
         path.write_text(text)
-        cmd = [*_testbed(), "table5", "--study", str(path), "--csv", str(out), "--jobs", "2"]
+        cmd = [*_testbed(), "table5", "--study", str(path), "--csv", str(out), "--jobs", str(JOBS)]
         if stop_at_convergence:
             cmd.append("--stop-at-convergence")
         if cap is not None:
@@ -299,20 +301,33 @@ def _threshold(study: str) -> float:
     return float(tomllib.loads((Path(repo_root()) / "scenarios" / f"{study}.toml").read_text())["threshold_px"])
 
 
-def _study_names(protocol: str, kind: str) -> dict[str, str]:
-    """The search's study keys (``shared``, or one per scheme) and their Optuna study names."""
+def _study_names(protocol: str, kind: str, tag: str | None = None) -> dict[str, str]:
+    """The search's study keys (``shared``, or one per scheme) and their Optuna study names
+    (a restart's ``tag`` appended)."""
     keys = ["shared"] if kind == "shared" else list(SCHEMES)
-    return {k: f"{protocol}_{kind}_{k}" for k in keys}
+    return {k: f"{protocol}_{kind}_{k}" + (f"_{tag}" if tag else "") for k in keys}
 
 
-def _suggest(trial: Any, kind: str, key: str) -> tuple[dict[str, Any], dict[str, float] | None]:
-    """One study's candidate: its gains, and its λ's in the race (else None)."""
-    gains = suggest_gains(trial, None if key == "shared" else key)
+def _suggest(trial: Any, kind: str, key: str,
+             boxes: Mapping[str, tuple[float, float]] | None = None) -> tuple[dict[str, Any], dict[str, float] | None]:
+    """One study's candidate: its gains (in ``boxes`` where widened), and its λ's in the race
+    (else None)."""
+    gains = suggest_gains(trial, None if key == "shared" else key, boxes)
     return gains, suggest_lambdas(trial, key) if kind == "race" else None
 
 
+def _trial_value(t: Any) -> float:
+    """A stored trial's value: its objective, or for a pruned trial its last reported one (a
+    lower bound of the objective: the fit's worst cell over the groups it ran)."""
+    if t.value is not None:
+        return float(t.value)
+    return float(t.intermediate_values[max(t.intermediate_values)])
+
+
 def _open_studies(protocol: str, kind: str, seed: int, study: str,
-                  storage: str | None) -> tuple[dict[str, Any], SearchLog]:
+                  storage: str | None, sampler: str = "tpe", tag: str | None = None,
+                  boxes: Mapping[str, tuple[float, float]] | None = None, pruner: Any = None,
+                  first: bool = True) -> tuple[dict[str, Any], SearchLog]:
     """The search's Optuna studies (one per key of the log) and the trials they already hold.
 
     ``storage`` None: in memory. Otherwise an Optuna storage URL (``sqlite:///FILE``): every
@@ -324,17 +339,23 @@ def _open_studies(protocol: str, kind: str, seed: int, study: str,
     import optuna
     from optuna.trial import TrialState
 
-    names = _study_names(protocol, kind)
+    from ibuvs._restarts import make_sampler, open_generation
+
+    names = _study_names(protocol, kind, tag)
     keys = list(names)
     studies, done = {}, {}
     for i, (k, name) in enumerate(names.items()):
-        st = optuna.create_study(direction="minimize", study_name=name, storage=storage, load_if_exists=True)
+        if tag is None:
+            st = optuna.create_study(direction="minimize", study_name=name, storage=storage, load_if_exists=True,
+                                     pruner=pruner)
+        else:
+            st, _ = open_generation(storage, name, boxes or {}, None, pruner)
         for t in st.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
             if t.state == TrialState.RUNNING:
                 st.tell(t.number, state=TrialState.FAIL)
-        done[k] = st.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-        st.sampler = optuna.samplers.TPESampler(seed=seed + i + 7919 * len(done[k]), n_startup_trials=20)
-        if not done[k]:
+        done[k] = st.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED))
+        st.sampler = make_sampler(sampler, seed + i + 7919 * len(done[k]))
+        if not done[k] and first and not st.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
             st.enqueue_trial(shipped(study, None if k == "shared" else k, kind == "race"))
         studies[k] = st
     counts = {k: len(v) for k, v in done.items()}
@@ -342,11 +363,11 @@ def _open_studies(protocol: str, kind: str, seed: int, study: str,
         raise RuntimeError(f"{storage}: the studies of {protocol}/{kind} hold different numbers of complete "
                            f"trials ({counts}); they are told in lockstep, so this storage was not written by "
                            "one search (start it again with a new storage file)")
-    log = SearchLog({k: [t.value for t in done[k]] for k in keys})
+    log = SearchLog({k: [_trial_value(t) for t in done[k]] for k in keys})
     for n in range(counts[keys[0]]):
         for k in keys:
             t = done[k][n]
-            log.rows.append({"trial": n, "study": k, "value": t.value, "wall_s": t.user_attrs.get("wall_s"),
+            log.rows.append({"trial": n, "study": k, "value": _trial_value(t), "wall_s": t.user_attrs.get("wall_s"),
                              **{f"params_{p}": x for p, x in t.params.items()}, **t.user_attrs.get("figures", {})})
     return studies, log
 
@@ -387,28 +408,56 @@ def chosen(result: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
             for k, b in result["best"].items()}
 
 
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of this process's finished children: the testbed runs."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int, cap: float,
-           storage: str | None = None) -> dict[str, Any]:
+           storage: str | None = None, sampler: str = "tpe", tag: str | None = None,
+           boxes: Mapping[str, tuple[float, float]] | None = None, pruner: str = "none",
+           first: bool = True, stop_rule: bool = True) -> dict[str, Any]:
     """Runs one search (module doc), or resumes it from ``storage`` (:func:`_open_studies`);
-    returns its summary (and the trials in ``["log"]``)."""
+    returns its summary (and the trials in ``["log"]``).
+
+    A restart of a converging search (:func:`converge_search`) names its ``sampler`` and
+    ``tag`` (its own studies), searches ``boxes`` (widened where a best reached an edge) and runs
+    to ``max_trials`` (``stop_rule`` False: the restarts' agreement decides, not the stale-third
+    rule); only the ``first`` restart starts from the shipped configuration. ``pruner``
+    (``halving``, ``hyperband``, ``none``; fits only) runs a trial's fit groups one at a time,
+    cheapest first, reports the worst cell so far after each and stops the trial when every
+    study's pruner says so (the studies stay in lockstep): the trial is PRUNED with that lower
+    bound as its value. Each trial's wall and CPU time (the testbed's, children of this
+    process) are kept; the search's sums over every session are ``search_wall_s`` and
+    ``search_cpu_s``."""
     import optuna
+    from optuna.trial import TrialState
+
+    from ibuvs._restarts import make_pruner
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = PROTOCOLS[protocol][0]
     thr = _threshold(study)
-    studies, log = _open_studies(protocol, kind, seed, study, storage)
+    prune = pruner != "none" and kind != "race"
+    studies, log = _open_studies(protocol, kind, seed, study, storage, sampler, tag, boxes,
+                                 make_pruner(pruner) if prune else None, first)
     keys = list(log.values)
     start = time.time()
     resumed = len(log.values[keys[0]])
     # The search's time over all its sessions, kept in the storage beside its trials and written
     # after every trial, so a search stopped by hand keeps the time it spent.
-    first = studies[keys[0]]
-    earlier = float(first.user_attrs.get("search_wall_s", 0.0))
+    head = studies[keys[0]]
+    earlier = float(head.user_attrs.get("search_wall_s", 0.0))
+    earlier_cpu = float(head.user_attrs.get("search_cpu_s", 0.0))
+    cpu_total = 0.0
     for n in range(resumed, max_trials):
-        if log.converged(min_trials):
+        if stop_rule and log.converged(min_trials):
             break
         trials = {k: s.ask() for k, s in studies.items()}
-        drawn = {k: _suggest(trials[k], kind, k) for k in keys}
+        drawn = {k: _suggest(trials[k], kind, k, boxes) for k in keys}
         if kind == "shared":
             g = drawn["shared"][0]
             gains, crit, lambdas = {s: g for s in SCHEMES}, g["criterion"], None
@@ -416,13 +465,27 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
             gains = {s: drawn[s][0] for s in SCHEMES}
             crit = "average"
             lambdas = {s: drawn[s][1] for s in SCHEMES} if kind == "race" else None
-        t0 = time.time()
+        t0, c0 = time.time(), _children_cpu()
+        pruned_at: int | None = None
         if kind == "race":
             text = study_text(study, gains, (1,), crit, lambdas=lambdas)
             cells = run_study(text, None, stop_at_convergence=False, duration=RACE_DURATION, groups=(1,))
-        else:
+        elif not prune:
             cells = run_study(study_text(study, gains, FIT_GROUPS, crit), cap)
-        wall = time.time() - t0
+        else:
+            cells = []
+            for step, grp in enumerate(FIT_GROUPS):
+                cells += run_study(study_text(study, gains, (grp,), crit), cap, groups=(grp,))
+                if step == len(FIT_GROUPS) - 1:
+                    break
+                for k in keys:
+                    mine = [c for c in cells if k == "shared" or c.scheme == k]
+                    trials[k].report(fit_value(mine, cap, thr)[0], step)
+                if all(trials[k].should_prune() for k in keys):
+                    pruned_at = step
+                    break
+        wall, cpu = time.time() - t0, _children_cpu() - c0
+        cpu_total += cpu
         for k in keys:
             mine = [c for c in cells if k == "shared" or c.scheme == k]
             if kind == "race":
@@ -430,38 +493,134 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
             else:
                 value, figs = fit_value(mine, cap, thr)
             figs["damped_fraction_max"] = max(c.damped for c in mine)
+            figs["cpu_s"] = round(cpu, 3)
+            if prune:
+                figs["pruned_after_groups"] = None if pruned_at is None else pruned_at + 1
+                figs["feasible"] = figs["feasible"] and pruned_at is None
             trials[k].set_user_attr("figures", figs)
             trials[k].set_user_attr("wall_s", round(wall, 3))
-            studies[k].tell(trials[k], value)
+            if pruned_at is None:
+                studies[k].tell(trials[k], value)
+            else:
+                studies[k].tell(trials[k], state=TrialState.PRUNED)
             log.values[k].append(value)
             log.rows.append({"trial": n, "study": k, "value": value, "wall_s": round(wall, 3),
                              **{f"params_{p}": x for p, x in trials[k].params.items()}, **figs})
-        first.set_user_attr("search_wall_s", round(earlier + time.time() - start, 1))
+        head.set_user_attr("search_wall_s", round(earlier + time.time() - start, 1))
+        head.set_user_attr("search_cpu_s", round(earlier_cpu + cpu_total, 1))
         best = {k: min(v) for k, v in log.values.items()}
-        print(f"[{protocol}/{kind}] trial {n}: {json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s)",
+        print(f"[{protocol}/{kind}{'/' + tag if tag else ''}] trial {n}: "
+              f"{json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s"
+              f"{', pruned after ' + str(pruned_at + 1) + ' groups' if pruned_at is not None else ''})",
               file=sys.stderr, flush=True)
     total = earlier + (time.time() - start)
-    first.set_user_attr("search_wall_s", round(total, 1))
+    head.set_user_attr("search_wall_s", round(total, 1))
+    head.set_user_attr("search_cpu_s", round(earlier_cpu + cpu_total, 1))
     n = len(log.values[keys[0]])
-    stop_reason = (f"best not improved over the last third of {n} trials (at least {min_trials})"
-                   if log.converged(min_trials) else
-                   f"max_trials ({max_trials}) reached before the best stopped improving")
+    if not stop_rule:
+        stop_reason = f"{n} trials (the restarts' agreement decides when the search is done)"
+    elif log.converged(min_trials):
+        stop_reason = f"best not improved over the last third of {n} trials (at least {min_trials})"
+    else:
+        stop_reason = f"max_trials ({max_trials}) reached before the best stopped improving"
+    rows0 = [r for r in log.rows if r["study"] == keys[0]]
     out: dict[str, Any] = {"protocol": protocol, "search": kind, "study": study, "seed": seed, "cap": cap,
-                           "trials": len(log.values[keys[0]]), "stop": stop_reason,
+                           "sampler": sampler, "tag": tag, "pruner": pruner if prune else "none",
+                           "trials": n, "stop": stop_reason,
                            "wall_s": round(time.time() - start, 1), "search_wall_s": round(total, 1),
+                           "search_cpu_s": round(earlier_cpu + cpu_total, 1),
                            "resumed_at": resumed,
                            "last_improvement": log.last_improvement(),
-                           "trials_wall_s": round(sum(r["wall_s"] or 0.0 for r in log.rows if r["study"] == keys[0]), 1),
+                           "trials_wall_s": round(sum(r["wall_s"] or 0.0 for r in rows0), 1),
+                           "pruned": sum(r.get("pruned_after_groups") is not None for r in rows0),
                            "best": {}}
     for k, s in studies.items():
         # The trial's place in the lockstep order (Optuna's number also counts failed trials).
+        complete = [i for i, r in enumerate(r for r in log.rows if r["study"] == k)
+                    if r.get("pruned_after_groups") is None]
         out["best"][k] = {"value": s.best_value, "params": s.best_params,
-                          "trial": log.values[k].index(s.best_value)}
+                          "trial": min(complete, key=lambda i: (log.values[k][i], i))}
     out["objective"] = max(b["value"] for b in out["best"].values())
     out["best_feasible"] = best_feasible(log.rows, keys)
     out["importance"] = importances(studies)
     out["log"] = log
     return out
+
+
+def converge_search(protocol: str, kind: str, n_restarts: int = 3, samplers: tuple[str, ...] = ("tpe", "cmaes"),
+                    seed: int = 20, storage_dir: Path | None = None, round_trials: int = 50, max_trials: int = 1000,
+                    cap: float = 2.0, pruner: str = "halving", out_dir: Path | None = None) -> dict[str, Any]:
+    """A search converged by evidence (:mod:`ibuvs._restarts`): ``n_restarts`` independent
+    restarts (samplers in turn, seeds ``seed + 1000·i``, each its own storage
+    ``STORAGE/PROTOCOL_SEARCH_rI_SAMPLER.db``, resumable), run in rounds of ``round_trials``
+    until their best objectives agree within 10 % and no best lies within 5 % of a box edge (a
+    best at an edge widens the box for every restart), or ``max_trials`` each. After every round
+    ``OUT/PROTOCOL_SEARCH_restarts.json`` holds each restart's best, trials, pruned trials, wall
+    and CPU time, the boxes and the verdict, and each restart's trials are in
+    ``OUT/PROTOCOL_SEARCH_TAG_trials.csv``. Returns the best restart's summary with the rounds."""
+    from ibuvs import _restarts as rs
+    from ibuvs._table5_space import SPACE, default_boxes
+
+    plan = rs.plan(n_restarts, samplers, seed)
+    log_scale = {e.name: e.log for e in SPACE if e.low is not None}
+    hard = [e.name for e in SPACE if e.hard]
+    results: dict[str, dict[str, Any]] = {}
+    t0 = time.time()
+
+    def run(r: Any, boxes: Mapping[str, tuple[float, float]], n: int) -> tuple[float, list[dict[str, Any]]]:
+        url = None
+        if storage_dir is not None:
+            storage_dir.mkdir(parents=True, exist_ok=True)
+            url = f"sqlite:///{(storage_dir / f'{protocol}_{kind}_{r.tag}.db').resolve()}"
+        res = search(protocol, kind, r.seed, 0, n, cap, url, sampler=r.sampler, tag=r.tag, boxes=boxes,
+                     pruner=pruner, first=r.index == 0, stop_rule=False)
+        if out_dir is not None:
+            _write_trials(res["log"], out_dir / f"{protocol}_{kind}_{r.tag}_trials.csv")
+        results[r.tag] = {k: v for k, v in res.items() if k != "log"}
+        return res["objective"], [b["params"] for b in res["best"].values()]
+
+    def state(rounds: list[Any]) -> dict[str, Any]:
+        last = rounds[-1]
+        return {"protocol": protocol, "search": kind, "study": PROTOCOLS[protocol][0], "cap": cap,
+                "pruner": pruner, "round_trials": round_trials, "max_trials": max_trials,
+                "restarts": [{"tag": r.tag, "sampler": r.sampler, "seed": r.seed,
+                              **{k: results[r.tag][k] for k in ("trials", "objective", "pruned", "search_wall_s",
+                                                                 "search_cpu_s", "best", "best_feasible")}}
+                             for r in plan if r.tag in results],
+                "rounds": [{"trials": x.trials, "bests": x.bests, "boxes": x.boxes, "done": x.verdict.done,
+                            "spread": x.verdict.spread, "reason": x.verdict.reason} for x in rounds],
+                "done": last.verdict.done, "spread": last.verdict.spread, "reason": last.verdict.reason,
+                "boxes": last.boxes, "session_wall_s": round(time.time() - t0, 1)}
+
+    rounds: list[Any] = []
+
+    def on_round(x: Any) -> None:
+        rounds.append(x)
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            (out_dir / f"{protocol}_{kind}_restarts.json").write_text(
+                json.dumps(state(rounds), indent=1, default=str) + "\n")
+        print(f"[{protocol}/{kind}] round at {x.trials} trials: bests {x.bests}; {x.verdict.reason}",
+              file=sys.stderr, flush=True)
+
+    rs.converge(run, plan, default_boxes(), log_scale, hard, round_trials, max_trials, on_round=on_round)
+    out = state(rounds)
+    best_tag = min(results, key=lambda t: results[t]["objective"])
+    out["best_restart"] = best_tag
+    out["best_summary"] = results[best_tag]
+    return out
+
+
+def _write_trials(log: SearchLog, path: Path) -> None:
+    """A search's trials as CSV (one row per study's trial)."""
+    cols: list[str] = []
+    for r in log.rows:
+        cols += [c for c in r if c not in cols]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        w.writerows(log.rows)
 
 
 def importances(studies: Mapping[str, Any]) -> dict[str, dict[str, float]]:
@@ -779,7 +938,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-csv", action="store_true",
                     help="a storage file that does not exist is first rebuilt from OUT's trial CSV and JSON "
                          "(the shipped docs/table5 searches continue on any machine)")
+    ap.add_argument("--jobs", type=int, default=2, help="runs at once per testbed call (default 2)")
+    ap.add_argument("--restarts", type=int, default=0,
+                    help="converge by evidence: this many independent restarts (at least 3; samplers in turn), "
+                         "each its own storage under --storage, in rounds of --round-trials until the bests agree "
+                         "within 10 %% and none is at a box edge, or --max-trials each")
+    ap.add_argument("--samplers", default="tpe,cmaes", help="the restarts' samplers in turn (default tpe,cmaes)")
+    ap.add_argument("--round-trials", type=int, default=50)
+    ap.add_argument("--pruner", choices=["halving", "hyperband", "none"], default="halving",
+                    help="multi-fidelity over the fit groups for --restarts (default halving)")
+    ap.add_argument("--judge", action="store_true",
+                    help="with --restarts: run the best restart's held-out groups (race: comparisons) to the end")
     a = ap.parse_args(argv)
+    global JOBS
+    JOBS = a.jobs
+    if a.restarts:
+        if a.storage is None:
+            ap.error("--restarts needs --storage (each restart's own resumable storage)")
+        for protocol in a.protocol:
+            for kind in a.search:
+                r = converge_search(protocol, kind, a.restarts, tuple(a.samplers.split(",")), a.seed, a.storage,
+                                    a.round_trials, a.max_trials, a.cap, a.pruner, a.out)
+                if a.judge:
+                    best = r["best_summary"]
+                    key = "compare" if kind == "race" else "held_out"
+                    r[key] = race_compare(best) if kind == "race" else held_out(best)
+                (a.out / f"{protocol}_{kind}_restarts.json").write_text(json.dumps(r, indent=1, default=str) + "\n")
+                print(json.dumps({k: r[k] for k in ("protocol", "search", "done", "spread", "reason")}))
+        a.protocol = []
     for protocol in a.protocol:
         for kind in a.search:
             url = None
