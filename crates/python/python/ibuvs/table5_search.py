@@ -611,6 +611,116 @@ def converge_search(protocol: str, kind: str, n_restarts: int = 3, samplers: tup
     return out
 
 
+def measure_budget(protocol: str, kind: str, n: int, seed: int, cap: float) -> dict[str, Any]:
+    """CPU and wall seconds per trial of one search at full fidelity (no pruning): ``n`` trials
+    drawn at random from the whole space (Optuna's RandomSampler, ``seed``), in memory. The
+    first is the shipped configuration; the trials are what a search's start-up draws."""
+    r = search(protocol, kind, seed, 0, n, cap, None, sampler="random", tag="budget", pruner="none",
+               stop_rule=False)
+    rows = [x for x in r["log"].rows if x["study"] == next(iter(r["best"]))]
+    cpu = sorted(float(x["cpu_s"]) for x in rows)
+    wall = sorted(float(x["wall_s"]) for x in rows)
+    import os
+    import platform
+
+    return {"protocol": protocol, "search": kind, "trials": n, "seed": seed, "cap": cap, "jobs": JOBS,
+            "binary": " ".join(_testbed()), "machine": f"{platform.machine()} {platform.system()}, "
+            f"{len(os.sched_getaffinity(0))} cores", "cpu_s": cpu, "wall_s": wall,
+            "cpu_s_mean": sum(cpu) / len(cpu), "cpu_s_median": cpu[len(cpu) // 2],
+            "wall_s_mean": sum(wall) / len(wall)}
+
+
+#: The plan's assumption of trials per restart to convergence, bracketing the earlier searches'
+#: stop points (100-121 shared, 428-1,406 per scheme, 110-7,148 race).
+PLAN_TRIALS = (300, 1000, 3000)
+
+
+def budget_plan(b: Mapping[str, Any], restarts: int = 3) -> list[str]:
+    """The Markdown budget plan from a :func:`measure_budget` result: CPU hours for trials ×
+    restarts × protocols × searches at the measured CPU seconds per trial."""
+    c = b["cpu_s_mean"]
+    lines = [f"Measured: {b['trials']} trials of the {b['protocol']} {b['search']} search at full fidelity "
+             f"(random draws from the whole space, seed {b['seed']}, cap {b['cap']}), `{b['binary']}` with "
+             f"`--jobs {b['jobs']}` on {b['machine']}: CPU {c:.2f} s per trial (mean; median "
+             f"{b['cpu_s_median']:.2f} s, range {b['cpu_s'][0]:.2f}-{b['cpu_s'][-1]:.2f} s), wall "
+             f"{b['wall_s_mean']:.2f} s per trial on the shared machine.", "",
+             f"The plan takes that figure for every search of every protocol (per-scheme trials run the same "
+             f"12 runs; the race's one group runs 3, and the 1 kHz and split protocols cost more per simulated "
+             f"second: an estimate, not a measurement), {restarts} restarts, and trials per restart to "
+             "convergence bracketed by the earlier searches' stop points. Multi-fidelity (pruning) lowers "
+             "each figure by what the pruned trials did not run (measured per search below).", "",
+             "| trials per restart | one search (CPU h) | one protocol: shared + per scheme + race (CPU h) | "
+             "three protocols (CPU h) | three protocols on 2 cores (wall h, ideal) |", "|---|---|---|---|---|"]
+    for t in PLAN_TRIALS:
+        one = t * restarts * c / 3600
+        lines.append(f"| {t} | {one:.1f} | {3 * one:.1f} | {9 * one:.1f} | {9 * one / 2:.1f} |")
+    return lines
+
+
+def convergence_report(out_dir: Path) -> list[str]:
+    """The Markdown of the converging searches in ``out_dir`` (``*_restarts.json``) and the
+    budget plan (``*_budget.json``): each restart's best beside the others, the verdict, each
+    search's wall and CPU time and what pruning saved."""
+    lines = ["## Budget plan", ""]
+    budgets = sorted(out_dir.glob("*_budget.json"))
+    if not budgets:
+        lines.append("No budget measured yet (`python -m ibuvs.table5_search --measure N`).")
+    for f in budgets:
+        lines += budget_plan(json.loads(f.read_text()))
+    lines += ["", "## Convergence by evidence", "",
+              "Each search runs as independent restarts (samplers in turn, seeds seed + 1000·i, each its own "
+              "storage), in rounds, until the restarts' bests agree within 10 % ((max − min) / min) and no best "
+              "lies within 5 % of a box edge on its own scale; a best at an edge widens that box. Pruned trials "
+              "stopped after fewer than the four fit groups (Optuna's pruner over the groups, cheapest first).", "",
+              "| protocol | search | restart | sampler | seed | trials | pruned | best objective | wall (s) | "
+              "CPU (s) | CPU per trial (s) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    found = sorted(out_dir.glob("*_restarts.json"))
+    verdicts = []
+    for f in found:
+        r = json.loads(f.read_text())
+        for x in r["restarts"]:
+            per = x["search_cpu_s"] / x["trials"] if x["trials"] else math.nan
+            lines.append(f"| {r['protocol']} | {r['search']} | {x['tag']} | {x['sampler']} | {x['seed']} | "
+                         f"{x['trials']} | {x['pruned']} | {_fmt(x['objective'], 4)} | {x['search_wall_s']} | "
+                         f"{x['search_cpu_s']} | {_fmt(per)} |")
+        bests = r["rounds"][-1]["bests"] if r["rounds"] else {}
+        widened = [p for p, b in r["boxes"].items() if r["rounds"] and tuple(b) != tuple(r["rounds"][0]["boxes"][p])]
+        verdicts.append(f"- {r['protocol']} {r['search']}: restarts agree: {'yes' if r['done'] else 'no'} "
+                        f"({r['reason']}); bests {', '.join(f'{t} {_fmt(v, 4)}' for t, v in bests.items())}; "
+                        f"spread {_fmt(100 * r['spread'], 3)} %; boxes widened: {', '.join(widened) or 'none'}; "
+                        f"{len(r['rounds'])} rounds of {r['round_trials']} trials, pruner {r['pruner']}.")
+        if "held_out" in r:
+            h = r["held_out"]
+            w = h["within_25_of_7"]
+            verdicts.append(f"  - best restart {r.get('best_restart')} on all seven groups, every run to its "
+                            f"{h['duration_s']} s: worst fit cell {_fmt(h['worst_fit'])}, worst held-out "
+                            f"{_fmt(h['worst_held_out'])}, within 25 % A/AAG/F {w['IBUVS-A']}/{w['IBUVS-AAG']}/"
+                            f"{w['IBUVS-F']}, feasible to the end {h['feasible']} (peak speed / limit "
+                            f"{_fmt(h['peak_speed_ratio'])}, period-2 max {_fmt(h['period2_max_nm'])} N·m, runs "
+                            f"not staying below the threshold {h['not_staying_below']}, stopped {h['stopped_runs']}).")
+    if not found:
+        lines.append("| — | — | — | — | — | — | — | — | — | — | — |")
+    lines += ["", *verdicts]
+    return lines
+
+
+REPORT_BEGIN = "<!-- table5_search --report: begin -->"
+REPORT_END = "<!-- table5_search --report: end -->"
+
+
+def write_results_section(page: Path, out_dir: Path) -> None:
+    """Rewrites the block between :data:`REPORT_BEGIN` and :data:`REPORT_END` of ``page`` (the
+    results page) with :func:`convergence_report` of ``out_dir``; appends the block if absent."""
+    text = page.read_text()
+    block = "\n".join([REPORT_BEGIN, "", provenance(), "", *convergence_report(out_dir), "", REPORT_END])
+    if REPORT_BEGIN in text and REPORT_END in text:
+        a, b = text.index(REPORT_BEGIN), text.index(REPORT_END) + len(REPORT_END)
+        text = text[:a] + block + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    page.write_text(text)
+
+
 def _write_trials(log: SearchLog, path: Path) -> None:
     """A search's trials as CSV (one row per study's trial)."""
     cols: list[str] = []
@@ -947,11 +1057,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--round-trials", type=int, default=50)
     ap.add_argument("--pruner", choices=["halving", "hyperband", "none"], default="halving",
                     help="multi-fidelity over the fit groups for --restarts (default halving)")
+    ap.add_argument("--measure", type=int, default=0, metavar="N",
+                    help="measure CPU seconds per trial over N full-fidelity trials of each --protocol/--search "
+                         "(OUT/PROTOCOL_SEARCH_budget.json)")
+    ap.add_argument("--results-page", type=Path, default=Path(repo_root()) / "docs" / "results" / "table5-search.md",
+                    help="--report also writes the budget plan and the converging searches into this page")
     ap.add_argument("--judge", action="store_true",
                     help="with --restarts: run the best restart's held-out groups (race: comparisons) to the end")
     a = ap.parse_args(argv)
     global JOBS
     JOBS = a.jobs
+    if a.measure:
+        for protocol in a.protocol:
+            for kind in a.search:
+                b = measure_budget(protocol, kind, a.measure, a.seed, a.cap)
+                a.out.mkdir(parents=True, exist_ok=True)
+                (a.out / f"{protocol}_{kind}_budget.json").write_text(json.dumps(b, indent=1) + "\n")
+                print(json.dumps({k: b[k] for k in ("protocol", "search", "trials", "cpu_s_mean", "wall_s_mean")}))
+        a.protocol = []
     if a.restarts:
         if a.storage is None:
             ap.error("--restarts needs --storage (each restart's own resumable storage)")
@@ -984,6 +1107,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({k: r[k] for k in ("protocol", "search", "trials", "objective", "stop", "wall_s")}))
     if a.rerun_best:
         for f in sorted(a.out.glob("*.json")):
+            if f.name.endswith(("_restarts.json", "_budget.json")):
+                continue
             r = json.loads(f.read_text())
             if "search" in r:
                 keys = list(_study_names(r["protocol"], r["search"]))
@@ -996,6 +1121,8 @@ def main(argv: list[str] | None = None) -> int:
             f.write_text(json.dumps(r, indent=1, default=str) + "\n")
     if a.report:
         print(report(a.out))
+        if a.results_page.exists():
+            write_results_section(a.results_page, a.out)
     return 0
 
 
