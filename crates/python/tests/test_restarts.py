@@ -104,3 +104,8 @@ def test_a_widened_generation_holds_the_whole_history_in_the_wider_box(tmp_path)
     assert g2 == 1 and [t.value for t in wide.trials] == [t.value for t in st.trials]
     assert all(t.distributions["x"].low == 0.1 for t in wide.trials)
     assert rs.open_generation(url, "s", {"x": (0.1, 10.0)}, None)[1] == 1
+    # Resumed from the first (narrower) box, the widened generation goes on: a box never narrows.
+    back, g3 = rs.open_generation(url, "s", {"x": (1.0, 10.0)}, None)
+    assert g3 == 1 and back.user_attrs["boxes"] == {"x": [0.1, 10.0]}
+    assert rs.stored_boxes(url, "s") == {"x": (0.1, 10.0)} and rs.stored_boxes(url, "t") is None
+    assert rs.union({"x": (1.0, 10.0)}, {"x": (0.1, 5.0), "y": (0.0, 1.0)}) == {"x": (0.1, 10.0), "y": (0.0, 1.0)}

@@ -169,6 +169,31 @@ def verdict(bests: Mapping[str, float], params: Mapping[str, Mapping[str, Any]],
     return Verdict(True, s, list(bests.values()), hits, f"bests agree within {s:.1%} (≤ {tol:.0%}); no best at an edge")
 
 
+def stored_boxes(storage: str | None, name: str) -> dict[str, tuple[float, float]] | None:
+    """The boxes the latest generation of restart ``name`` in ``storage`` searches (None: no
+    study yet)."""
+    import optuna
+
+    if storage is None:
+        return None
+    names = set(optuna.get_all_study_names(storage))
+    g = 0
+    if f"{name}.g0" not in names:
+        return None
+    while f"{name}.g{g + 1}" in names:
+        g += 1
+    have = optuna.load_study(study_name=f"{name}.g{g}", storage=storage).user_attrs.get("boxes") or {}
+    return {p: (float(b[0]), float(b[1])) for p, b in have.items()}
+
+
+def union(a: Mapping[str, tuple[float, float]], b: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """The smallest boxes holding both ``a`` and ``b``, parameter by parameter."""
+    out = dict(a)
+    for p, (lo, hi) in b.items():
+        out[p] = (min(lo, out[p][0]), max(hi, out[p][1])) if p in out else (lo, hi)
+    return out
+
+
 def _rewritten(t: Any, boxes: Mapping[str, tuple[float, float]]) -> Any:
     """Trial ``t`` with each float parameter's distribution set to its box in ``boxes`` (the
     value lies inside: a widened box contains the old one)."""
@@ -208,7 +233,9 @@ def open_generation(storage: str | None, name: str, boxes: Mapping[str, tuple[fl
     if have is None:
         st.set_user_attr("boxes", want)
         return st, g
-    if have == want:
+    if have == want or all(p in have and have[p][0] <= lo and hi <= have[p][1] for p, (lo, hi) in want.items()):
+        # The same boxes, or narrower ones (a search resumed from its first boxes after a
+        # widening): a box is never narrowed, the latest generation goes on.
         return st, g
     old = [t for t in st.get_trials(deepcopy=False)
            if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)]

@@ -603,7 +603,16 @@ def converge_search(protocol: str, kind: str, n_restarts: int = 3, samplers: tup
         print(f"[{protocol}/{kind}] round at {x.trials} trials: bests {x.bests}; {x.verdict.reason}",
               file=sys.stderr, flush=True)
 
-    rs.converge(run, plan, default_boxes(), log_scale, hard, round_trials, max_trials, on_round=on_round)
+    # A resumed search starts from the widest boxes its restarts already search (a box is never
+    # narrowed by a resume).
+    boxes = default_boxes()
+    if storage_dir is not None:
+        for r in plan:
+            url = f"sqlite:///{(storage_dir / f'{protocol}_{kind}_{r.tag}.db').resolve()}"
+            if (storage_dir / f"{protocol}_{kind}_{r.tag}.db").exists():
+                for name in _study_names(protocol, kind, r.tag).values():
+                    boxes = rs.union(boxes, rs.stored_boxes(url, name) or {})
+    rs.converge(run, plan, boxes, log_scale, hard, round_trials, max_trials, on_round=on_round)
     out = state(rounds)
     best_tag = min(results, key=lambda t: results[t]["objective"])
     out["best_restart"] = best_tag
