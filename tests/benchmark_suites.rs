@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 
 use testbed::benchmark::{Contender, Failure, Lock, Suite, score_task};
 
-const SUITES: [&str; 3] = ["smoke", "standard", "hard"];
+const SUITES: [&str; 4] = ["smoke", "standard", "hard", "tune"];
 
 fn root() -> std::path::PathBuf {
     testbed::repo_root()
@@ -43,6 +43,30 @@ fn shipped_suites_draw_the_same_tasks_and_match_their_locks() {
         unique.sort();
         unique.dedup();
         assert_eq!(unique.len(), a.len(), "{name}: two tasks are the same");
+    }
+}
+
+/// The tuning suite shares no task with the suites contenders are scored on: no fingerprint of
+/// `tune`'s lock is one of `standard`'s or `hard`'s, and its seed is none of theirs (so its task
+/// streams are its own), with the drawn tasks checked against the locks above.
+#[test]
+fn the_tuning_suite_shares_no_task_with_standard_or_hard() {
+    let lock = |name: &str| {
+        let suite = Suite::load(name, &root()).unwrap();
+        let lock = Lock::read(&suite).unwrap().unwrap();
+        (suite, lock)
+    };
+    let (tune, tune_lock) = lock("tune");
+    assert_eq!(tune_lock.task_sha256.len(), tune.file.suite.tasks);
+    for scored in ["standard", "hard"] {
+        let (suite, scored_lock) = lock(scored);
+        assert_ne!(tune.file.suite.seed, suite.file.suite.seed, "tune and {scored} share a seed");
+        let shared: Vec<&String> = tune_lock
+            .task_sha256
+            .iter()
+            .filter(|d| scored_lock.task_sha256.contains(d))
+            .collect();
+        assert!(shared.is_empty(), "tune shares {} task(s) with {scored}: {shared:?}", shared.len());
     }
 }
 
