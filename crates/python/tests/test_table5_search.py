@@ -320,3 +320,18 @@ def test_a_converging_search_runs_independent_restarts_with_pruning_and_resumes(
     again = ts.converge_search("hold", "shared", 3, ("tpe", "cmaes"), 20, db, round_trials=24, max_trials=24,
                                pruner="halving", out_dir=out)
     assert len(calls) == n and again["rounds"][-1]["bests"] == r["rounds"][-1]["bests"]
+    # The best restart judged to the end from the file its last round left.
+    full: list[dict] = []
+    monkeypatch.setattr(ts, "run_study", _fake_full_runs(full))
+    judged = ts.judge_restarts(out / "hold_shared_restarts.json")
+    best = min(r["restarts"], key=lambda x: x["objective"])
+    assert judged["best_restart"] == best["tag"]
+    assert full == [{"cap": None, "stop_at_convergence": False, "duration": ts.study_duration("table5")}]
+    assert judged["held_out"]["full_duration"] and "held_out" in json.loads((out / "hold_shared_restarts.json").read_text())
+    page = tmp_path / "page.md"
+    page.write_text("# Page\n\ntext\n")
+    ts.write_results_section(page, out)
+    ts.write_results_section(page, out)  # rewritten in place, not appended twice
+    text = page.read_text()
+    assert text.count(ts.REPORT_BEGIN) == 1 and "| hold | shared | r1_cmaes | cmaes |" in text
+    assert "restarts agree: " in text and "every run to its 49.5 s" in text

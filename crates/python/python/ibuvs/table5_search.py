@@ -698,6 +698,12 @@ def convergence_report(out_dir: Path) -> list[str]:
                         f"({r['reason']}); bests {', '.join(f'{t} {_fmt(v, 4)}' for t, v in bests.items())}; "
                         f"spread {_fmt(100 * r['spread'], 3)} %; boxes widened: {', '.join(widened) or 'none'}; "
                         f"{len(r['rounds'])} rounds of {r['round_trials']} trials, pruner {r['pruner']}.")
+        best_params = (r.get("best_summary") or {}).get("best", {})
+        disc = sorted({str(b["params"].get("discretization")) for k, b in best_params.items()
+                       if "discretization" in b.get("params", {})})
+        if disc:
+            verdicts.append(f"  - IBUVS-F's fractional terms in the best restart: {', '.join(disc)} "
+                            "(the paper's literal law is explicit)")
         if "held_out" in r:
             h = r["held_out"]
             w = h["within_25_of_7"]
@@ -710,6 +716,24 @@ def convergence_report(out_dir: Path) -> list[str]:
     if not found:
         lines.append("| — | — | — | — | — | — | — | — | — | — | — |")
     lines += ["", *verdicts]
+    # The consistency check every protocol's tables must pass: each scheme's own gains fit at
+    # least as well as one shared set (the per-scheme space holds every shared candidate).
+    checks = []
+    for proto in PROTOCOLS:
+        obj = {}
+        for kind in ("shared", "per_scheme"):
+            f = out_dir / f"{proto}_{kind}_restarts.json"
+            if f.exists():
+                r = json.loads(f.read_text())
+                obj[kind] = min(x["objective"] for x in r["restarts"]) if r["restarts"] else None
+        if obj.get("shared") is not None and obj.get("per_scheme") is not None:
+            ok = obj["per_scheme"] <= obj["shared"]
+            checks.append(f"- {proto}: per-scheme best {_fmt(obj['per_scheme'], 4)} "
+                          f"{'≤' if ok else '>'} shared best {_fmt(obj['shared'], 4)}: "
+                          f"{'consistent' if ok else 'INCONSISTENT (the per-scheme search is not converged)'}")
+        else:
+            checks.append(f"- {proto}: not checked (searched: {', '.join(obj) or 'none'})")
+    lines += ["", "Consistency (per-scheme fit at least as good as the shared fit):", *checks]
     return lines
 
 
@@ -728,6 +752,25 @@ def write_results_section(page: Path, out_dir: Path) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     page.write_text(text)
+
+
+def judge_restarts(path: Path) -> dict[str, Any]:
+    """Judges a converging search's best restart to the end (from its ``_restarts.json``, as
+    written after its last round): the restart with the lowest best objective, its chosen trial
+    (:func:`chosen`) on all seven groups (:func:`held_out`) or, for the race, the comparisons
+    (:func:`race_compare`); both run every cell to the study's full duration. Writes the result
+    back into the file and returns it."""
+    r = json.loads(path.read_text())
+    best = min(r["restarts"], key=lambda x: x["objective"])
+    summary = {"protocol": r["protocol"], "search": r["search"], "study": r["study"],
+               "best": best["best"], "best_feasible": best["best_feasible"]}
+    r["best_restart"], r["best_summary"] = best["tag"], summary
+    if r["search"] == "race":
+        r["compare"] = race_compare(summary)
+    else:
+        r["held_out"] = held_out(summary)
+    path.write_text(json.dumps(r, indent=1, default=str) + "\n")
+    return r
 
 
 def _write_trials(log: SearchLog, path: Path) -> None:
@@ -1072,7 +1115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--results-page", type=Path, default=Path(repo_root()) / "docs" / "results" / "table5-search.md",
                     help="--report also writes the budget plan and the converging searches into this page")
     ap.add_argument("--judge", action="store_true",
-                    help="with --restarts: run the best restart's held-out groups (race: comparisons) to the end")
+                    help="run the best restart's held-out groups (race: comparisons) to the end, after --restarts "
+                         "or alone on OUT/PROTOCOL_SEARCH_restarts.json as its last round left it")
     a = ap.parse_args(argv)
     global JOBS
     JOBS = a.jobs
@@ -1091,12 +1135,17 @@ def main(argv: list[str] | None = None) -> int:
             for kind in a.search:
                 r = converge_search(protocol, kind, a.restarts, tuple(a.samplers.split(",")), a.seed, a.storage,
                                     a.round_trials, a.max_trials, a.cap, a.pruner, a.out)
+                path = a.out / f"{protocol}_{kind}_restarts.json"
+                path.write_text(json.dumps(r, indent=1, default=str) + "\n")
                 if a.judge:
-                    best = r["best_summary"]
-                    key = "compare" if kind == "race" else "held_out"
-                    r[key] = race_compare(best) if kind == "race" else held_out(best)
-                (a.out / f"{protocol}_{kind}_restarts.json").write_text(json.dumps(r, indent=1, default=str) + "\n")
+                    r = judge_restarts(path)
                 print(json.dumps({k: r[k] for k in ("protocol", "search", "done", "spread", "reason")}))
+        a.protocol = []
+    elif a.judge:
+        for protocol in a.protocol:
+            for kind in a.search:
+                r = judge_restarts(a.out / f"{protocol}_{kind}_restarts.json")
+                print(json.dumps({k: r[k] for k in ("protocol", "search", "best_restart", "done")}))
         a.protocol = []
     for protocol in a.protocol:
         for kind in a.search:
