@@ -60,13 +60,20 @@ fn the_tuning_suite_shares_no_task_with_standard_or_hard() {
     assert_eq!(tune_lock.task_sha256.len(), tune.file.suite.tasks);
     for scored in ["standard", "hard"] {
         let (suite, scored_lock) = lock(scored);
-        assert_ne!(tune.file.suite.seed, suite.file.suite.seed, "tune and {scored} share a seed");
+        assert_ne!(
+            tune.file.suite.seed, suite.file.suite.seed,
+            "tune and {scored} share a seed"
+        );
         let shared: Vec<&String> = tune_lock
             .task_sha256
             .iter()
             .filter(|d| scored_lock.task_sha256.contains(d))
             .collect();
-        assert!(shared.is_empty(), "tune shares {} task(s) with {scored}: {shared:?}", shared.len());
+        assert!(
+            shared.is_empty(),
+            "tune shares {} task(s) with {scored}: {shared:?}",
+            shared.len()
+        );
     }
 }
 
@@ -289,4 +296,51 @@ fn a_tasks_fingerprint_covers_the_task_not_the_base_scenarios_controller() {
     let mut other_start = task;
     other_start.scenario.scenario.robot.initial_q[0] += 1e-6;
     assert_ne!(digest(&other_start), base);
+}
+
+/// The leaderboard's paired tests, on the shipped leaderboard runs (docs/benchmark): one row per
+/// pair of contenders on each suite, the higher success rate first, and the discordant counts
+/// equal to those counted here from the per-run CSVs, task by task.
+#[test]
+fn the_paired_tests_count_each_pairs_discordant_tasks() {
+    use testbed::benchmark::{SuiteReport, mcnemar_exact, paired_tests_markdown};
+    let dir = root().join("docs").join("benchmark");
+    let mut reports: Vec<SuiteReport> = Vec::new();
+    for suite in ["standard", "hard"] {
+        for c in ["ibuvs_a", "ibuvs_f"] {
+            let text = std::fs::read_to_string(dir.join(format!("{suite}_{c}.json"))).unwrap();
+            reports.push(serde_json::from_str(&text).unwrap());
+        }
+    }
+    let table = paired_tests_markdown(&dir, &reports);
+    let rows: Vec<&str> = table.lines().skip(2).collect();
+    assert_eq!(rows.len(), 2, "{table}");
+    let success = |suite: &str, c: &str| -> Vec<bool> {
+        std::fs::read_to_string(dir.join(format!("{suite}_{c}.csv")))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(4).unwrap() == "true")
+            .collect()
+    };
+    for (row, suite) in rows.iter().zip(["standard", "hard"]) {
+        let (a, f) = (success(suite, "ibuvs_a"), success(suite, "ibuvs_f"));
+        let rate = |v: &[bool]| v.iter().filter(|x| **x).count();
+        let (hi, lo) = if rate(&f) >= rate(&a) {
+            (&f, &a)
+        } else {
+            (&a, &f)
+        };
+        let only_hi = hi.iter().zip(lo).filter(|(h, l)| **h && !**l).count();
+        let only_lo = hi.iter().zip(lo).filter(|(h, l)| !**h && **l).count();
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        assert_eq!(cells[4], a.len().to_string(), "{row}");
+        assert_eq!(cells[5], only_hi.to_string(), "{row}");
+        assert_eq!(cells[6], only_lo.to_string(), "{row}");
+        let p: f64 = cells[7].parse().unwrap();
+        assert!(
+            (p - mcnemar_exact(only_hi, only_lo)).abs() <= 1e-3 * p.max(1e-300),
+            "{row}"
+        );
+    }
 }

@@ -11,7 +11,7 @@ use anyhow::{Context, Result, bail};
 
 use super::{
     Contender, Lock, Scored, Suite, SuiteReport, SuiteRunOptions, csv, html, leaderboard_markdown,
-    run_suite,
+    paired_tests_markdown, run_suite,
 };
 
 /// `testbed benchmark`'s flags.
@@ -299,9 +299,13 @@ fn finish(
     command: &str,
 ) -> Result<i32> {
     let board = leaderboard_markdown(reports);
+    let paired = paired_tests_markdown(&args.out, reports);
     write(
         &args.out.join("leaderboard.md"),
-        &format!("{}\n\n{board}", provenance(command)),
+        &format!(
+            "{}\n\n{board}\nPaired tests: McNemar's exact test for each pair of contenders ranked by success rate on a suite, task by task.\n\n{paired}",
+            provenance(command)
+        ),
     )?;
     let charts = super::report::charts(reports);
     write(

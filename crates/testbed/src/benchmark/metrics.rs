@@ -130,6 +130,23 @@ pub fn wilson(successes: usize, n: usize) -> (f64, f64, f64) {
     (p, (centre - half).max(0.0), (centre + half).min(1.0))
 }
 
+/// McNemar's exact test of two contenders on the same tasks: `b` tasks only the first
+/// solved, `c` only the second; the two-sided p-value of the binomial test of b against
+/// Binomial(b + c, ½) (1 when no task tells them apart).
+pub fn mcnemar_exact(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    // ln C(n, k) − n ln 2, summed over k ≤ min(b, c), in log space (n is at most a suite's tasks).
+    let ln_fact = |m: usize| (1..=m).map(|i| (i as f64).ln()).sum::<f64>();
+    let ln_n = ln_fact(n);
+    let tail: f64 = (0..=b.min(c))
+        .map(|k| (ln_n - ln_fact(k) - ln_fact(n - k) - n as f64 * std::f64::consts::LN_2).exp())
+        .sum();
+    (2.0 * tail).min(1.0)
+}
+
 /// The median of `values` (NaN-free), `None` when empty.
 pub fn median(values: &[f64]) -> Option<f64> {
     if values.is_empty() {
@@ -274,6 +291,22 @@ impl GroupStats {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// McNemar's exact test against hand-computed binomial tails.
+    #[test]
+    fn mcnemar_exact_matches_the_binomial_tail() {
+        assert_eq!(mcnemar_exact(0, 0), 1.0);
+        // b = 0, c = 5: 2 · 0.5^5 = 0.0625.
+        assert!((mcnemar_exact(0, 5) - 0.0625).abs() < 1e-12);
+        assert_eq!(mcnemar_exact(0, 5), mcnemar_exact(5, 0));
+        // b = 2, c = 8: 2 · (1 + 10 + 45) / 1024 = 0.109375.
+        assert!((mcnemar_exact(2, 8) - 0.109_375).abs() < 1e-12);
+        assert_eq!(mcnemar_exact(5, 5), 1.0);
+        // 0 against 20: p ≈ 1.9e-6; large counts stay finite.
+        assert!((mcnemar_exact(0, 20) - 2.0 * 0.5f64.powi(20)).abs() < 1e-15);
+        let p = mcnemar_exact(200, 260);
+        assert!(p > 0.0 && p < 0.01, "{p}");
+    }
 
     #[test]
     fn wilson_matches_the_closed_form() {

@@ -20,11 +20,12 @@ pub use contender::{Contender, ContenderFile};
 pub use draw::{Factors, Task};
 pub use lock::{Lock, task_digest};
 pub use metrics::{
-    BOOTSTRAP_RESAMPLES, Failure, GroupStats, TaskMetrics, bootstrap_median, median, wilson,
+    BOOTSTRAP_RESAMPLES, Failure, GroupStats, TaskMetrics, bootstrap_median, mcnemar_exact, median,
+    wilson,
 };
 pub use report::{
     Breakdown, CSV_HEADER, Chart, FactorGroup, SuiteReport, charts, csv, csv_row, html,
-    leaderboard_markdown, rate_chart,
+    leaderboard_markdown, paired_tests_markdown, rate_chart,
 };
 pub use runner::{Scored, SuiteRunOptions, run_suite, score, score_task, setup_failure};
 pub use suite::Suite;

@@ -293,6 +293,99 @@ pub fn leaderboard_markdown(reports: &[SuiteReport]) -> String {
     s
 }
 
+/// Each contender's success per task (task index → success) on `suite`, from the per-run CSVs
+/// in `dir` (`SUITE_*.csv`, [`csv`]'s rows: their `suite`, `task`, `controller` and `success`
+/// columns), by contender name.
+fn successes_by_task(
+    dir: &std::path::Path,
+    suite: &str,
+) -> std::collections::BTreeMap<String, std::collections::BTreeMap<usize, bool>> {
+    let mut out: std::collections::BTreeMap<String, std::collections::BTreeMap<usize, bool>> =
+        Default::default();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out;
+    };
+    let mut files: Vec<_> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "csv")
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(&format!("{suite}_")))
+        })
+        .collect();
+    files.sort();
+    for f in files {
+        let Ok(text) = std::fs::read_to_string(&f) else {
+            continue;
+        };
+        let mut lines = text.lines();
+        let Some(header) = lines.next() else { continue };
+        let cols: Vec<&str> = header.split(',').collect();
+        let col = |name: &str| cols.iter().position(|c| *c == name);
+        let (Some(cs), Some(ct), Some(cc), Some(cok)) =
+            (col("suite"), col("task"), col("controller"), col("success"))
+        else {
+            continue;
+        };
+        for line in lines {
+            // The leading columns hold no commas (names, numbers, booleans).
+            let v: Vec<&str> = line.splitn(cols.len(), ',').collect();
+            if v.len() <= cok.max(cc).max(ct).max(cs) || v[cs] != suite {
+                continue;
+            }
+            if let Ok(task) = v[ct].parse::<usize>() {
+                out.entry(v[cc].to_owned())
+                    .or_default()
+                    .insert(task, v[cok] == "true");
+            }
+        }
+    }
+    out
+}
+
+/// McNemar's exact test for each pair of contenders the leaderboard ranks on each suite, paired
+/// task by task from the per-run CSVs in `dir`: the tasks only the higher-ranked one solved,
+/// only the lower-ranked one, and the two-sided p-value ([`super::metrics::mcnemar_exact`]). The
+/// pairs are ranked by success rate, as the leaderboard's text ranks them.
+pub fn paired_tests_markdown(dir: &std::path::Path, reports: &[SuiteReport]) -> String {
+    let mut s = String::from(
+        "| Suite | Higher success | Lower success | Paired tasks | Only the higher solved | Only the lower solved | McNemar exact p | Different at 5 % |\n|---|---|---|---:|---:|---:|---:|---|\n",
+    );
+    let mut suites: Vec<&str> = reports.iter().map(|r| r.suite.as_str()).collect();
+    suites.dedup();
+    for suite in suites {
+        let by = successes_by_task(dir, suite);
+        let mut ranked: Vec<&SuiteReport> = reports.iter().filter(|r| r.suite == suite).collect();
+        ranked.sort_by(|a, b| b.overall.success_rate.total_cmp(&a.overall.success_rate));
+        for (i, hi) in ranked.iter().enumerate() {
+            for lo in &ranked[i + 1..] {
+                let (Some(a), Some(b)) = (by.get(&hi.controller), by.get(&lo.controller)) else {
+                    continue;
+                };
+                let (mut only_a, mut only_b, mut n) = (0, 0, 0);
+                for (task, ok_a) in a {
+                    if let Some(ok_b) = b.get(task) {
+                        n += 1;
+                        only_a += usize::from(*ok_a && !ok_b);
+                        only_b += usize::from(!ok_a && *ok_b);
+                    }
+                }
+                let p = super::metrics::mcnemar_exact(only_a, only_b);
+                let _ = writeln!(
+                    s,
+                    "| {suite} v{} | {} | {} | {n} | {only_a} | {only_b} | {p:.3e} | {} |",
+                    hi.version,
+                    hi.controller,
+                    lo.controller,
+                    if p < 0.05 { "yes" } else { "no" }
+                );
+            }
+        }
+    }
+    s
+}
+
 /// An SVG chart of success rate (with its Wilson interval as a bar) against the groups of
 /// `factor`, one series per report.
 pub fn rate_chart(reports: &[&SuiteReport], factor: &str, title: &str) -> String {
