@@ -198,7 +198,7 @@ def test_a_storage_rebuilt_from_the_trial_csv_resumes_as_the_original(tmp_path, 
     cont2 = ts.search("hold", "race", 20, min_trials=100, max_trials=28, cap=2.0, storage=rebuilt)
 
     def strip(rows):
-        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+        return [{k: v for k, v in r.items() if k not in ("wall_s", "cpu_s", "search_process_cpu_s")} for r in rows]
 
     assert len(calls) == 32 and strip(cont2["log"].rows) == strip(cont["log"].rows)
     assert cont2["search_wall_s"] > again["search_wall_s"]

@@ -430,9 +430,10 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
     (``halving``, ``hyperband``, ``none``; fits only) runs a trial's fit groups one at a time,
     cheapest first, reports the worst cell so far after each and stops the trial when every
     study's pruner says so (the studies stay in lockstep): the trial is PRUNED with that lower
-    bound as its value. Each trial's wall and CPU time (the testbed's, children of this
-    process) are kept; the search's sums over every session are ``search_wall_s`` and
-    ``search_cpu_s``."""
+    bound as its value. Each trial's wall and CPU time are kept (``cpu_s`` the testbed's runs,
+    children of this process; ``search_process_cpu_s`` this process's: the sampler, the
+    storage); the search's sums over every session are ``search_wall_s`` and ``search_cpu_s``
+    (both CPU figures)."""
     import optuna
     from optuna.trial import TrialState
 
@@ -456,6 +457,7 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
     for n in range(resumed, max_trials):
         if stop_rule and log.converged(min_trials):
             break
+        p0 = time.process_time()
         trials = {k: s.ask() for k, s in studies.items()}
         drawn = {k: _suggest(trials[k], kind, k, boxes) for k in keys}
         if kind == "shared":
@@ -485,7 +487,8 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
                     pruned_at = step
                     break
         wall, cpu = time.time() - t0, _children_cpu() - c0
-        cpu_total += cpu
+        own = time.process_time() - p0  # the sampler's and this process's share of the trial
+        cpu_total += cpu + own
         for k in keys:
             mine = [c for c in cells if k == "shared" or c.scheme == k]
             if kind == "race":
@@ -494,6 +497,7 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
                 value, figs = fit_value(mine, cap, thr)
             figs["damped_fraction_max"] = max(c.damped for c in mine)
             figs["cpu_s"] = round(cpu, 3)
+            figs["search_process_cpu_s"] = round(own, 3)
             if prune:
                 figs["pruned_after_groups"] = None if pruned_at is None else pruned_at + 1
                 figs["feasible"] = figs["feasible"] and pruned_at is None
