@@ -652,9 +652,12 @@ def budget_plan(b: Mapping[str, Any], restarts: int = 3) -> list[str]:
     """The Markdown budget plan from a :func:`measure_budget` result: CPU hours for trials ×
     restarts × protocols × searches at the measured CPU seconds per trial."""
     c = b["cpu_s_mean"]
+    profile = ("the dev profile (dependencies at opt-level 3, the workspace's crates at opt-level 1; the release "
+               "build was not measured)" if "/debug/" in b["binary"] else
+               "the release profile" if "/release/" in b["binary"] else "this binary")
     lines = [f"Measured: {b['trials']} trials of the {b['protocol']} {b['search']} search at full fidelity "
-             f"(random draws from the whole space, seed {b['seed']}, cap {b['cap']}), `{b['binary']}` with "
-             f"`--jobs {b['jobs']}` on {b['machine']}: CPU {c:.2f} s per trial (mean; median "
+             f"(random draws from the whole space, seed {b['seed']}, cap {b['cap']}), `testbed` built in "
+             f"{profile}, with `--jobs {b['jobs']}` on {b['machine']}: CPU {c:.2f} s per trial (mean; median "
              f"{b['cpu_s_median']:.2f} s, range {b['cpu_s'][0]:.2f}-{b['cpu_s'][-1]:.2f} s), wall "
              f"{b['wall_s_mean']:.2f} s per trial on the shared machine.", "",
              f"The plan takes that figure for every search of every protocol (per-scheme trials run the same "
@@ -662,12 +665,30 @@ def budget_plan(b: Mapping[str, Any], restarts: int = 3) -> list[str]:
              f"second: an estimate, not a measurement), {restarts} restarts, and trials per restart to "
              "convergence bracketed by the earlier searches' stop points. Multi-fidelity (pruning) lowers "
              "each figure by what the pruned trials did not run (measured per search below).", "",
+             "Order, where the budget cannot cover every protocol: the 30 Hz hold shared search first (the "
+             "paper's own protocol, and the shared-gains claim in question), then hold per scheme (the "
+             "per-scheme ≤ shared consistency check), then split and 1 kHz, the race last. The searches this "
+             "page lists are the ones run; every other protocol and search is not searched to convergence.", "",
              "| trials per restart | one search (CPU h) | one protocol: shared + per scheme + race (CPU h) | "
              "three protocols (CPU h) | three protocols on 2 cores (wall h, ideal) |", "|---|---|---|---|---|"]
     for t in PLAN_TRIALS:
         one = t * restarts * c / 3600
         lines.append(f"| {t} | {one:.1f} | {3 * one:.1f} | {9 * one:.1f} | {9 * one / 2:.1f} |")
     return lines
+
+
+def pruning_saved(path: Path) -> float | None:
+    """What multi-fidelity saved a restart (CPU s, an estimate): over its pruned trials, the mean
+    testbed CPU of its complete trials minus each pruned trial's own (from its trial CSV)."""
+    if not path.exists():
+        return None
+    rows = list(csv.DictReader(path.open()))
+    full = [float(r["cpu_s"]) for r in rows if r.get("cpu_s") and not r.get("pruned_after_groups")]
+    cut = [float(r["cpu_s"]) for r in rows if r.get("cpu_s") and r.get("pruned_after_groups")]
+    if not full:
+        return None
+    mean = sum(full) / len(full)
+    return sum(max(0.0, mean - x) for x in cut)
 
 
 def convergence_report(out_dir: Path) -> list[str]:
@@ -686,16 +707,19 @@ def convergence_report(out_dir: Path) -> list[str]:
               "lies within 5 % of a box edge on its own scale; a best at an edge widens that box. Pruned trials "
               "stopped after fewer than the four fit groups (Optuna's pruner over the groups, cheapest first).", "",
               "| protocol | search | restart | sampler | seed | trials | pruned | best objective | wall (s) | "
-              "CPU (s) | CPU per trial (s) |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "CPU (s) | CPU per trial (s) | CPU saved by pruning (s, est.) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     found = sorted(out_dir.glob("*_restarts.json"))
     verdicts = []
     for f in found:
         r = json.loads(f.read_text())
         for x in r["restarts"]:
             per = x["search_cpu_s"] / x["trials"] if x["trials"] else math.nan
+            stem = "_".join((r["protocol"], r["search"], x["tag"], "trials.csv"))
             lines.append(f"| {r['protocol']} | {r['search']} | {x['tag']} | {x['sampler']} | {x['seed']} | "
                          f"{x['trials']} | {x['pruned']} | {_fmt(x['objective'], 4)} | {x['search_wall_s']} | "
-                         f"{x['search_cpu_s']} | {_fmt(per)} |")
+                         f"{x['search_cpu_s']} | {_fmt(per)} | "
+                         f"{_fmt(pruning_saved(out_dir / stem), 4)} |")
         bests = r["rounds"][-1]["bests"] if r["rounds"] else {}
         widened = [p for p, b in r["boxes"].items() if r["rounds"] and tuple(b) != tuple(r["rounds"][0]["boxes"][p])]
         verdicts.append(f"- {r['protocol']} {r['search']}: restarts agree: {'yes' if r['done'] else 'no'} "
@@ -716,7 +740,9 @@ def convergence_report(out_dir: Path) -> list[str]:
                             f"{_fmt(h['worst_held_out'])}, within 25 % A/AAG/F {w['IBUVS-A']}/{w['IBUVS-AAG']}/"
                             f"{w['IBUVS-F']}, feasible to the end {h['feasible']} (peak speed / limit "
                             f"{_fmt(h['peak_speed_ratio'])}, period-2 max {_fmt(h['period2_max_nm'])} N·m, runs "
-                            f"not staying below the threshold {h['not_staying_below']}, stopped {h['stopped_runs']}).")
+                            f"not staying below the threshold {h['not_staying_below']}, stopped {h['stopped_runs']}); "
+                            "claims (a) F faster than A, (b) AAG faster than A, (c) F faster than AAG in 3-7, (d) A's "
+                            "law: " + ", ".join(claims(h["cells"], r["study"]).values()) + ".")
     if not found:
         lines.append("| — | — | — | — | — | — | — | — | — | — | — |")
     lines += ["", *verdicts]
