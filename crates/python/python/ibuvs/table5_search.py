@@ -695,7 +695,21 @@ def convergence_report(out_dir: Path) -> list[str]:
     """The Markdown of the converging searches in ``out_dir`` (``*_restarts.json``) and the
     budget plan (``*_budget.json``): each restart's best beside the others, the verdict, each
     search's wall and CPU time and what pruning saved."""
-    lines = ["## Budget plan", ""]
+    from ibuvs._table5_space import HELD, SPACE, STUDY_SPACE
+
+    names = {"ibuvs_a": "A", "ibuvs_aag": "AAG", "ibuvs_f": "F"}
+    lines = ["## The search space", "",
+             "Every unit, reading and gain the schemes' runs depend on (`ibuvs._table5_space.SPACE`; "
+             "`tests/test_table5_space.py` checks that each changes the runs of the schemes named and no "
+             "other's). Boxes log-uniform unless marked linear; the boxes a search widened are named in its verdict below.",
+             "", "| entry | schemes | box or choices | drawn when | what it is |", "|---|---|---|---|---|"]
+    for e in (*SPACE, *STUDY_SPACE):
+        box = (", ".join(e.choices) if e.choices else
+               f"{_fmt(e.low)}-{_fmt(e.high)}{'' if e.log else ' (linear)'}{' (its own bounds)' if e.hard else ''}")
+        when = f"{e.depends[0]} = {e.depends[1]}" if e.depends else "always"
+        lines.append(f"| `{e.name}` | {'/'.join(names[x] for x in e.schemes)} | {box} | {when} | {e.what} |")
+    lines += ["", "Held at the study's value: " + "; ".join(f"{k}: {v}" for k, v in HELD.items()) + ".", "",
+              "## Budget plan", ""]
     budgets = sorted(out_dir.glob("*_budget.json"))
     if not budgets:
         lines.append("No budget measured yet (`python -m ibuvs.table5_search --measure N`).")
@@ -721,7 +735,8 @@ def convergence_report(out_dir: Path) -> list[str]:
                          f"{x['search_cpu_s']} | {_fmt(per)} | "
                          f"{_fmt(pruning_saved(out_dir / stem), 4)} |")
         bests = r["rounds"][-1]["bests"] if r["rounds"] else {}
-        widened = [p for p, b in r["boxes"].items() if r["rounds"] and tuple(b) != tuple(r["rounds"][0]["boxes"][p])]
+        widened = [f"{p} to {_fmt(b[0])}-{_fmt(b[1])}" for p, b in r["boxes"].items()
+                   if r["rounds"] and tuple(b) != tuple(r["rounds"][0]["boxes"][p])]
         verdicts.append(f"- {r['protocol']} {r['search']}: restarts agree: {'yes' if r['done'] else 'no'} "
                         f"({r['reason']}); bests {', '.join(f'{t} {_fmt(v, 4)}' for t, v in bests.items())}; "
                         f"spread {_fmt(100 * r['spread'], 3)} %; boxes widened: {', '.join(widened) or 'none'}; "
