@@ -1122,7 +1122,8 @@ def report(out_dir: Path) -> str:
             if c["trial"] != b["trial"] and c["feasible"]:
                 lines.append(f"  - best feasible (trial {c['trial']}, {_fmt(c['value'])}): {params(c)}")
     text = "\n".join(lines) + "\n"
-    (out_dir / "README.md").write_text(text)
+    if found:  # a folder of converging searches only has no such summaries: its page is the results page's section
+        (out_dir / "README.md").write_text(text)
     return text
 
 
