@@ -512,7 +512,9 @@ def search(protocol: str, kind: str, seed: int, min_trials: int, max_trials: int
                              **{f"params_{p}": x for p, x in trials[k].params.items()}, **figs})
         head.set_user_attr("search_wall_s", round(earlier + time.time() - start, 1))
         head.set_user_attr("search_cpu_s", round(earlier_cpu + cpu_total, 1))
-        best = {k: min(v) for k, v in log.values.items()}
+        # The best complete trial (a pruned trial's value is a lower bound of its objective).
+        best = {k: min((r["value"] for r in log.rows if r["study"] == k and r.get("pruned_after_groups") is None),
+                       default=math.inf) for k in keys}
         print(f"[{protocol}/{kind}{'/' + tag if tag else ''}] trial {n}: "
               f"{json.dumps({k: round(v, 4) for k, v in best.items()})} ({wall:.1f} s"
               f"{', pruned after ' + str(pruned_at + 1) + ' groups' if pruned_at is not None else ''})",
