@@ -1050,8 +1050,9 @@ def report(out_dir: Path) -> str:
              "where it is not its best).", "",
              "## Fits (a) shared and (b) per scheme", "",
              "| protocol | search | trials | stop rule met | last new best | best objective | worst fit cell | "
-             "worst held-out | within 25 % of 7 (A/AAG/F) | feasible | peak speed / limit | claims a, b, c, d |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "worst held-out | within 25 % of 7 (A/AAG/F) | feasible to the end | peak speed / limit | "
+             "full duration (s) | runs not staying below | period-2 max (N·m) | claims a, b, c, d |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     # Every search's summary, read once: (protocol, search, summary) in the tables' order.
     found = [(proto, kind, json.loads(f.read_text())) for proto in PROTOCOLS
              for kind in ("shared", "per_scheme", "race") if (f := out_dir / f"{proto}_{kind}.json").exists()]
@@ -1069,8 +1070,15 @@ def report(out_dir: Path) -> str:
                      f"{_fmt(r['objective'])} | "
                      f"{_fmt(h['worst_fit'])} | {_fmt(h['worst_held_out'])} | "
                      f"{w['IBUVS-A']}/{w['IBUVS-AAG']}/{w['IBUVS-F']} | {h['feasible']} | "
-                     f"{_fmt(h['peak_speed_ratio'])} | {c['a']}, {c['b']}, {c['c']}, {c['d']} |")
-    lines += ["", "## (c) the fair race: each scheme tuned for its own fastest convergence", "",
+                     f"{_fmt(h['peak_speed_ratio'])} | "
+                     f"{_fmt(h.get('duration_s')) if h.get('full_duration') else 'no: stopped at convergence'} | "
+                     f"{h.get('not_staying_below', '—')} | {_fmt(h.get('period2_max_nm'))} | "
+                     f"{c['a']}, {c['b']}, {c['c']}, {c['d']} |")
+    lines += ["", "Held-out runs: every cell run to the study's full duration (no cap, no stop at convergence) and "
+              "judged over all of it: the peak joint speed within the limit, the error staying below the "
+              f"threshold once converged, no watchdog stop, no period-2 torque cycle above {PERIOD2_LIMIT_NM:g} N·m. "
+              "A summary written before runs were judged to the end says so in its full-duration column.", "",
+              "## (c) the fair race: each scheme tuned for its own fastest convergence", "",
               "| protocol | trials | stop rule met | last new best | start | IBUVS-A t (speed, final px) | "
               "IBUVS-AAG t (speed, final px) | IBUVS-F t (speed, final px) | winner |",
               "|---|---|---|---|---|---|---|---|---|"]
@@ -1079,7 +1087,10 @@ def report(out_dir: Path) -> str:
             cells = []
             for n in NAMES.values():
                 x = v["runs"][n]
-                flag = "" if x["feasible"] else " infeasible"
+                broke = [n for k, n in (("full_duration", "not to the end"), ("speed_ok", "over the speed limit"),
+                                        ("stays_below", "not staying below"), ("period2_ok", "period-2 cycle"))
+                         if x.get(k) is False]
+                flag = "" if x["feasible"] else " infeasible" + (f" ({', '.join(broke)})" if broke else "")
                 cells.append(f"{_fmt(x['convergent_time_s'])} s ({_fmt(x['peak_speed_ratio'], 2)}, "
                              f"{_fmt(x['final_error_px'], 2)}){flag}")
             lines.append(f"| {r['protocol']} | {r['trials']} | {met(r)} | {r.get('last_improvement', '—')} | {start} | "
