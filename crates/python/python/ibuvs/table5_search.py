@@ -1,4 +1,4 @@
-"""Issue 20's searches of Table 5: ``python -m ibuvs.table5_search``.
+"""The searches of Table 5: ``python -m ibuvs.table5_search``.
 
 Three searches per protocol (``hold``: scenarios/table5.toml, the paper's 30 Hz loop with the
 torque held; ``split``: table5_split.toml; ``1khz``: table5_1khz.toml), each with Optuna's TPE

@@ -1,4 +1,4 @@
-"""Episodes drawn from a benchmark suite's tasks (issue 22): :class:`SuiteTasks` gives
+"""Episodes drawn from a benchmark suite's tasks: :class:`SuiteTasks` gives
 :class:`ibuvs.gym.IbuvsEnv` (``suite=...``) a new start, goal, prior, sensor and true camera
 pose at each reset, from the task distribution of ``benchmarks/NAME.toml`` (the benchmark's
 drawn tasks, not a second generator), so that a policy is trained on the distribution it is

@@ -1,4 +1,4 @@
-"""Gain search with Optuna (issue 20): ``python -m ibuvs.tune``.
+"""Gain search with Optuna: ``python -m ibuvs.tune``.
 
 A search declares its parameters (``KEY=LOW:HIGH[:log][:int]``), an objective and its
 constraints, and runs Optuna trials on them:
