@@ -75,8 +75,13 @@ impl RobotModel {
 
     /// Pose of the tool (end-effector) frame in the base frame, T_e^b(q).
     pub fn tool_pose(&self, q: &[f64]) -> Result<Isometry3<f64>, RobotModelError> {
-        let poses = self.link_poses(q)?;
-        Ok(poses[poses.len() - 1] * self.last_link_from_tool)
+        // `link_poses`' products in its order, without its Vec (the loop asks at every step).
+        self.check_len("q", q.len())?;
+        let mut t = Isometry3::identity();
+        for (j, &qj) in self.joints.iter().zip(q) {
+            t = t * j.parent_from_joint * UnitQuaternion::from_axis_angle(&j.axis, qj);
+        }
+        Ok(t * self.last_link_from_tool)
     }
 
     /// Joint axes and origins in the base frame: (origin of joint i, unit axis of joint i).

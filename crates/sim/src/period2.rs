@@ -29,16 +29,31 @@ pub fn alternation(values: &[f64]) -> (f64, f64) {
     if values.len() < 3 {
         return (0.0, 0.0);
     }
-    let diffs: Vec<f64> = values.windows(2).map(|w| w[1] - w[0]).collect();
-    let flips = diffs.windows(2).filter(|d| d[0] * d[1] < 0.0).count();
-    let share = flips as f64 / (diffs.len() - 1) as f64;
+    (alternating_share(values), amplitude(values))
+}
+
+/// The share of [`alternation`] (`values` of at least 3).
+fn alternating_share(values: &[f64]) -> f64 {
+    // The changes one at a time (no buffer: this runs on every command of every joint).
+    let mut flips = 0usize;
+    let mut prev = values[1] - values[0];
+    for w in values[1..].windows(2) {
+        let d = w[1] - w[0];
+        flips += usize::from(prev * d < 0.0);
+        prev = d;
+    }
+    flips as f64 / (values.len() - 2) as f64
+}
+
+/// The amplitude A of [`alternation`].
+fn amplitude(values: &[f64]) -> f64 {
     let even = &values[values.len() % 2..];
     let nyquist: f64 = even
         .iter()
         .enumerate()
         .map(|(k, v)| if k % 2 == 0 { *v } else { -*v })
         .sum();
-    (share, nyquist.abs() / even.len() as f64)
+    nyquist.abs() / even.len() as f64
 }
 
 /// A period-2 cycle found on one joint over a run.
@@ -109,10 +124,18 @@ impl Period2Detector {
             if w.len() < WINDOW {
                 continue;
             }
+            let (a, b) = w.as_slices();
             self.buf.clear();
-            self.buf.extend(w.iter());
-            let (share, amplitude) = alternation(&self.buf);
-            if share >= ALTERNATING_FRACTION && amplitude >= MIN_AMPLITUDE_NM {
+            self.buf.extend_from_slice(a);
+            self.buf.extend_from_slice(b);
+            // A only where the window alternates: the only place it is read.
+            let alternates = alternating_share(&self.buf) >= ALTERNATING_FRACTION;
+            let amplitude = if alternates {
+                amplitude(&self.buf)
+            } else {
+                0.0
+            };
+            if alternates && amplitude >= MIN_AMPLITUDE_NM {
                 if c.samples == 0 {
                     c.first_t = t;
                 }

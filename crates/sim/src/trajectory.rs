@@ -6,7 +6,7 @@
 //! "teach by showing" a real user would do). ẏ_d and ÿ_d are central differences of y_d over
 //! h = 1e-4 s, accurate to O(h²) ≈ 1e-8 relative on this smooth motion.
 
-use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Vector3};
 use vs_control::DesiredSample;
 use vs_robot::{CameraMounting, PoseDerivatives};
 use vs_vision::Rig;
@@ -21,6 +21,9 @@ pub struct CircleTrajectory {
     period: f64,
     omega: f64,
     phase: f64,
+    /// The held orientation's matrix and its inverse's (T's R for ETH and EIH), made once.
+    r_eth: Matrix3<f64>,
+    r_eih: Matrix3<f64>,
 }
 
 const H: f64 = 1e-4;
@@ -50,6 +53,8 @@ impl CircleTrajectory {
             period,
             omega: 2.0 * std::f64::consts::PI / period,
             phase,
+            r_eth: *centre.rotation.to_rotation_matrix().matrix(),
+            r_eih: *centre.rotation.inverse().to_rotation_matrix().matrix(),
         }
     }
 
@@ -76,12 +81,13 @@ impl CircleTrajectory {
     /// T of Table 1 at the reference pose of time t (no derivatives: the pose is given).
     fn transform(&self, rig: &Rig, t: f64) -> PoseDerivatives {
         let tool = self.tool_pose(t);
-        let pose = match rig.mounting().kind {
-            CameraMounting::EyeToHand => tool,
-            CameraMounting::EyeInHand => tool.inverse(),
+        // The orientation is held: its matrix is the one made at construction (the same bits).
+        let (pose, r) = match rig.mounting().kind {
+            CameraMounting::EyeToHand => (tool, self.r_eth),
+            CameraMounting::EyeInHand => (tool.inverse(), self.r_eih),
         };
         PoseDerivatives {
-            r: *pose.rotation.to_rotation_matrix().matrix(),
+            r,
             p: pose.translation.vector,
             dr: Vec::new(),
             dp: Vec::new(),
@@ -90,17 +96,27 @@ impl CircleTrajectory {
 
     /// y_d, ẏ_d, ÿ_d at time t through the true camera `rig`.
     pub fn sample(&self, rig: &Rig, t: f64) -> DesiredSample {
-        let (tc, tp, tm) = (
-            self.transform(rig, t),
-            self.transform(rig, t + H),
-            self.transform(rig, t - H),
-        );
         let nf = rig.feature_count();
         let mut out = DesiredSample {
             y: Vec::with_capacity(nf),
             dy: Vec::with_capacity(nf),
             ddy: Vec::with_capacity(nf),
         };
+        self.sample_into(rig, t, &mut out);
+        out
+    }
+
+    /// [`Self::sample`] into `out`, reusing its buffers (the loop samples at every step).
+    pub fn sample_into(&self, rig: &Rig, t: f64, out: &mut DesiredSample) {
+        let (tc, tp, tm) = (
+            self.transform(rig, t),
+            self.transform(rig, t + H),
+            self.transform(rig, t - H),
+        );
+        let nf = rig.feature_count();
+        out.y.clear();
+        out.dy.clear();
+        out.ddy.clear();
         for i in 0..nf {
             let px = |tr: &PoseDerivatives| {
                 let p = rig.project_feature_with(tr, i).pixel;
@@ -115,6 +131,5 @@ impl CircleTrajectory {
                 (a[1] - 2.0 * c[1] + b[1]) / (H * H),
             ]);
         }
-        out
     }
 }

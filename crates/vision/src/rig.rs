@@ -145,6 +145,18 @@ impl Rig {
 
     /// Projects every feature by (20): z [y; 1] = M̄ T(q) [x; 1], z of (21).
     pub fn project(&self, q: &[f64]) -> Result<Vec<Projection>, VisionError> {
+        let mut out = Vec::with_capacity(self.features.len());
+        self.project_each(q, |_, p| out.push(p))?;
+        Ok(out)
+    }
+
+    /// [`Self::project`] handing each feature's projection to `f` (index, projection), with
+    /// no allocation: the loop's truth at every step.
+    pub fn project_each(
+        &self,
+        q: &[f64],
+        mut f: impl FnMut(usize, Projection),
+    ) -> Result<(), VisionError> {
         // T(q) alone: the projection needs no derivatives.
         let tool = self.robot.tool_pose(q)?;
         let pose = match self.mounting.kind {
@@ -157,7 +169,10 @@ impl Rig {
             dr: Vec::new(),
             dp: Vec::new(),
         };
-        Ok(self.project_with(&t))
+        for i in 0..self.features.len() {
+            f(i, self.project_feature_with(&t, i));
+        }
+        Ok(())
     }
 
     /// (20) for a given T(q), one code path for both configurations.

@@ -212,12 +212,19 @@ class IbuvsVectorEnv(VectorEnv[Observation, np.ndarray, np.ndarray]):
         """``SyncVectorEnv``'s batched infos of the rows just written (``mask``: the
         environments they hold; all when ``None``)."""
         n = self.num_envs
-        m = np.ones(n, dtype=np.bool_) if mask is None else mask.copy()
-        stopped_early = np.full(n, None, dtype=object)
-        t, err, tp = np.zeros(n), np.zeros(n), np.zeros((n, self.nf, 2))
-        for i in np.flatnonzero(m):
-            stopped_early[i] = stopped[i]
-        t[m], err[m], tp[m] = self._t[m], self._err[m], self._true_pixels[m]
+        if mask is None:
+            # Every row: plain copies (the masked path's values, without its fancy indexing).
+            m = np.ones(n, dtype=np.bool_)
+            stopped_early = np.empty(n, dtype=object)
+            stopped_early[:] = stopped
+            t, err, tp = self._t.copy(), self._err.copy(), self._true_pixels.copy()
+        else:
+            m = mask.copy()
+            stopped_early = np.full(n, None, dtype=object)
+            t, err, tp = np.zeros(n), np.zeros(n), np.zeros((n, self.nf, 2))
+            for i in np.flatnonzero(m):
+                stopped_early[i] = stopped[i]
+            t[m], err[m], tp[m] = self._t[m], self._err[m], self._true_pixels[m]
         return {
             "t": t,
             "_t": m,

@@ -158,12 +158,15 @@ fn sense_camera(
 
 /// Truth: y_d(t), the true projection and the average error (evaluation only).
 fn truth(m: &Models, sig: &mut Signals, t: f64) -> Result<()> {
-    sig.desired = m.trajectory.sample(m.scene.rig(), t);
-    let proj = m.scene.rig().project(&sig.q).map_err(|e| anyhow!("{e}"))?;
-    for (i, p) in proj.iter().enumerate() {
-        sig.true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
-        sig.depths[i] = p.depth;
-    }
+    m.trajectory.sample_into(m.scene.rig(), t, &mut sig.desired);
+    let (true_px, depths) = (&mut sig.true_px, &mut sig.depths);
+    m.scene
+        .rig()
+        .project_each(&sig.q, |i, p| {
+            true_px[i] = p.in_front.then_some([p.pixel.x, p.pixel.y]);
+            depths[i] = p.depth;
+        })
+        .map_err(|e| anyhow!("{e}"))?;
     sig.err_avg = average_error(&sig.true_px, &sig.desired);
     Ok(())
 }
