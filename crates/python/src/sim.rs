@@ -17,7 +17,7 @@ use testbed::{Models, StepStatus, Summary};
 use vs_control::Controller;
 use vs_scenario::LoadedScenario;
 
-use crate::camera_image::FrameRenderer;
+use crate::camera_image::{FrameRenderer, Resample};
 use crate::controller::{
     DEFAULT_VELOCITY_GAIN, DriveMode, ExternalDrive, Kinematics, PyController, array1,
     matrix_array, pixels_array, points_array, vec_of,
@@ -509,14 +509,23 @@ impl Simulation {
     /// from the camera's resolution to `width × height` when given (one of the two: the other
     /// keeps the aspect ratio) by the `image` crate (triangle filter). `mark_features`: a
     /// ring in each feature's colour at y_d and a white cross at each measured pixel.
-    #[pyo3(signature = (width=None, height=None, mark_features=false))]
+    /// `oversample`: how a smaller image is made (`None`: rendered at its size, unless the
+    /// settings have image noise; 0: rendered at the camera's resolution, then resized; k:
+    /// rendered at k × its size, then resized).
+    #[pyo3(signature = (width=None, height=None, mark_features=false, oversample=None))]
     fn camera_image<'py>(
         &mut self,
         py: Python<'py>,
         width: Option<u32>,
         height: Option<u32>,
         mark_features: bool,
+        oversample: Option<u32>,
     ) -> PyResult<Bound<'py, numpy::PyArray3<u8>>> {
+        let via = match oversample {
+            None => Resample::Auto,
+            Some(0) => Resample::Full,
+            Some(k) => Resample::Times(k),
+        };
         if self.renderer.is_none() {
             self.renderer = Some(FrameRenderer::new(self.sim.models()).map_err(to_py_err)?);
         }
@@ -524,12 +533,13 @@ impl Simulation {
         let st = self.sim.state();
         let marks = mark_features.then_some((&st.signals.desired.y[..], &st.signals.pixels[..]));
         let image = r
-            .render(
+            .render_via(
                 self.sim.models(),
                 &st.plant.q(),
                 (self.loaded.scenario.seed, st.step),
                 (width, height),
                 marks,
+                via,
             )
             .map_err(to_py_err)?;
         let (w, h) = image.dimensions();

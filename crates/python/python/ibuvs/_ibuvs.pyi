@@ -211,16 +211,23 @@ class Simulation:
     def velocity_gain(self) -> list[float] | None:
         """K_v of ``external="joint_velocity"`` (N·m per rad/s), else ``None``."""
     def camera_image(
-        self, width: int | None = None, height: int | None = None, mark_features: bool = False
+        self,
+        width: int | None = None,
+        height: int | None = None,
+        mark_features: bool = False,
+        oversample: int | None = None,
     ) -> ImageArray:
         """The TRUE camera's image of the current state, uint8 (height, width, 3): vs-render's
         drawing of the board, its squares and the link capsules at the plant's q (the scenario's
         ``[sensor.render]`` settings for a rendered sensor, the renderer's defaults otherwise;
         image noise, if any, from the scenario seed and the step: the same state gives the same
-        image). Resized from the camera's resolution by the ``image`` crate (triangle filter)
-        when ``width`` / ``height`` are given (one of them: the aspect ratio kept).
-        ``mark_features``: a ring in each feature's colour at y_d and a white cross at each
-        measured (held) pixel."""
+        image). Resized by the ``image`` crate (triangle filter) when ``width`` / ``height`` are
+        given (one of them: the aspect ratio kept). ``oversample`` says from what: ``None``
+        (default) rendered at the size itself (the camera's intrinsics scaled, the resize's
+        spread added) when it is smaller than the camera's and the settings have no image noise,
+        else from the camera's resolution; ``0`` always from the camera's resolution; ``k`` from
+        a rendering at k × the size (``crates/python/bench/pixel_paths.py`` compares them). ``mark_features``: a ring
+        in each feature's colour at y_d and a white cross at each measured (held) pixel."""
     def state(self) -> dict[str, Any]:
         """The current step: ``t``, ``step``, ``q``, ``dq`` (the plant's now, n), ``tau`` (held, after
         the clamp), ``pixels`` (measured, nf × 2, NaN hidden), ``visible`` (nf), ``pixel_time``,

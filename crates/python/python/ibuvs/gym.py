@@ -51,8 +51,9 @@ the true plant or camera. ``action_mode``:
 
 - ``"pixels"``: the TRUE camera's rendered image of the current state (vs-render: the board,
   its squares, the link capsules; ``Simulation.camera_image``), ``Box(0, 255, (H, W, 3),
-  uint8)``, resized from the camera's resolution to ``image_size`` = (W, H) (default (84, 84);
-  ``None``: the camera's own 640 × 480) by the ``image`` crate's triangle filter;
+  uint8)``, rendered at ``image_size`` = (W, H) itself (default (84, 84); ``None``: the
+  camera's own 640 × 480) by the camera with its intrinsics scaled, with the image statistics
+  of the full frame resized by a triangle filter (``crates/python/bench/pixel_paths.py``);
 - ``"state+pixels"``: the state's ``Dict`` with the image added under the key ``image`` (the
   state already has a ``pixels`` key, the feature pixels; a flat ``Dict`` as Gymnasium's
   ``AddRenderObservation`` makes for a ``Dict`` observation and as SB3's ``MultiInputPolicy``
