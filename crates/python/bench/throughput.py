@@ -20,7 +20,12 @@ Then (issue 32) MuJoCo stepping the same MICO in the same session (``mujoco_anch
 this file: ``mj_step`` from Python, median of 5 × ``--anchor-steps``) and, per case, the CPU time
 per physics step (env step ÷ frame_skip) and its ratio to that anchor.
 
-Run: python crates/python/bench/throughput.py [--seconds 3] [--threads N] [--only TEXT] [--json PATH]
+With ``--md PATH`` it writes the results page's table itself (``docs/gym/throughput.md``, included
+by docs/results/gym.md): a provenance line (date, commit, ``uname -m``, cores, CPU model, load
+average), env steps per CPU second per case, the must-show lines against their targets and the
+plant's share of an env step.
+
+Run: python crates/python/bench/throughput.py [--seconds 3] [--threads N] [--only TEXT] [--json PATH] [--md PATH]
      python crates/python/bench/throughput.py --profile 8 --threads 1 [--obs pixels]  (one step's parts)
 """
 
@@ -139,6 +144,7 @@ def cases(threads: int | None) -> dict[str, tuple[Callable[[], Any], bool, str]]
     try:
         import mujoco  # noqa: F401
 
+        gym.make("Reacher-v5").close()  # its renderer's imports too (imageio)
         out["MuJoCo Reacher-v5 (gym.make, state)"] = (lambda: gym.make("Reacher-v5"), False, "state")
         out["MuJoCo Reacher-v5 SyncVectorEnv N=8"] = (
             lambda: gym.make_vec("Reacher-v5", num_envs=8, vectorization_mode="sync"),
@@ -146,7 +152,7 @@ def cases(threads: int | None) -> dict[str, tuple[Callable[[], Any], bool, str]]
             "state",
         )
     except ImportError as e:
-        print(f"MuJoCo not measured: {e}")
+        print(f"MuJoCo Reacher-v5 not measured: {e}")
     return out
 
 
@@ -157,6 +163,7 @@ def main() -> None:
     p.add_argument("--only", default=None, help="only the cases whose name contains this")
     p.add_argument("--actions", default="zero,random", help="zero, random or both")
     p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--md", default=None, help="write the Markdown table of the results page here")
     p.add_argument("--profile", type=int, default=0, metavar="N",
                    help="only the profile of one env step (IbuvsVectorEnv of N envs)")
     p.add_argument("--obs", default="state", help="the profile's observation mode")
@@ -167,6 +174,7 @@ def main() -> None:
         profile(args.profile, args.seconds, args.threads, args.obs)
         return
     cores = len(os.sched_getaffinity(0))
+    load0 = os.getloadavg()[0]
     probe = gym.make_vec(ENV_ID, num_envs=1)
     print(
         f"{ENV_ID}: frame_skip {probe.unwrapped.frame_skip} physics steps of {probe.unwrapped.dt * 1e3:g} ms per env step; "
@@ -201,6 +209,89 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"cores_available": cores, "results": results, "mujoco_anchor": anchor}, f, indent=1)
+    if args.md:
+        write_md(args.md, results, anchor, load0, os.getloadavg()[0], sys.argv[1:])
+
+
+# The issue's must-show lines: (case, observation, env steps per CPU second at least).
+TARGETS = [
+    ("vector IbuvsVectorEnv N=8 (state)", "`make_vec(num_envs=8)`, `state`", 5000),
+    ("vector IbuvsVectorEnv N=8 (pixels)", "`make_vec(num_envs=8)`, `pixels` 84 × 84", 1000),
+    ("single IbuvsEnv (state)", "single `make`, `state`", 4000),
+]
+
+
+def provenance(load0: float, load1: float) -> str:
+    """Date, commit, machine (``uname -m``, cores, CPU model) and the load average."""
+    import platform
+    import subprocess
+    from datetime import datetime, timezone
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                                text=True, check=True).stdout.strip()
+        if subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                          capture_output=True, text=True).stdout.strip():
+            commit += " with uncommitted changes"
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    model = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), model)
+    except OSError:
+        pass
+    when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return (f"{when}; commit `{commit}`; {platform.machine()}, {os.cpu_count()} logical cores, {model}; "
+            f"load average {load0:.1f} at the start, {load1:.1f} at the end")
+
+
+def write_md(path: str, results: list[dict], anchor: dict | None, load0: float, load1: float,
+             argv: list[str]) -> None:
+    """The results page's table, from this run's `results`."""
+    by = {(r["case"], r["actions"]): r for r in results}
+    actions = sorted({r["actions"] for r in results}, key=["zero", "random"].index)
+    names = list(dict.fromkeys(r["case"] for r in results))
+    skip = probe_frame_skip()
+    lines = [
+        f"Written by `python crates/python/bench/throughput.py {' '.join(argv)}` (do not edit by hand); the pip "
+        "package as installed (build it in release for these figures: "
+        "`MATURIN_PEP517_ARGS=\"--profile release\" pip install --no-build-isolation ./crates/python`).",
+        "",
+        f"- {provenance(load0, load1)}",
+        f"- one env step = {skip} physics steps of 1 ms; per CPU second = env steps / the process's CPU time "
+        "(all its threads)",
+        "",
+        f"| case | {' | '.join(f'{a} actions, env steps per CPU s' for a in actions)} | busy cores |",
+        f"|---|{'---:|' * len(actions)}---:|",
+    ]
+    for name in names:
+        cells = [f"{by[(name, a)]['steps_per_core_s']:,.0f}" if (name, a) in by else "—" for a in actions]
+        cores = max(by[(name, a)]["cores"] for a in actions if (name, a) in by)
+        lines.append(f"| {name} | {' | '.join(cells)} | {cores:.2f} |")
+    lines += ["", "| must show | target | measured (zero actions) | met |", "|---|---:|---:|---|"]
+    for case, label, target in TARGETS:
+        r = by.get((case, "zero"))
+        if r is None:
+            lines.append(f"| {label} | ≥ {target:,} | not measured | — |")
+            continue
+        v = r["steps_per_core_s"]
+        met = "yes" if v >= target else f"no ({v / target:.2f} of it)"
+        lines.append(f"| {label} | ≥ {target:,} | {v:,.0f} | {met} |")
+    if anchor is not None:
+        lines += ["", f"MuJoCo {anchor['mujoco']} stepping the same MICO in this run (`mujoco_anchor.py`): "
+                  f"`mj_step` from Python {anchor['python_us']:.2f} µs per step, its C loop {anchor['c_us']:.2f} µs. "
+                  "CPU µs per physics step (env step ÷ frame_skip) and the ratio to the first:", "",
+                  "| case | CPU µs per physics step | / anchor |", "|---|---:|---:|"]
+        for name in names:
+            r = by.get((name, "zero"))
+            if r is not None and "Ibuvs" in name:
+                us = 1e6 / r["steps_per_core_s"] / skip
+                lines.append(f"| {name} | {us:.2f} | {us / anchor['python_us']:.2f} |")
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print(f"throughput: wrote {path}")
 
 
 def probe_frame_skip() -> int:
