@@ -35,6 +35,8 @@ validation:
     absolute_links: warn
     unrecognized_links: warn
 not_in_nav: |
+  /gym/throughput.md
+  /gym/pixel_paths.md
   /experiments/figures/provenance.md
   /benchmark/variants/leaderboard.md
   /benchmark/leaderboard.md

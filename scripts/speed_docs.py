@@ -122,7 +122,7 @@ def sh(cmd: list[str]) -> str:
 def machine() -> str:
     model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("model name")), platform.processor())
-    return f"{model}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}"
+    return f"{platform.machine()}, {model}, {os.cpu_count()} logical cores, {platform.system()} {platform.release()}"
 
 
 def main() -> None:
@@ -160,7 +160,7 @@ def write(out: Path, start, loads, plant, loop, med, mj, bench_text, gym_results
     commit = sh(["git", "rev-parse", "--short", "HEAD"])
     dirty = " (with uncommitted changes)" if sh(["git", "status", "--porcelain", "--untracked-files=no"]) else ""
     L = []
-    L.append("# Speed: the plant and the loop beside MuJoCo (issue 32)\n")
+    L.append("# Speed: the plant and the loop beside MuJoCo\n")
     L.append("Written by `python3 scripts/speed_docs.py` (do not edit by hand): every figure below was "
              "measured by that run.\n")
     L.append(f"- date: {start:%Y-%m-%d %H:%M} UTC; commit `{commit}`{dirty}")
