@@ -51,17 +51,18 @@ def reset(m: mujoco.MjModel, d: mujoco.MjData) -> None:
     mujoco.mj_forward(m, d)
 
 
-def python_loop(m: mujoco.MjModel, d: mujoco.MjData, steps: int) -> float:
-    """µs per step, ``mj_step`` called from Python each step."""
+def python_loop(m: mujoco.MjModel, d: mujoco.MjData, steps: int) -> tuple[float, float]:
+    """µs per step, ``mj_step`` called from Python each step: (wall, CPU). The CPU figure is
+    the one to compare with other CPU figures on a loaded machine."""
     reset(m, d)
     step, applied, bias = mujoco.mj_step, d.qfrc_applied, d.qfrc_bias
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(steps):
         if k % RESET_EVERY == 0:
             reset(m, d)
         applied[:] = bias
         step(m, d)
-    return (time.perf_counter() - t0) * 1e6 / steps
+    return (time.perf_counter() - t0) * 1e6 / steps, (time.process_time() - c0) * 1e6 / steps
 
 
 def c_loop(m: mujoco.MjModel, d: mujoco.MjData, steps: int) -> float:
@@ -84,9 +85,11 @@ def main() -> None:
     m = model()
     d = mujoco.MjData(m)
     python_loop(m, d, 2000)  # warm-up
-    py, c = [], []
+    py, py_cpu, c = [], [], []
     for _ in range(args.repeats):  # alternating, so load changes hit both alike
-        py.append(python_loop(m, d, args.steps))
+        wall, cpu = python_loop(m, d, args.steps)
+        py.append(wall)
+        py_cpu.append(cpu)
         c.append(c_loop(m, d, args.steps))
     drift = float(np.max(np.abs(d.qpos - Q0)))
     out = {
@@ -95,6 +98,8 @@ def main() -> None:
         "repeats": args.repeats,
         "python_us": statistics.median(py),
         "python_us_runs": py,
+        "python_cpu_us": statistics.median(py_cpu),
+        "python_cpu_us_runs": py_cpu,
         "c_us": statistics.median(c),
         "c_us_runs": c,
         "max_drift_rad": drift,

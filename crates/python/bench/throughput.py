@@ -16,7 +16,7 @@ rates fall with the load while the per-core rates hold better.
 The package is the dev-profile build (``pip install ./crates/python``: the workspace's
 dependencies at opt-level 3, the workspace crates at opt-level 1).
 
-Then (issue 32) MuJoCo stepping the same MICO in the same session (``mujoco_anchor.py`` beside
+Then MuJoCo stepping the same MICO in the same session (``mujoco_anchor.py`` beside
 this file: ``mj_step`` from Python, median of 5 × ``--anchor-steps``) and, per case, the CPU time
 per physics step (env step ÷ frame_skip) and its ratio to that anchor.
 
@@ -205,7 +205,7 @@ def main() -> None:
         for r in results:
             if "IbuvsVectorEnv" in r["case"] or "IbuvsEnv" in r["case"]:
                 us = 1e6 / r["steps_per_core_s"] / skip
-                print(f"{r['case']:48s} {r['actions']:>7s} {us:24.2f} {us / anchor['python_us']:9.2f}")
+                print(f"{r['case']:48s} {r['actions']:>7s} {us:24.2f} {us / anchor.get('python_cpu_us', anchor['python_us']):9.2f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"cores_available": cores, "results": results, "mujoco_anchor": anchor}, f, indent=1)
@@ -281,14 +281,14 @@ def write_md(path: str, results: list[dict], anchor: dict | None, load0: float, 
         lines.append(f"| {label} | ≥ {target:,} | {v:,.0f} | {met} |")
     if anchor is not None:
         lines += ["", f"MuJoCo {anchor['mujoco']} stepping the same MICO in this run (`mujoco_anchor.py`): "
-                  f"`mj_step` from Python {anchor['python_us']:.2f} µs per step, its C loop {anchor['c_us']:.2f} µs. "
+                  f"`mj_step` from Python {anchor['python_us']:.2f} µs per step wall ({anchor.get('python_cpu_us', float('nan')):.2f} µs CPU, the ratios' denominator), its C loop {anchor['c_us']:.2f} µs wall. "
                   "CPU µs per physics step (env step ÷ frame_skip) and the ratio to the first:", "",
                   "| case | CPU µs per physics step | / anchor |", "|---|---:|---:|"]
         for name in names:
             r = by.get((name, "zero"))
             if r is not None and "Ibuvs" in name:
                 us = 1e6 / r["steps_per_core_s"] / skip
-                lines.append(f"| {name} | {us:.2f} | {us / anchor['python_us']:.2f} |")
+                lines.append(f"| {name} | {us:.2f} | {us / anchor.get('python_cpu_us', anchor['python_us']):.2f} |")
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
     print(f"throughput: wrote {path}")
@@ -302,8 +302,8 @@ def probe_frame_skip() -> int:
 
 
 def mujoco_anchor(steps: int) -> dict[str, Any] | None:
-    """MuJoCo stepping the MICO in this session (issue 32; ``mujoco_anchor.py``), or None
-    without ``mujoco``."""
+    """MuJoCo stepping the MICO in this session (``mujoco_anchor.py``): wall and CPU µs per
+    step, or None without ``mujoco``."""
     try:
         import mujoco_anchor as ma
     except ImportError as e:
@@ -312,13 +312,20 @@ def mujoco_anchor(steps: int) -> dict[str, Any] | None:
     m = ma.model()
     d = ma.mujoco.MjData(m)
     ma.python_loop(m, d, 2000)
-    py, c = [], []
+    py, py_cpu, c = [], [], []
     for _ in range(5):
-        py.append(ma.python_loop(m, d, steps))
+        wall, cpu = ma.python_loop(m, d, steps)
+        py.append(wall)
+        py_cpu.append(cpu)
         c.append(ma.c_loop(m, d, steps))
     import statistics
 
-    return {"mujoco": ma.mujoco.__version__, "python_us": statistics.median(py), "c_us": statistics.median(c)}
+    return {
+        "mujoco": ma.mujoco.__version__,
+        "python_us": statistics.median(py),
+        "python_cpu_us": statistics.median(py_cpu),
+        "c_us": statistics.median(c),
+    }
 
 
 if __name__ == "__main__":
