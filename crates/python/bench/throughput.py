@@ -22,7 +22,7 @@ per physics step (env step ÷ frame_skip) and its ratio to that anchor.
 
 With ``--md PATH`` it writes the results page's table itself (``docs/gym/throughput.md``, included
 by docs/results/gym.md): a provenance line (date, commit, ``uname -m``, cores, CPU model, load
-average), env steps per CPU second per case, the must-show lines against their targets and the
+average), env steps per CPU second per case, the throughput goals against their targets and the
 plant's share of an env step.
 
 Run: python crates/python/bench/throughput.py [--seconds 3] [--threads N] [--only TEXT] [--json PATH] [--md PATH]
@@ -213,7 +213,7 @@ def main() -> None:
         write_md(args.md, results, anchor, load0, os.getloadavg()[0], sys.argv[1:])
 
 
-# The must-show lines: (case, observation, env steps per CPU second at least).
+# The throughput goals: (case, observation, env steps per CPU second at least).
 TARGETS = [
     ("vector IbuvsVectorEnv N=8 (state)", "`make_vec(num_envs=8)`, `state`", 5000),
     ("vector IbuvsVectorEnv N=8 (pixels)", "`make_vec(num_envs=8)`, `pixels` 84 × 84", 1000),
@@ -270,7 +270,7 @@ def write_md(path: str, results: list[dict], anchor: dict | None, load0: float, 
         cells = [f"{by[(name, a)]['steps_per_core_s']:,.0f}" if (name, a) in by else "—" for a in actions]
         cores = max(by[(name, a)]["cores"] for a in actions if (name, a) in by)
         lines.append(f"| {name} | {' | '.join(cells)} | {cores:.2f} |")
-    lines += ["", "| must show | target | measured (zero actions) | met |", "|---|---:|---:|---|"]
+    lines += ["", "| goal | target | measured (zero actions) | met |", "|---|---:|---:|---|"]
     for case, label, target in TARGETS:
         r = by.get((case, "zero"))
         if r is None:
