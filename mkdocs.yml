@@ -43,6 +43,8 @@ not_in_nav: |
   /rl/results.md
   /results/generated/*.md
   /table5/tables.md
+  /speed/README.md
+  /gym/*.md
 nav:
   - Home: index.md
   - Getting started: getting-started.md
@@ -73,7 +75,6 @@ nav:
       - Table 5 search report (generated): table5/README.md
       - Benchmark leaderboard: results/leaderboard.md
       - Speed: results/speed.md
-      - Speed beside MuJoCo (generated): speed/README.md
       - Explicit and implicit IBUVS-F (generated): discretization/README.md
       - The discretization against the rate (generated): discretization/rates/README.md
       - The four-feature law over 10 minutes: results/four-feature-law.md

@@ -1,4 +1,4 @@
-"""The vector environment of :mod:`ibuvs.gym` (issue 22): :class:`IbuvsVectorEnv`, N
+"""The vector environment of :mod:`ibuvs.gym`: :class:`IbuvsVectorEnv`, N
 :class:`ibuvs.gym.IbuvsEnv` s stepped together by one Rust batch (``ibuvs.BatchSimulation``).
 Import it from :mod:`ibuvs.gym`, which registers it as the ids' vector entry point.
 """
