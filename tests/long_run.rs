@@ -470,9 +470,10 @@ fn ten_minutes_at_psi_k_one_every_option() {
         let wall: f64 = figures.iter().map(|f| f.wall_s).fold(0.0, f64::max);
         let text = format!(
             "{}\n\n{table}",
-            common::provenance_line(
+            testbed::study::provenance_line(
                 "LONG_RUN_PAGE=PAGE cargo test --test long_run ten_minutes_at_psi_k_one_every_option -- --ignored --nocapture",
-                wall
+                wall,
+                figures.len()
             )
         );
         std::fs::write(common::repo().join(&page), text).unwrap();
